@@ -1,0 +1,74 @@
+"""The project's exception tree, shared by every layer.
+
+    SmaHilError
+     +-- ConfigError            bad bench file: names file, key and what is allowed
+     +-- ProtocolError          a received frame that must not become a command
+     |    +-- UnknownIdError
+     |    +-- WrongLengthError
+     |    +-- CrcError
+     |    +-- CounterError       repeated or skipped alive counter
+     |    +-- RangeError         value outside its physical range
+     |    +-- FramingError       serial stream: bad COBS/CRC-16 frame
+     +-- TransportError         the wire itself failed (bus down, unplugged, buffer full)
+     |    +-- TransportTimeout(TransportError, TimeoutError)
+     +-- SafetyFault            a latched fault of the supervisor or the rig
+
+Library errors (python-can, pyserial, OSError) are translated at the boundary with
+``raise ... from err`` so callers catch only these.  Bad argument values in code stay
+``ValueError``.
+"""
+from __future__ import annotations
+
+
+class SmaHilError(Exception):
+    """Root of every error this project raises on purpose."""
+
+
+class ConfigError(SmaHilError):
+    """A bench configuration is wrong; the message is one line for the user."""
+
+    def __init__(self, path: str, key: str, problem: str):
+        self.path, self.key, self.problem = path, key, problem
+        super().__init__(f"{path}: {key}: {problem}")
+
+
+class ProtocolError(SmaHilError):
+    pass
+
+
+class UnknownIdError(ProtocolError):
+    pass
+
+
+class WrongLengthError(ProtocolError):
+    pass
+
+
+class CrcError(ProtocolError):
+    pass
+
+
+class CounterError(ProtocolError):
+    pass
+
+
+class RangeError(ProtocolError):
+    pass
+
+
+class FramingError(ProtocolError):
+    pass
+
+
+class TransportError(SmaHilError):
+    pass
+
+
+class TransportTimeout(TransportError, TimeoutError):
+    pass
+
+
+class SafetyFault(SmaHilError):
+    def __init__(self, code: int, reason: str):
+        self.code, self.reason = code, reason
+        super().__init__(f"fault {code}: {reason}")
