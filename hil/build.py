@@ -1,0 +1,123 @@
+"""Assemble the pieces of a bench from its validated configuration.
+
+The offline simulator, the virtual rig and the real-time bridge all build their
+plant, sensor, reference and controller here, so the same file means the same rig
+everywhere.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from drivers.errors import ConfigError
+from firmware_model.controller import Controller, ControllerGains
+from firmware_model.design import Assumption2, Design, design
+from firmware_model.reference import SETPOINT, SINE, Reference
+from hil.config import BenchConfig
+from hil.hysteresis import AffineBounds, KPHysteresis
+from hil.plant import Plant, PlantParams
+from hil.sensor import Encoder
+
+
+def hysteresis(cfg: BenchConfig) -> KPHysteresis:
+    h = cfg.hysteresis
+    if h.weights == "gaussian":
+        return KPHysteresis.gaussian(h.levels, h.t_min_K, h.t_max_K, h.heat_center_K,
+                                     h.cool_center_K, h.sigma_K, h.linear_per_K)
+    path = Path(cfg.path).parent / h.weights
+    w = KPHysteresis.load_weights(path, h.levels)
+    try:
+        return KPHysteresis(h.levels, h.t_min_K, h.t_max_K, w, h.linear_per_K)
+    except ValueError as err:
+        raise ConfigError(str(path), "hysteresis.weights", str(err)) from err
+
+
+def plant_params(cfg: BenchConfig) -> PlantParams:
+    p, t = cfg.plant, cfg.thermal
+    return PlantParams(p.pulley_radius_m, p.inertia_kg_m2, p.viscous_friction_Nms_per_rad,
+                       p.stiffness_N_per_m, p.contraction_force_N, p.cold_resistance_force_N,
+                       p.stroke_rad, t.cooling_rate_per_s, t.heating_gain_K_per_J)
+
+
+def controller_dt(cfg: BenchConfig) -> float:
+    return 1.0 / cfg.controller.rate_Hz
+
+
+def plant_substeps(cfg: BenchConfig) -> int:
+    """Plant steps per controller period; the period must be a whole number of them."""
+    n = controller_dt(cfg) / cfg.sim.plant_dt_s
+    if abs(n - round(n)) > 1e-6 * n or round(n) < 1:
+        raise ConfigError(cfg.path, "sim.plant_dt_s",
+                          f"must divide the controller period {controller_dt(cfg):g} s "
+                          f"into a whole number of steps (got {n:.4g})")
+    return int(round(n))
+
+
+def reference(cfg: BenchConfig) -> Reference:
+    s = cfg.scenario
+    if s.kind == "setpoint":
+        return Reference(SETPOINT, controller_dt(cfg), math.radians(s.setpoint_deg))
+    return Reference(SINE, controller_dt(cfg), math.radians(s.offset_deg),
+                     math.radians(s.amplitude_deg), s.freq_Hz)
+
+
+@dataclass(frozen=True)
+class Bench:
+    cfg: BenchConfig
+    params: PlantParams
+    bounds: AffineBounds
+    design: Design
+    gains: ControllerGains
+
+
+def bench(cfg: BenchConfig) -> Bench:
+    """Validate the combination and design the controller (eqs. 20-21, 31, 35)."""
+    prm = plant_params(cfg)
+    hy = hysteresis(cfg)
+    ab = hy.affine_bounds()
+    c = cfg.controller
+    ref = reference(cfg)
+    M1, M2, M3 = ref.bounds()
+    b2 = prm.heating_gain_K_per_J
+    d = design(b1=prm.b1, alpha_M=prm.alpha * (1 + c.friction_uncertainty), beta=prm.beta,
+               eta=prm.eta, F_d=prm.cold_resistance_force_N,
+               Gamma_Nm=prm.pulley_radius_m * c.disturbance_bound_N, J=prm.inertia_kg_m2,
+               lam=c.lambda_per_s, eps=c.epsilon_rad_s,
+               bounds=Assumption2(M1, M2, M3, math.radians(c.max_angle_deg),
+                                  math.radians(c.max_rate_deg_s)),
+               mu_margin=c.mu_margin, kp=c.kp_W, kd=c.kd_W_s, a=prm.cooling_rate_per_s,
+               b2=b2, K_m=ab.K_m, K_M=ab.K_M, xi_M=ab.xi_M,
+               U=None if c.U == "design" else float(c.U))
+    if d.violations and not c.allow_condition_31_violation:
+        raise ConfigError(cfg.path, "controller.kd_W_s" if "k_d" in d.violations[0]
+                          else "controller.kp_W",
+                          d.violations[0] + " (set controller.allow_condition_31_violation = true"
+                          " to run anyway)")
+    if M1 > math.radians(c.max_angle_deg):
+        raise ConfigError(cfg.path, "controller.max_angle_deg",
+                          f"N1 = {c.max_angle_deg} deg is below the reference bound M1 = "
+                          f"{math.degrees(M1):.3g} deg")
+    gains = ControllerGains(controller_dt(cfg), c.lambda_per_s, c.epsilon_rad_s, d.U_over_b1,
+                            c.kp_W, c.kd_W_s, c.deriv_cutoff_Hz, cfg.heater.max_power_W)
+    return Bench(cfg, prm, ab, d, gains)
+
+
+def plant(cfg: BenchConfig) -> Plant:
+    return Plant(plant_params(cfg), hysteresis(cfg), cfg.sim.plant_dt_s)
+
+
+def encoder(cfg: BenchConfig, dt_s: float) -> Encoder:
+    s = cfg.sensor
+    return Encoder(s.counts_per_rev, dt_s, s.rate_filter_Hz, s.angle_noise_deg, s.seed)
+
+
+def controller(b: Bench) -> Controller:
+    return Controller(b.gains)
+
+
+def disturbance_force_N(cfg: BenchConfig, t_s: float) -> float:
+    for start, end, force in cfg.scenario.disturbance:
+        if start <= t_s < end:
+            return force
+    return 0.0

@@ -1,0 +1,89 @@
+"""``sma-hil``: the command line.  Thin: parse, call, print; user mistakes become one
+line on stderr and exit status 2 (no traceback)."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+
+from drivers.errors import ConfigError, SmaHilError
+
+
+def _design_rows(b) -> dict:
+    d, ab = b.design, b.bounds
+    return {
+        "Delta (21) [rad/s^2]": d.Delta, "mu [rad/s^2]": d.mu, "U (20)": d.U,
+        "U/b1 [unit h]": d.U_over_b1, "U literal (20) as printed": d.U_literal,
+        "K_m band / K_m grid / K_M [1/K]": f"{ab.K_m:.4g} / {ab.K_m_grid:.4g} / {ab.K_M:.4g}",
+        "xi_m / xi_M": f"{ab.xi_m:.4g} / {ab.xi_M:.4g}",
+        "(31) k_d min [W s] / k_p min [W]": f"{d.kd_min_W_s:.4g} / {d.kp_min_W:.4g}",
+        "(31) satisfied": not d.violations, "z_eps / z_b [rad/s]": f"{d.z_eps:.4g} / {d.z_b:.4g}",
+        "ultimate bound (35)": d.ultimate_bound,
+    }
+
+
+def cmd_sim(args) -> int:
+    from hil import config, plot, report, sim
+    cfg = config.load(args.config)
+    res = sim.simulate(cfg, duration_s=args.duration)
+    m = dict(res.metrics)
+    print(report.table(_design_rows(res.bench), f"design for {args.config}"))
+    for n in res.bench.design.violations + res.bench.design.notes:
+        print(f"  note: {n}")
+    print(report.table(m, "closed loop (offline)"))
+    if args.json:
+        out = dict(m, config=args.config, design=dataclasses.asdict(res.bench.design),
+                   affine_bounds=dataclasses.asdict(res.bench.bounds))
+        report.write_json(args.json, out)
+    if args.csv:
+        report.write_csv(args.csv, res.series)
+    if args.plot:
+        plot.plot_run(res.series, args.plot, title=cfg.description or args.config)
+    return 0
+
+
+def cmd_bench_plant(args) -> int:
+    from hil import bench_plant
+    return bench_plant.run(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sma-hil",
+        description="HIL controller bridge and virtual rig for an antagonistic SMA-wire flap.")
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+
+    s = sub.add_parser("sim", help="run the closed loop offline, as fast as it goes",
+                       description="Run the firmware controller against the plant offline; print "
+                                   "the design report and the metrics table.")
+    s.add_argument("config", help="bench file (TOML), e.g. bench_configs/paper_setpoint.toml")
+    s.add_argument("--json", metavar="PATH", help="write metrics and design as JSON")
+    s.add_argument("--plot", metavar="PATH", help="write a figure (PNG/PDF/SVG by suffix)")
+    s.add_argument("--csv", metavar="PATH", help="write the time series as CSV")
+    s.add_argument("--duration", type=float, metavar="SECONDS",
+                   help="override scenario.duration_s")
+    s.set_defaults(fn=cmd_sim)
+
+    b = sub.add_parser("bench-plant", help="benchmark: plant step cost and offline real-time factor")
+    from hil import bench_plant
+    bench_plant.add_arguments(b)
+    b.set_defaults(fn=cmd_bench_plant)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.fn(args)
+    except ConfigError as err:
+        print(f"sma-hil: configuration error: {err}", file=sys.stderr)
+        return 2
+    except SmaHilError as err:
+        print(f"sma-hil: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

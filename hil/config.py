@@ -1,0 +1,201 @@
+"""One TOML file per bench, validated at load into frozen dataclasses.
+
+Every key carries its unit in its name.  Unknown keys, wrong types, values out of
+range and missing files raise ``ConfigError(file, key, what is allowed)``; the CLI
+prints that one line and exits 2.  Section schemas are the dataclasses below; a
+field's metadata gives its range or choices, so the checks live next to the keys.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from drivers.errors import ConfigError
+
+
+def spec(default=dataclasses.MISSING, *, lo=None, hi=None, lo_open=False, choices=None):
+    return field(default=default, metadata={"lo": lo, "hi": hi, "lo_open": lo_open,
+                                            "choices": choices})
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlantSection:
+    pulley_radius_m: float = spec(lo=0, lo_open=True, hi=1.0)
+    inertia_kg_m2: float = spec(lo=0, lo_open=True, hi=1.0)
+    viscous_friction_Nms_per_rad: float = spec(lo=0, hi=10.0)
+    stiffness_N_per_m: float = spec(lo=0, lo_open=True, hi=1e7)
+    contraction_force_N: float = spec(lo=0, lo_open=True, hi=1e4)
+    cold_resistance_force_N: float = spec(lo=0, hi=1e4)
+    stroke_rad: float = spec(lo=0, lo_open=True, hi=math.pi)
+    ambient_K: float = spec(273.0, lo=0, lo_open=True, hi=400)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ThermalSection:
+    cooling_rate_per_s: float = spec(lo=0, lo_open=True, hi=1e4)
+    heating_gain_K_per_J: float = spec(lo=0, lo_open=True, hi=1e6)
+    temp_limit_K: float = spec(120.0, lo=0, lo_open=True, hi=400)   # above ambient
+
+
+@dataclass(frozen=True, kw_only=True)
+class HysteresisSection:
+    levels: int = spec(20, lo=2, hi=200)
+    t_min_K: float = spec(30.0, lo=0, hi=400)
+    t_max_K: float = spec(100.0, lo=0, lo_open=True, hi=400)
+    linear_per_K: float = spec(2.5e-4, lo=0, lo_open=True, hi=0.1)
+    weights: str = spec("gaussian")       # "gaussian" or a .csv/.npy file (relative to this file)
+    heat_center_K: float = spec(73.0, lo=0, hi=400)
+    cool_center_K: float = spec(47.0, lo=0, hi=400)
+    sigma_K: float = spec(3.0, lo=0, lo_open=True, hi=100)
+
+
+@dataclass(frozen=True, kw_only=True)
+class HeaterSection:
+    max_power_W: float = spec(lo=0, lo_open=True, hi=1e4)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SensorSection:
+    counts_per_rev: int = spec(65536, lo=4, hi=1 << 24)
+    rate_filter_Hz: float = spec(300.0, lo=0, lo_open=True, hi=1e5)
+    angle_noise_deg: float = spec(0.0, lo=0, hi=10)
+    seed: int = spec(1, lo=0, hi=2 ** 32 - 1)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControllerSection:
+    rate_Hz: float = spec(1000.0, lo=1, hi=1e5)
+    lambda_per_s: float = spec(lo=0, lo_open=True, hi=1e5)
+    epsilon_rad_s: float = spec(lo=0, lo_open=True, hi=1e5)
+    U: Any = spec("design")          # "design" (eqs. 20-21) or a number
+    mu_margin: float = spec(0.1, lo=0, hi=1e3)
+    kp_W: float = spec(lo=0, hi=1e6)
+    kd_W_s: float = spec(lo=0, hi=1e6)
+    deriv_cutoff_Hz: float = spec(100.0, lo=0, lo_open=True, hi=1e5)
+    friction_uncertainty: float = spec(0.5, lo=0, hi=100)   # alpha_M = alpha (1 + this)
+    max_angle_deg: float = spec(17.0, lo=0, lo_open=True, hi=180)       # N1
+    max_rate_deg_s: float = spec(1150.0, lo=0, lo_open=True, hi=1e6)    # N2
+    disturbance_bound_N: float = spec(3.0, lo=0, hi=1e4)                # Gamma / r
+    allow_condition_31_violation: bool = spec(False)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScenarioSection:
+    kind: str = spec(choices=("setpoint", "sine"))
+    setpoint_deg: float = spec(14.3, lo=-90, hi=90)
+    offset_deg: float = spec(0.0, lo=-90, hi=90)
+    amplitude_deg: float = spec(0.0, lo=0, hi=90)
+    freq_Hz: float = spec(0.0, lo=0, hi=1e3)
+    duration_s: float = spec(0.3, lo=0, lo_open=True, hi=1e6)
+    disturbance: list = spec(())   # [[start_s, end_s, force_N], ...]
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimSection:
+    plant_dt_s: float = spec(1e-5, lo=0, lo_open=True, hi=0.01)
+
+
+@dataclass(frozen=True, kw_only=True)
+class BenchConfig:
+    path: str
+    plant: PlantSection
+    thermal: ThermalSection
+    hysteresis: HysteresisSection
+    heater: HeaterSection
+    sensor: SensorSection
+    controller: ControllerSection
+    scenario: ScenarioSection
+    sim: SimSection
+    description: str = ""
+
+
+SECTIONS = {f.name: f.type for f in dataclasses.fields(BenchConfig)
+            if f.name not in ("path", "description")}
+_TYPES = {"float": (int, float), "int": (int,), "str": (str,), "bool": (bool,), "list": (list,)}
+
+
+def _check(path: str, section: str, cls, table: dict):
+    if not isinstance(table, dict):
+        raise ConfigError(path, section, "must be a table ([%s])" % section)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in table:
+        if key not in fields:
+            raise ConfigError(path, f"{section}.{key}",
+                              f"unknown key; allowed: {', '.join(sorted(fields))}")
+    values = {}
+    for name, f in fields.items():
+        key = f"{section}.{name}"
+        if name not in table:
+            if f.default is dataclasses.MISSING:
+                raise ConfigError(path, key, "missing; this key has no default")
+            values[name] = f.default
+            continue
+        v, t, md = table[name], f.type, f.metadata
+        if name == "U":
+            if not (v == "design" or (isinstance(v, (int, float)) and not isinstance(v, bool)
+                                      and v > 0)):
+                raise ConfigError(path, key, f"must be \"design\" or a number > 0, got {v!r}")
+        elif isinstance(v, bool) and t != "bool" or not isinstance(v, _TYPES[t]):
+            raise ConfigError(path, key, f"must be of type {t}, got {type(v).__name__} {v!r}")
+        elif t in ("float", "int"):
+            lo, hi = md.get("lo"), md.get("hi")
+            if not math.isfinite(v) or (lo is not None and (v < lo or (md["lo_open"] and v == lo))) \
+                    or (hi is not None and v > hi):
+                lo_s = "(" if md.get("lo_open") else "["
+                raise ConfigError(path, key, f"{v!r} out of range; allowed {lo_s}{lo}, {hi}]")
+        elif md.get("choices") and v not in md["choices"]:
+            raise ConfigError(path, key, f"{v!r} not allowed; allowed: {', '.join(md['choices'])}")
+        values[name] = float(v) if t == "float" else v
+    return cls(**values)
+
+
+def _check_disturbance(path: str, rows) -> list:
+    out = []
+    for i, row in enumerate(rows):
+        if not (isinstance(row, list) and len(row) == 3
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in row)
+                and 0 <= row[0] < row[1]):
+            raise ConfigError(path, f"scenario.disturbance[{i}]",
+                              f"must be [start_s, end_s, force_N] with 0 <= start_s < end_s, got {row!r}")
+        out.append((float(row[0]), float(row[1]), float(row[2])))
+    return out
+
+
+def load(path: str | Path) -> BenchConfig:
+    p = Path(path)
+    try:
+        raw = tomllib.loads(p.read_text())
+    except FileNotFoundError as err:
+        raise ConfigError(str(p), "(file)", "no such file") from err
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(str(p), "(file)", f"cannot read: {err}") from err
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(str(p), "(syntax)", f"not valid TOML: {err}") from err
+    return from_dict(raw, str(p))
+
+
+def from_dict(raw: dict, path: str = "<config>") -> BenchConfig:
+    allowed = set(SECTIONS) | {"description"}
+    for key in raw:
+        if key not in allowed:
+            raise ConfigError(path, key, f"unknown section; allowed: {', '.join(sorted(allowed))}")
+    sections = {}
+    for name, cls_name in SECTIONS.items():
+        cls = globals()[cls_name]
+        sections[name] = _check(path, name, cls, raw.get(name, {}))
+    scen = sections["scenario"]
+    sections["scenario"] = dataclasses.replace(
+        scen, disturbance=_check_disturbance(path, scen.disturbance))
+    h = sections["hysteresis"]
+    if not h.t_max_K > h.t_min_K:
+        raise ConfigError(path, "hysteresis.t_max_K", f"must exceed hysteresis.t_min_K ({h.t_min_K})")
+    if scen.kind == "sine" and not scen.freq_Hz > 0:
+        raise ConfigError(path, "scenario.freq_Hz", "must be > 0 for kind = \"sine\"")
+    desc = raw.get("description", "")
+    if not isinstance(desc, str):
+        raise ConfigError(path, "description", "must be a string")
+    return BenchConfig(path=path, description=desc, **sections)

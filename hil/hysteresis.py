@@ -1,0 +1,202 @@
+"""Krasnoselskii-Pokrovskii (KP) hysteresis operator, eqs. (4)-(10) of the paper.
+
+Grid: K levels ``s_m = T_min + m*a_K`` (m = 0..K-1), ``a_K = (T_max - T_min)/(K-1)``.
+One kernel per pair ``s_lo <= s_hi`` (K(K+1)/2 kernels), stored flat in
+``numpy.triu_indices`` order.  In discrete time the kernel rule of eq. (6) is exactly
+
+    heating (T >= T_prev):  k <- max(k, r(T - s_hi))
+    cooling (T <  T_prev):  k <- min(k, r(T - s_lo))
+
+with the ridge r of eq. (7): -1 below 0, 2x/a_K - 1 on [0, a_K], +1 above.  The memory
+term xi of eq. (6) is the kernel value itself, so no reversal detection is needed.
+Output ``h = sum(theta * k) + m*T``, theta >= 0, 0 < m << 1.
+
+Temperatures are wire temperatures above ambient (K).  The operator is
+rate-independent: only the sequence of committed temperatures matters, so the plant
+commits once per accepted step (never inside a solver's trial stages).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from drivers.errors import ConfigError
+from hil.jit import njit
+
+
+@njit
+def kp_update(kernels, s_lo, s_hi, two_over_a, t, t_prev):
+    """Commit temperature ``t`` (previous committed ``t_prev``) into ``kernels``."""
+    n = kernels.shape[0]
+    if t == t_prev:
+        return  # every kernel already lies between r(t - s_hi) and r(t - s_lo)
+    if t > t_prev:
+        for i in range(n):
+            x = (t - s_hi[i]) * two_over_a - 1.0
+            if x > 1.0:
+                x = 1.0
+            if x > kernels[i]:
+                kernels[i] = x
+    else:
+        for i in range(n):
+            x = (t - s_lo[i]) * two_over_a - 1.0
+            if x < -1.0:
+                x = -1.0
+            if x < kernels[i]:
+                kernels[i] = x
+
+
+@njit
+def kp_output(kernels, weights, m, t):
+    acc = 0.0
+    for i in range(kernels.shape[0]):
+        acc += weights[i] * kernels[i]
+    return acc + m * t
+
+
+@dataclass(frozen=True)
+class AffineBounds:
+    """Bounds of the piecewise-affine form h = k(T) T + xi(T), eqs. (8)-(10).
+
+    ``K_m`` is the smallest slope over the transformation band (between the 10 % and
+    90 % points of the major loop), the one the gain condition (31) is designed with;
+    ``K_m_grid`` is the smallest over the whole grid, which is just m for weights that
+    vanish at the grid's edges, and would make (31) demand absurd gains.
+    """
+
+    K_m: float
+    K_M: float
+    xi_m: float
+    xi_M: float
+    K_m_grid: float
+    band_K: tuple[float, float]
+
+
+class KPHysteresis:
+    """One wire's KP operator with its memory.  Not thread-safe; one per wire."""
+
+    def __init__(self, levels: int, t_min_K: float, t_max_K: float,
+                 weights: np.ndarray, linear_per_K: float):
+        if levels < 2:
+            raise ValueError(f"levels must be >= 2, got {levels}")
+        if not t_max_K > t_min_K:
+            raise ValueError(f"t_max_K ({t_max_K}) must exceed t_min_K ({t_min_K})")
+        self.levels = levels
+        self.t_min_K, self.t_max_K = float(t_min_K), float(t_max_K)
+        self.a_K = (self.t_max_K - self.t_min_K) / (levels - 1)
+        grid = self.t_min_K + self.a_K * np.arange(levels)
+        lo, hi = np.triu_indices(levels)
+        self.s_lo, self.s_hi = grid[lo].copy(), grid[hi].copy()
+        w = np.asarray(weights, dtype=float)
+        if w.shape == (levels, levels):
+            if np.any(np.tril(w, -1) != 0.0):
+                raise ValueError("weights below the diagonal (s_lo > s_hi) must be zero")
+            w = w[lo, hi]
+        if w.shape != self.s_lo.shape:
+            raise ValueError(f"weights must be {levels}x{levels} or length {len(lo)}, got {w.shape}")
+        if not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise ValueError("weights must be finite and >= 0 (theta_ij >= 0 keeps the operator monotone)")
+        if not 0.0 < linear_per_K < 0.1:
+            raise ValueError(f"linear_per_K must be in (0, 0.1) (0 < m << 1), got {linear_per_K}")
+        self.weights = w.copy()
+        self.m = float(linear_per_K)
+        self.two_over_a = 2.0 / self.a_K
+        self.kernels = np.empty_like(self.weights)
+        self.reset()
+
+    # -- construction -------------------------------------------------------------
+    @classmethod
+    def gaussian(cls, levels, t_min_K, t_max_K, heat_center_K, cool_center_K, sigma_K,
+                 linear_per_K):
+        """The parametric default of shared/parameters.md, normalised to sum 1."""
+        a_K = (t_max_K - t_min_K) / (levels - 1)
+        grid = t_min_K + a_K * np.arange(levels)
+        lo, hi = np.triu_indices(levels)
+        d2 = (grid[hi] + a_K / 2 - heat_center_K) ** 2 + (grid[lo] + a_K / 2 - cool_center_K) ** 2
+        w = np.exp(-d2 / (2 * sigma_K ** 2))
+        if w.sum() <= 0:
+            raise ValueError("gaussian weights vanish on this grid; move the centres inside it")
+        return cls(levels, t_min_K, t_max_K, w / w.sum(), linear_per_K)
+
+    @staticmethod
+    def load_weights(path: Path, levels: int) -> np.ndarray:
+        """A KxK matrix (rows s_lo, columns s_hi) in .npy or comma-separated text."""
+        try:
+            w = np.load(path) if path.suffix == ".npy" else np.loadtxt(path, delimiter=",", ndmin=2)
+        except (OSError, ValueError) as err:
+            raise ConfigError(str(path), "hysteresis.weights_file", f"cannot read weights: {err}") from err
+        if w.shape != (levels, levels):
+            raise ConfigError(str(path), "hysteresis.weights_file",
+                              f"expected a {levels}x{levels} matrix (hysteresis.levels), got {w.shape}")
+        return w
+
+    # -- state --------------------------------------------------------------------
+    def reset(self, t_K: float = 0.0) -> None:
+        """Cold, fully martensitic wire at ``t_K`` (below the grid)."""
+        self.kernels.fill(-1.0)
+        self.t_prev = float(t_K)
+
+    def update(self, t_K: float) -> float:
+        """Commit a temperature and return the output h."""
+        kp_update(self.kernels, self.s_lo, self.s_hi, self.two_over_a, t_K, self.t_prev)
+        self.t_prev = float(t_K)
+        return kp_output(self.kernels, self.weights, self.m, t_K)
+
+    def output(self) -> float:
+        return kp_output(self.kernels, self.weights, self.m, self.t_prev)
+
+    def trial(self, t_K: float) -> float:
+        """Output at ``t_K`` from the committed state, without committing."""
+        k = self.kernels.copy()
+        kp_update(k, self.s_lo, self.s_hi, self.two_over_a, t_K, self.t_prev)
+        return kp_output(k, self.weights, self.m, t_K)
+
+    def slope(self, heating: bool) -> float:
+        """k(T) of eq. (9) at the committed state, for motion in the given direction.
+
+        A kernel contributes 2/a_K when its ridge is inside [0, a_K) and it sits on the
+        ridge (not held by its memory); the result is m plus those contributions.
+        """
+        t = self.t_prev
+        s = self.s_hi if heating else self.s_lo
+        x = t - s
+        ridge = x * self.two_over_a - 1.0
+        inside = (x >= 0.0) & (x < self.a_K)
+        on = (self.kernels <= ridge + 1e-12) if heating else (self.kernels >= ridge - 1e-12)
+        return self.m + self.two_over_a * float(self.weights[inside & on].sum())
+
+    # -- bounds of eqs. (8)-(10) --------------------------------------------------
+    def affine_bounds(self, points: int = 400) -> AffineBounds:
+        """Sweep the major loop and first-order reversal curves; the state is restored."""
+        saved_k, saved_t = self.kernels.copy(), self.t_prev
+        lo_T, hi_T = self.t_min_K - self.a_K, self.t_max_K + self.a_K
+        temps = np.linspace(lo_T, hi_T, points)
+        ks, xis, asc = [], [], []
+        self.reset(lo_T)
+        for t in temps:                      # ascending major branch
+            h = self.update(t)
+            k = self.slope(True)
+            ks.append((t, k)); xis.append(h - k * t); asc.append((t, h))
+        for t_rev in temps[::max(1, points // 20)]:   # first-order reversal curves
+            self.reset(lo_T)
+            self.update(t_rev)
+            for t in temps[temps < t_rev][::-1]:
+                h = self.update(t)
+                k = self.slope(False)
+                ks.append((t, k)); xis.append(h - k * t)
+        self.kernels[:], self.t_prev = saved_k, saved_t
+        t_arr = np.array([p[0] for p in ks]); k_arr = np.array([p[1] for p in ks])
+        asc = np.array(asc)
+        h_lo, h_hi = asc[0, 1], asc[-1, 1]
+        frac = (asc[:, 1] - h_lo) / (h_hi - h_lo)
+        band = (float(asc[np.argmax(frac >= 0.1), 0]), float(asc[np.argmax(frac >= 0.9), 0]))
+        in_grid = (t_arr >= self.t_min_K) & (t_arr <= self.t_max_K)
+        asc_t = asc[:, 0]
+        asc_k = k_arr[:points]
+        in_band = (asc_t >= band[0]) & (asc_t <= band[1])
+        return AffineBounds(
+            K_m=float(asc_k[in_band].min()), K_M=float(k_arr.max()),
+            xi_m=float(min(xis)), xi_M=float(max(xis)),
+            K_m_grid=float(k_arr[in_grid].min()), band_K=band)

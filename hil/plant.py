@@ -1,0 +1,174 @@
+"""The rig's physics: pulley and flap, eq. (2), driven by two antagonistic SMA wires.
+
+Sign convention (documented in docs/model.md): theta > 0 is the direction the
+*positive* wire pulls.  Each wire i has its own temperature above ambient T_i
+(eq. 3: dT/dt = -a T + b P_i, P_i >= 0 only heats) and its own KP state h_i in
+[-1, 1] (cold martensite -1, hot austenite +1).  The pulley feels
+
+    J th'' + rho th' + k_s r^2 th = r (k_c/2)(h_pos - h_neg) - r f_d - r f_a
+
+where f_d is the cold (stretched) wire's deformation resistance, bounded by F_d and
+proportional to its martensite fraction and stretch, and f_a the aerodynamic force
+(M_a = r f_a).  With one wire cold (h = -1) this is eq. (2) up to the affine shift
+(h+1)/2, which keeps theta = 0 the both-cold equilibrium of the paper's prestrain.
+
+Integration, fixed step dt: the temperature is advanced exactly (power is a
+zero-order hold), the KP memory committed once per step at the new temperature, and
+the linear mechanics advanced by its exact zero-order-hold discretisation with the
+wire, resistance and disturbance torque held over the step.  So a linear response
+(constant torque) is exact to rounding, and the only splitting error is the torque
+hold, O(dt).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hil.hysteresis import KPHysteresis, kp_output, kp_update
+from hil.jit import njit
+
+# state vector layout
+TH, OM, T_POS, T_NEG, H_POS, H_NEG = range(6)
+# params vector layout
+(AD00, AD01, AD10, AD11, BD0, BD1, E_A, G_T, R, HALF_KC, F_D, STROKE) = range(12)
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    pulley_radius_m: float
+    inertia_kg_m2: float
+    viscous_friction_Nms_per_rad: float
+    stiffness_N_per_m: float          # k_s: wires' elastic stiffness referred to the pulley rim
+    contraction_force_N: float        # k_c: force per unit of h
+    cold_resistance_force_N: float    # F_d: bound of the cold wire's resistance
+    stroke_rad: float                 # angle at which the cold wire reaches full stretch
+    cooling_rate_per_s: float         # a
+    heating_gain_K_per_J: float       # b
+
+    @property
+    def alpha(self) -> float:
+        return self.viscous_friction_Nms_per_rad / self.inertia_kg_m2
+
+    @property
+    def beta(self) -> float:
+        return self.stiffness_N_per_m * self.pulley_radius_m ** 2 / self.inertia_kg_m2
+
+    @property
+    def eta(self) -> float:
+        return self.pulley_radius_m / self.inertia_kg_m2
+
+    @property
+    def b1(self) -> float:
+        """Gain from the hysteresis output to the angular acceleration, k_c r / J."""
+        return self.contraction_force_N * self.pulley_radius_m / self.inertia_kg_m2
+
+
+def expm(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring a Taylor series (small matrices)."""
+    norm = np.abs(a).sum(axis=1).max()
+    s = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.5 else 0
+    x = a / 2.0 ** s
+    out, term = np.eye(len(a)), np.eye(len(a))
+    for k in range(1, 25):
+        term = term @ x / k
+        out = out + term
+    for _ in range(s):
+        out = out @ out
+    return out
+
+
+def zoh_mechanics(p: PlantParams, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact discretisation of x' = A x + B tau, x = (theta, omega), tau held over dt."""
+    aug = np.zeros((3, 3))
+    aug[0, 1] = 1.0
+    aug[1, 0], aug[1, 1] = -p.beta, -p.alpha
+    aug[1, 2] = 1.0 / p.inertia_kg_m2
+    e = expm(aug * dt)
+    return e[:2, :2], e[:2, 2]
+
+
+@njit
+def advance(state, kernels, s_lo, s_hi, two_over_a, weights, m, prm, p_pos, p_neg, f_a, n_sub):
+    """n_sub fixed steps with wire powers p_pos, p_neg [W] and aerodynamic force f_a [N]."""
+    e_a, g_t = prm[E_A], prm[G_T]
+    r, half_kc, f_dmax, stroke = prm[R], prm[HALF_KC], prm[F_D], prm[STROKE]
+    th, om = state[TH], state[OM]
+    t_pos, t_neg = state[T_POS], state[T_NEG]
+    k_pos, k_neg = kernels[0], kernels[1]
+    h_pos, h_neg = state[H_POS], state[H_NEG]
+    for _ in range(n_sub):
+        t_new = t_pos * e_a + g_t * p_pos
+        kp_update(k_pos, s_lo, s_hi, two_over_a, t_new, t_pos)
+        t_pos = t_new
+        t_new = t_neg * e_a + g_t * p_neg
+        kp_update(k_neg, s_lo, s_hi, two_over_a, t_new, t_neg)
+        t_neg = t_new
+        h_pos = kp_output(k_pos, weights, m, t_pos)
+        h_neg = kp_output(k_neg, weights, m, t_neg)
+        # cold-wire resistance: the wire being stretched resists in proportion to its
+        # martensite fraction and its stretch, never more than F_d
+        if th >= 0.0:
+            cold = min(max((1.0 - h_neg) * 0.5, 0.0), 1.0)
+            f_d = f_dmax * cold * min(th / stroke, 1.0)
+        else:
+            cold = min(max((1.0 - h_pos) * 0.5, 0.0), 1.0)
+            f_d = -f_dmax * cold * min(-th / stroke, 1.0)
+        tau = r * (half_kc * (h_pos - h_neg) - f_d - f_a)
+        th, om = (prm[AD00] * th + prm[AD01] * om + prm[BD0] * tau,
+                  prm[AD10] * th + prm[AD11] * om + prm[BD1] * tau)
+    state[TH], state[OM] = th, om
+    state[T_POS], state[T_NEG] = t_pos, t_neg
+    state[H_POS], state[H_NEG] = h_pos, h_neg
+
+
+class Plant:
+    """Both wires and the flap, stepped at a fixed ``dt_s``."""
+
+    def __init__(self, params: PlantParams, hysteresis: KPHysteresis, dt_s: float):
+        if not dt_s > 0:
+            raise ValueError(f"plant dt_s must be > 0, got {dt_s}")
+        self.params, self.dt_s = params, float(dt_s)
+        self.hyst = hysteresis
+        ad, bd = zoh_mechanics(params, self.dt_s)
+        a = params.cooling_rate_per_s
+        e_a = math.exp(-a * self.dt_s)
+        self.prm = np.array([ad[0, 0], ad[0, 1], ad[1, 0], ad[1, 1], bd[0], bd[1], e_a,
+                             params.heating_gain_K_per_J * (1.0 - e_a) / a,
+                             params.pulley_radius_m, params.contraction_force_N / 2,
+                             params.cold_resistance_force_N, params.stroke_rad])
+        self.state = np.zeros(6)
+        self.kernels = np.empty((2, len(hysteresis.weights)))
+        self.reset()
+
+    def reset(self) -> None:
+        """The paper's t = 0: both wires cold at ambient, prestrained, flap at rest at 0."""
+        self.state[:] = 0.0
+        self.kernels.fill(-1.0)
+        self.state[H_POS] = self.state[H_NEG] = -1.0
+        self.time_s = 0.0
+
+    def advance(self, p_pos_W: float, p_neg_W: float, f_a_N: float, n_steps: int) -> None:
+        if p_pos_W < 0 or p_neg_W < 0:
+            raise ValueError(f"wire power only heats: got {p_pos_W} W, {p_neg_W} W")
+        h = self.hyst
+        advance(self.state, self.kernels, h.s_lo, h.s_hi, h.two_over_a, h.weights, h.m,
+                self.prm, float(p_pos_W), float(p_neg_W), float(f_a_N), int(n_steps))
+        self.time_s += n_steps * self.dt_s
+
+    @property
+    def theta_rad(self) -> float:
+        return float(self.state[TH])
+
+    @property
+    def omega_rad_s(self) -> float:
+        return float(self.state[OM])
+
+    @property
+    def temps_K(self) -> tuple[float, float]:
+        return float(self.state[T_POS]), float(self.state[T_NEG])
+
+    @property
+    def h(self) -> tuple[float, float]:
+        return float(self.state[H_POS]), float(self.state[H_NEG])

@@ -1,0 +1,85 @@
+"""Offline closed loop: the firmware controller against the plant, as fast as it goes.
+
+Each controller tick: the encoder samples the plant, the reference advances, the
+firmware steps, and the plant runs its fixed sub-steps with the duties held (a
+zero-order hold at the controller's rate, as on a bench) and the disturbance held
+over the tick.  Series are preallocated; nothing is logged per tick.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from hil import build
+from hil.config import BenchConfig
+from hil.metrics import tracking_metrics
+
+COLUMNS = ("t_s", "theta_rad", "theta_d_rad", "omega_meas_rad_s", "duty_pos", "duty_neg",
+           "power_pos_W", "power_neg_W", "temp_pos_K", "temp_neg_K", "h_pos", "h_neg",
+           "force_a_N", "z", "u", "w_W")
+
+
+@dataclass
+class SimResult:
+    series: dict
+    metrics: dict
+    bench: build.Bench
+
+
+def simulate(cfg: BenchConfig, duration_s: float | None = None) -> SimResult:
+    b = build.bench(cfg)
+    plant = build.plant(cfg)
+    ref = build.reference(cfg)
+    ctl = build.controller(b)
+    dt = build.controller_dt(cfg)
+    enc = build.encoder(cfg, dt)
+    n_sub = build.plant_substeps(cfg)
+    p_max = cfg.heater.max_power_W
+    duration = cfg.scenario.duration_s if duration_s is None else duration_s
+    n = int(round(duration / dt)) + 1
+    s = {c: np.zeros(n) for c in COLUMNS}
+    cols = [s[c] for c in COLUMNS]
+    dist = cfg.scenario.disturbance
+    wall0 = time.perf_counter()
+    for k in range(n):
+        t = k * dt
+        enc.sample(plant.theta_rad)
+        ctl.step(enc.angle, enc.rate, ref.theta_d, ref.theta_d_dot, ref.theta_d_ddot)
+        f_a = 0.0
+        for a, e, f in dist:
+            if a <= t < e:
+                f_a = f
+                break
+        st = plant.state
+        row = (t, st[0], ref.theta_d, enc.rate, ctl.duty_pos, ctl.duty_neg,
+               ctl.duty_pos * p_max, ctl.duty_neg * p_max, st[2], st[3], st[4], st[5],
+               f_a, ctl.z, ctl.u, ctl.w)
+        for col, v in zip(cols, row):
+            col[k] = v
+        plant.advance(ctl.duty_pos * p_max, ctl.duty_neg * p_max, f_a, n_sub)
+        ref.step()
+    wall = time.perf_counter() - wall0
+    metrics = figures(cfg, b, s, dt, wall)
+    return SimResult(s, metrics, b)
+
+
+def figures(cfg: BenchConfig, b: build.Bench, s: dict, dt: float, wall_s: float) -> dict:
+    sc = cfg.scenario
+    m = tracking_metrics(s["t_s"], s["theta_rad"], s["theta_d_rad"], kind=sc.kind,
+                         step_rad=math.radians(sc.setpoint_deg), freq_Hz=sc.freq_Hz,
+                         amplitude_rad=math.radians(sc.amplitude_deg), disturbance=sc.disturbance)
+    sim_time = float(s["t_s"][-1] + dt)
+    m.update({
+        "sim_time_s": sim_time,
+        "wall_time_s": wall_s,
+        "real_time_factor": sim_time / wall_s if wall_s > 0 else None,
+        "max_wire_temp_K": float(max(s["temp_pos_K"].max(), s["temp_neg_K"].max())),
+        "temp_limit_K": cfg.thermal.temp_limit_K,
+        "ultimate_bound": b.design.ultimate_bound if math.isfinite(b.design.ultimate_bound) else None,
+        "energy_J": float((s["power_pos_W"].sum() + s["power_neg_W"].sum()) * dt),
+        "both_wires_driven_ticks": int(np.count_nonzero((s["duty_pos"] > 0) & (s["duty_neg"] > 0))),
+    })
+    return m

@@ -1,0 +1,82 @@
+"""The plant against closed-form answers: the heating model (eq. 3) and the flap's
+linear response (eq. 2 with the wires' torque absent)."""
+import math
+
+import numpy as np
+import pytest
+
+from hil.hysteresis import KPHysteresis
+from hil.plant import Plant, PlantParams
+
+KP = dict(levels=12, t_min_K=30.0, t_max_K=100.0, heat_center_K=73.0, cool_center_K=47.0,
+          sigma_K=3.0, linear_per_K=2.5e-4)
+
+
+def plant(dt=1e-5, rho=2e-3, F_d=0.0, a=15.0, b=400.0):
+    p = PlantParams(0.02, 1e-6, rho, 4545.0, 25.0, F_d, 0.25, a, b)
+    return Plant(p, KPHysteresis.gaussian(**KP), dt)
+
+
+@pytest.mark.parametrize("dt", [1e-5, 1e-4, 3e-4])
+def test_heating_and_cooling_follow_the_exact_exponential(dt):
+    pl = plant(dt)
+    a, b, P = 15.0, 400.0, 3.0
+    n = int(round(0.05 / dt))
+    pl.advance(P, 0.0, 0.0, n)
+    t = n * dt
+    T_exact = b * P / a * (1 - math.exp(-a * t))
+    assert pl.temps_K[0] == pytest.approx(T_exact, rel=1e-12)
+    assert pl.temps_K[1] == 0.0                       # the other wire was never heated
+    pl.advance(0.0, 0.0, 0.0, n)                      # power off: pure decay
+    assert pl.temps_K[0] == pytest.approx(T_exact * math.exp(-a * t), rel=1e-12)
+
+
+def step_response(t, J, rho, k, torque):
+    """theta(t) of J th'' + rho th' + k th = torque, from rest, closed form."""
+    wn = math.sqrt(k / J)
+    zeta = rho / (2 * math.sqrt(k * J))
+    static = torque / k
+    if zeta < 1:
+        wd = wn * math.sqrt(1 - zeta ** 2)
+        return static * (1 - math.exp(-zeta * wn * t) * (math.cos(wd * t)
+                                                          + zeta / math.sqrt(1 - zeta ** 2) * math.sin(wd * t)))
+    s1 = -wn * (zeta - math.sqrt(zeta ** 2 - 1))
+    s2 = -wn * (zeta + math.sqrt(zeta ** 2 - 1))
+    return static * (1 + (s2 * math.exp(s1 * t) - s1 * math.exp(s2 * t)) / (s1 - s2))
+
+
+@pytest.mark.parametrize("rho", [2e-3, 2e-2])     # under- and over-damped
+def test_flap_linear_response_matches_closed_form(rho):
+    pl = plant(1e-5, rho=rho)
+    f_a = 3.0
+    torque = -0.02 * f_a                               # M_a = r f_a enters eq. (2) as -M_a
+    k = 4545.0 * 0.02 ** 2
+    for t_end in (0.0005, 0.001, 0.003, 0.02):
+        n = int(round(t_end / 1e-5)) - int(round(pl.time_s / 1e-5))
+        pl.advance(0.0, 0.0, f_a, n)
+        assert pl.theta_rad == pytest.approx(step_response(t_end, 1e-6, rho, k, torque),
+                                             rel=1e-9, abs=1e-12)
+
+
+def test_heating_the_positive_wire_turns_the_flap_positive_and_vice_versa():
+    for wire in (0, 1):
+        pl = plant()
+        p = [0.0, 0.0]
+        p[wire] = 10.0
+        pl.advance(p[0], p[1], 0.0, 5000)              # 50 ms: through the band
+        assert (pl.theta_rad > 0.05) if wire == 0 else (pl.theta_rad < -0.05)
+
+
+def test_cold_wire_resistance_is_bounded_and_restoring():
+    pl = plant(F_d=2.0)
+    free = plant(F_d=0.0)
+    for p in (pl, free):
+        p.advance(10.0, 0.0, 0.0, 5000)
+    assert 0 < pl.theta_rad < free.theta_rad
+    # bounded by F_d: the angle lost is at most F_d/(k_s r)
+    assert free.theta_rad - pl.theta_rad <= 2.0 / (4545.0 * 0.02) + 1e-9
+
+
+def test_power_only_heats():
+    with pytest.raises(ValueError, match="only heats"):
+        plant().advance(-1.0, 0.0, 0.0, 1)
