@@ -177,8 +177,12 @@ def _bench(argv: list[str] | None = None) -> None:
         if ct is not None:
             rows.append(("cyclictest", ct, 0, 0))
     print(f"{'mode':<14}{'p50 us':>9}{'p99 us':>9}{'p99.9 us':>10}{'max us':>9}{'overruns':>9}{'skipped':>8}")
+    def f(v, w, d):
+        return f"{'-':>{w}}" if v is None else f"{v:>{w}.{d}f}"
+
     for name, m, ov, sk in rows:
-        print(f"{name:<14}{m['p50_us']:>9.2f}{m['p99_us']:>9.1f}{m['p99_9_us']:>10.1f}{m['max_us']:>9.0f}{ov:>9}{sk:>8}")
+        print(f"{name:<14}{f(m['p50_us'], 9, 2)}{f(m['p99_us'], 9, 1)}{f(m['p99_9_us'], 10, 1)}"
+              f"{f(m['max_us'], 9, 0)}{ov:>9}{sk:>8}")
 
 
 if __name__ == "__main__":

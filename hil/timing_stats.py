@@ -42,10 +42,10 @@ class LatencyRecorder:
 
     def record(self, value_ns: int) -> None:
         """Store one value. O(1); called once per tick, so keep it to a few bytecodes."""
-        self._buf[self._i] = value_ns
-        self._i += 1
-        if self._i == self._cap:
-            self._i = 0
+        i = self._i
+        self._buf[i] = value_ns
+        i += 1
+        self._i = 0 if i == self._cap else i
         self.count += 1
         self._sum += value_ns
         if value_ns > self._max:
