@@ -183,6 +183,15 @@ def from_dict(raw: dict, path: str = "<config>") -> BenchConfig:
     for key in raw:
         if key not in allowed:
             raise ConfigError(path, key, f"unknown section; allowed: {', '.join(sorted(allowed))}")
+    # unknown keys first: a misspelt key otherwise shows up as a missing one
+    for name, cls_name in SECTIONS.items():
+        table = raw.get(name, {})
+        if isinstance(table, dict):
+            known = {f.name for f in dataclasses.fields(globals()[cls_name])}
+            for key in table:
+                if key not in known:
+                    raise ConfigError(path, f"{name}.{key}",
+                                      f"unknown key; allowed: {', '.join(sorted(known))}")
     sections = {}
     for name, cls_name in SECTIONS.items():
         cls = globals()[cls_name]

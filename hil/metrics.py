@@ -29,13 +29,15 @@ def tracking_metrics(t, theta, theta_d, *, kind: str, step_rad: float = 0.0,
             start = float(t[inside[0]])
         peak = np.max((theta - theta_d) * math.copysign(1.0, step_rad))
         out["overshoot_pct"] = float(max(0.0, peak) / abs(step_rad) * 100.0)
+    out["disturbance_peak_by_window_deg"] = None
     if kind == "setpoint" and disturbance and out["response_time_s"] is not None:
-        mask = np.zeros(n, dtype=bool)
+        peaks = []
         for a, b, _f in disturbance:
-            mask |= (t >= a) & (t < b)
-        mask &= t >= start
-        if mask.any():
-            out["disturbance_peak_deviation_deg"] = float(np.degrees(err[mask].max()))
+            w = (t >= a) & (t < b) & (t >= start)
+            peaks.append(float(np.degrees(err[w].max())) if w.any() else None)
+        out["disturbance_peak_by_window_deg"] = peaks
+        if any(p is not None for p in peaks):
+            out["disturbance_peak_deviation_deg"] = max(p for p in peaks if p is not None)
     if kind == "sine" and freq_Hz > 0 and amplitude_rad > 0:
         two = 2.0 / freq_Hz
         mask = t >= t[-1] - two

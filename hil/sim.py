@@ -16,6 +16,7 @@ import numpy as np
 from hil import build
 from hil.config import BenchConfig
 from hil.metrics import tracking_metrics
+from hil.plant import advance
 
 COLUMNS = ("t_s", "theta_rad", "theta_d_rad", "omega_meas_rad_s", "duty_pos", "duty_neg",
            "power_pos_W", "power_neg_W", "temp_pos_K", "temp_neg_K", "h_pos", "h_neg",
@@ -40,28 +41,29 @@ def simulate(cfg: BenchConfig, duration_s: float | None = None) -> SimResult:
     p_max = cfg.heater.max_power_W
     duration = cfg.scenario.duration_s if duration_s is None else duration_s
     n = int(round(duration / dt)) + 1
-    s = {c: np.zeros(n) for c in COLUMNS}
-    cols = [s[c] for c in COLUMNS]
+    buf = np.zeros((n, len(COLUMNS)))
     dist = cfg.scenario.disturbance
+    # the plant's compiled step called directly: the Plant wrapper's checks cost more
+    # than the step itself at this rate (duties are in [0, 1] by the firmware's contract)
+    st, kern, hy, prm = plant.state, plant.kernels, plant.hyst, plant.prm
+    s_lo, s_hi, two_a, wts, m = hy.s_lo, hy.s_hi, hy.two_over_a, hy.weights, hy.m
     wall0 = time.perf_counter()
     for k in range(n):
         t = k * dt
-        enc.sample(plant.theta_rad)
+        enc.sample(st[0])
         ctl.step(enc.angle, enc.rate, ref.theta_d, ref.theta_d_dot, ref.theta_d_ddot)
         f_a = 0.0
         for a, e, f in dist:
             if a <= t < e:
                 f_a = f
                 break
-        st = plant.state
-        row = (t, st[0], ref.theta_d, enc.rate, ctl.duty_pos, ctl.duty_neg,
-               ctl.duty_pos * p_max, ctl.duty_neg * p_max, st[2], st[3], st[4], st[5],
-               f_a, ctl.z, ctl.u, ctl.w)
-        for col, v in zip(cols, row):
-            col[k] = v
-        plant.advance(ctl.duty_pos * p_max, ctl.duty_neg * p_max, f_a, n_sub)
+        p_pos, p_neg = ctl.duty_pos * p_max, ctl.duty_neg * p_max
+        buf[k] = (t, st[0], ref.theta_d, enc.rate, ctl.duty_pos, ctl.duty_neg, p_pos, p_neg,
+                  st[2], st[3], st[4], st[5], f_a, ctl.z, ctl.u, ctl.w)
+        advance(st, kern, s_lo, s_hi, two_a, wts, m, prm, p_pos, p_neg, f_a, n_sub)
         ref.step()
     wall = time.perf_counter() - wall0
+    s = {c: buf[:, i].copy() for i, c in enumerate(COLUMNS)}
     metrics = figures(cfg, b, s, dt, wall)
     return SimResult(s, metrics, b)
 

@@ -1,0 +1,65 @@
+"""Bad configuration: one clear line naming file, key and what is allowed; exit 2."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from drivers.errors import ConfigError
+from hil import cli, config
+
+PRESET = Path(__file__).resolve().parent.parent / "bench_configs" / "paper_setpoint.toml"
+
+
+def variant(tmp_path, old, new):
+    p = tmp_path / "bench.toml"
+    text = PRESET.read_text()
+    assert old in text
+    p.write_text(text.replace(old, new, 1))
+    return p
+
+
+@pytest.mark.parametrize("old,new,key,allowed", [
+    ("lambda_per_s = 100.0", "lamda_per_s = 100.0", "controller.lamda_per_s", "allowed: "),
+    ("lambda_per_s = 100.0", 'lambda_per_s = "fast"', "controller.lambda_per_s", "type float"),
+    ("lambda_per_s = 100.0", "lambda_per_s = -1.0", "controller.lambda_per_s", "allowed (0"),
+    ('kind = "setpoint"', 'kind = "step"', "scenario.kind", "setpoint, sine"),
+    ("levels = 20", "levels = 2.5", "hysteresis.levels", "type int"),
+    ("[sim]", "[simulation]", "simulation", "unknown section"),
+    ("disturbance = [[0.05, 0.10, 3.0]", "disturbance = [[0.10, 0.05, 3.0]", "scenario.disturbance[0]", "start_s < end_s"),
+    ("kd_W_s = 0.1 ", "kd_W_s = 0.001 ", "controller.kd_W_s", "violates (31)"),
+])
+def test_bad_values_name_file_key_and_allowed(tmp_path, capsys, old, new, key, allowed):
+    p = variant(tmp_path, old, new)
+    assert cli.main(["sim", str(p)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert str(p) in err and key in err and allowed in err
+
+
+def test_missing_file(capsys):
+    assert cli.main(["sim", "no/such/bench.toml"]) == 2
+    assert "no/such/bench.toml" in capsys.readouterr().err
+
+
+def test_from_dict_rejects_unknown_key_listing_valid_ones():
+    with pytest.raises(ConfigError) as e:
+        config.from_dict({"heater": {"max_power": 5}}, "x.toml")
+    assert "heater.max_power" in str(e.value) and "max_power_W" in str(e.value)
+
+
+def test_sim_command_writes_json_csv_plot(tmp_path):
+    out = tmp_path / "out.json"
+    r = subprocess.run([sys.executable, "-m", "hil.cli", "sim", str(PRESET), "--duration", "0.05",
+                        "--json", str(out), "--csv", str(tmp_path / "s.csv"),
+                        "--plot", str(tmp_path / "p.png")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    m = json.loads(out.read_text())
+    for k in ("scenario", "sim_time_s", "wall_time_s", "response_time_s", "overshoot_pct",
+              "steady_state_error_deg", "disturbance_peak_deviation_deg", "tracking_error_max_pct",
+              "tracking_error_rms_pct", "max_wire_temp_K", "ultimate_bound", "energy_J"):
+        assert k in m
+    assert (tmp_path / "p.png").stat().st_size > 10_000
+    header = (tmp_path / "s.csv").read_text().splitlines()[0]
+    assert header.startswith("t_s,theta_rad,theta_d_rad")
