@@ -80,3 +80,23 @@ def test_cold_wire_resistance_is_bounded_and_restoring():
 def test_power_only_heats():
     with pytest.raises(ValueError, match="only heats"):
         plant().advance(-1.0, 0.0, 0.0, 1)
+
+
+def test_compiled_and_plain_python_kernels_agree():
+    """NUMBA_DISABLE_JIT=1 runs the same functions as Python: the results must match."""
+    import os
+    import subprocess
+    import sys
+    code = ("from tests.test_plant import plant\n"
+            "pl = plant(1e-4, F_d=2.0)\n"
+            "for i in range(40): pl.advance(6.0 * (i % 3 == 0), 4.0 * (i % 5 == 0), 1.0, 10)\n"
+            "print(pl.theta_rad, *pl.temps_K, *pl.h)\n")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    outs = []
+    for flag in ("0", "1"):
+        env = dict(os.environ, NUMBA_DISABLE_JIT=flag, PYTHONPATH=root)
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                             text=True, check=True, cwd=root).stdout
+        outs.append([float(x) for x in out.split()])
+    assert outs[0][0] != 0.0
+    assert outs[0] == pytest.approx(outs[1], rel=1e-12, abs=1e-15)
