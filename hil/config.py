@@ -100,6 +100,27 @@ class SimSection:
 
 
 @dataclass(frozen=True, kw_only=True)
+class RigSection:
+    """The rig's microcontroller (the virtual rig plays it): its rate and its own safety."""
+    rate_Hz: float = spec(1000.0, lo=1, hi=1e5)
+    command_timeout_s: float = spec(0.02, lo=0, lo_open=True, hi=10)   # then heaters off, latched
+    status_period_s: float = spec(0.01, lo=0, lo_open=True, hi=10)
+    counter_tolerance: int = spec(1, lo=0, hi=14)                   # lost frames tolerated (E2E)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunnerSection:
+    """The controller bridge's real-time loop."""
+    watchdog_s: float = spec(0.01, lo=0, lo_open=True, hi=10)      # no fresh report: heaters off
+    counter_tolerance: int = spec(1, lo=0, hi=14)
+    priority: int = spec(80, lo=0, hi=99)          # SCHED_FIFO priority when permitted; 0 = don't
+    cpu: int = spec(-1, lo=-1, hi=1023)            # pin the loop to this CPU; -1 = don't
+    rig_cpu: int = spec(-1, lo=-1, hi=1023)        # the virtual rig process's CPU; -1 = don't
+    lock_memory: bool = spec(True)
+    spin_us: float = spec(0.0, lo=0, hi=200)       # sleep until deadline - spin, then spin
+
+
+@dataclass(frozen=True, kw_only=True)
 class BenchConfig:
     path: str
     plant: PlantSection
@@ -110,11 +131,17 @@ class BenchConfig:
     controller: ControllerSection
     scenario: ScenarioSection
     sim: SimSection
+    rig: RigSection
+    runner: RunnerSection
+    bus: Any = None                 # drivers.bus.BusConfig
     description: str = ""
 
 
 SECTIONS = {f.name: f.type for f in dataclasses.fields(BenchConfig)
-            if f.name not in ("path", "description")}
+            if f.name not in ("path", "description", "bus")}
+# the default bus: python-can's udp_multicast on loopback, a cross-process virtual CAN bus
+DEFAULT_BUS = {"interface": "udp_multicast", "channel": "239.74.163.2",
+               "kwargs": {"port": 43113}}
 _TYPES = {"float": (int, float), "int": (int,), "str": (str,), "bool": (bool,), "list": (list,)}
 
 
@@ -179,7 +206,7 @@ def load(path: str | Path) -> BenchConfig:
 
 
 def from_dict(raw: dict, path: str = "<config>") -> BenchConfig:
-    allowed = set(SECTIONS) | {"description"}
+    allowed = set(SECTIONS) | {"description", "bus"}
     for key in raw:
         if key not in allowed:
             raise ConfigError(path, key, f"unknown section; allowed: {', '.join(sorted(allowed))}")
@@ -204,7 +231,9 @@ def from_dict(raw: dict, path: str = "<config>") -> BenchConfig:
         raise ConfigError(path, "hysteresis.t_max_K", f"must exceed hysteresis.t_min_K ({h.t_min_K})")
     if scen.kind == "sine" and not scen.freq_Hz > 0:
         raise ConfigError(path, "scenario.freq_Hz", "must be > 0 for kind = \"sine\"")
+    from drivers.bus import BusConfig
+    bus = BusConfig.from_table(raw.get("bus", DEFAULT_BUS), path)
     desc = raw.get("description", "")
     if not isinstance(desc, str):
         raise ConfigError(path, "description", "must be a string")
-    return BenchConfig(path=path, description=desc, **sections)
+    return BenchConfig(path=path, description=desc, bus=bus, **sections)

@@ -1,0 +1,147 @@
+"""Who owns time: the real-time loops of the rig and the controller, and the lock-step
+runner that drives both nodes on a simulated clock (no sleeping) for deterministic tests.
+
+Real time: both loops run on absolute grids (``hil.scheduler``).  After its tick the rig
+listens until just before its next deadline, so a command is timestamped when it
+arrives.  The controller aligns its grid once to the rig's first report (then waits at
+most ``ALIGN_LEAD_NS`` for each period's report) so a command answers its report within
+the transport latency instead of up to one period later.  Both sides share
+CLOCK_MONOTONIC on one machine; against a rig with its own oscillator the phase drifts
+slowly and the latency grows until re-aligned (not done yet; see docs/realtime.md).
+"""
+from __future__ import annotations
+
+import itertools
+import signal
+
+from drivers.bus import recv
+from hil.clock import SimClock
+from hil.scheduler import PeriodicScheduler
+
+MARGIN_NS = 100_000          # stop listening this long before the next deadline
+ALIGN_LEAD_NS = 150_000      # the controller wakes this long before the report is due
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM (or by code); the loops check it every period."""
+
+    def __init__(self):
+        self.set = False
+        self.signal = None
+
+    def __call__(self, signum, _frame):
+        self.set, self.signal = True, signum
+
+    def install(self):
+        signal.signal(signal.SIGINT, self)
+        signal.signal(signal.SIGTERM, self)
+        return self
+
+
+def run_rig(node, bus, clock, stop: StopFlag, duration_s: float | None = None,
+            on_start=None) -> PeriodicScheduler:
+    sched = PeriodicScheduler(node.period_ns, clock)
+    sched.start()
+    end = None if duration_s is None else sched.t0_ns + int(duration_s * 1e9)
+    if on_start:
+        on_start()
+    period = node.period_ns
+    while not stop.set:
+        sched.wait_next()
+        now = clock.now_ns()
+        if end is not None and now >= end:
+            break
+        node.tick(now)
+        until = sched.deadline_ns + period - MARGIN_NS
+        while True:
+            left = until - clock.now_ns()
+            if left <= 0:
+                break
+            msg = recv(bus, left * 1e-9)
+            if msg is None:
+                break
+            node.handle(msg, clock.now_ns())
+    return sched
+
+
+def run_controller(node, bus, clock, stop: StopFlag, duration_s: float,
+                   progress=None) -> PeriodicScheduler:
+    """Arm, align to the first report, run ``duration_s``; always ends with heaters off."""
+    period = node.period_ns
+    sched = PeriodicScheduler(period, clock)
+    try:
+        node.arm()
+        first = None
+        t_give_up = clock.now_ns() + int(2e9)
+        while first is None and not stop.set:           # wait for the rig's first report
+            msg = recv(bus, 0.05)
+            if msg is not None:
+                node.handle(msg, clock.now_ns())
+                if node.fresh:
+                    first = node.last_report_ns
+            elif clock.now_ns() > t_give_up:
+                node.send_status()                        # the rig may have missed it
+                t_give_up = clock.now_ns() + int(2e9)
+        if stop.set:
+            return sched
+        node.tick(clock.now_ns())                         # answer the first report now
+        sched.start(first + period - ALIGN_LEAD_NS)
+        end = first + int(duration_s * 1e9)
+        next_progress = 1
+        while not stop.set:
+            k = sched.wait_next()
+            if sched.deadline_ns >= end:
+                break
+            until = sched.deadline_ns + period - MARGIN_NS
+            while not node.fresh:
+                left = until - clock.now_ns()
+                if left <= 0:
+                    break
+                msg = recv(bus, left * 1e-9)
+                if msg is None:
+                    break
+                node.handle(msg, clock.now_ns())
+            node.tick(clock.now_ns())
+            if progress is not None and k * period >= next_progress * 1_000_000_000:
+                progress(next_progress, node)
+                next_progress += 1
+    finally:
+        node.shutdown()
+    return sched
+
+
+def drain(bus):
+    while True:
+        msg = bus.recv(0)
+        if msg is None:
+            return
+        yield msg
+
+
+def run_lockstep(rig, ctl, rig_bus, ctl_bus, duration_s: float, latency_ns: int = 100_000):
+    """Both nodes in one process on the in-process ``virtual`` bus, simulated time.
+
+    Each period: the rig ticks (reports) at t; the controller sees every pending frame and
+    ticks at t + latency; the rig sees the command at t + 2 latency.  Deterministic.
+    """
+    if rig.period_ns != ctl.period_ns:
+        raise ValueError("lock-step needs rig.rate_Hz == controller.rate_Hz")
+    clock = SimClock()
+    ctl.arm()
+    for msg in drain(rig_bus):
+        rig.handle(msg, 0)
+    period = rig.period_ns
+    for k in itertools.count():
+        t = k * period
+        if t > duration_s * 1e9:
+            break
+        clock.advance(t - clock.now_ns())
+        rig.tick(t)
+        for msg in drain(ctl_bus):
+            ctl.handle(msg, t + latency_ns)
+        ctl.tick(t + latency_ns)
+        for msg in drain(rig_bus):
+            rig.handle(msg, t + 2 * latency_ns)
+    ctl.shutdown()
+    for msg in drain(rig_bus):
+        rig.handle(msg, clock.now_ns() + 3 * latency_ns)

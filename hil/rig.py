@@ -1,0 +1,202 @@
+"""The virtual rig: the plant behind the rig microcontroller's protocol.
+
+It behaves on the bus as the physical rig's MCU does (docs/protocol.md): every rig
+period it publishes an EncoderReport, every status period a RigStatus, and it applies
+the latest valid HeaterCommand the moment it arrives (the plant is advanced up to that
+instant with the previous duties, then switched), as a PWM peripheral would.
+
+Its own safety, independent of the controller's:
+- DISARMED at start: heaters off until a valid ControllerStatus says ARMED or RUNNING.
+- no valid HeaterCommand for ``rig.command_timeout_s`` -> LATCHED_OFF (CMD_TIMEOUT),
+  heaters off; only a ControllerStatus in state ARMED re-arms it (a controller still
+  claiming RUNNING after an outage does not);
+- a command with both duties non-zero -> LATCHED_OFF (BOTH_DUTIES);
+- a wire at ``thermal.temp_limit_K`` -> LATCHED_OFF (OVERTEMP).
+Rejected frames are counted and never change the duties.
+
+The node never reads a clock: callers pass ``now_ns`` (a real clock in ``hil.loops``,
+a simulated one in lock-step tests).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from drivers.bus import send_frame
+from drivers.errors import ProtocolError
+from hil import build
+from hil.config import BenchConfig
+from hil.plant import advance
+from hil.timing_stats import LatencyRecorder
+
+DISARMED, ARMED, LATCHED_OFF, FAULT = range(4)
+F_NONE, F_CMD_TIMEOUT, F_BOTH_DUTIES, F_CMD_REJECTED, F_OVERTEMP = range(5)
+CTRL_ARMED, CTRL_RUNNING = 2, 3
+SERIES = ("t_s", "theta_rad", "omega_rad_s", "temp_pos_K", "temp_neg_K", "power_pos_W",
+          "power_neg_W", "h_pos", "h_neg", "force_a_N")
+
+
+class RigNode:
+    def __init__(self, cfg: BenchConfig, protocol, bus, series_capacity: int = 600_000):
+        self.cfg, self.bus = cfg, bus
+        self.period_ns = int(round(1e9 / cfg.rig.rate_Hz))
+        self.plant = build.plant(cfg)
+        self.plant_dt_ns = int(round(cfg.sim.plant_dt_s * 1e9))
+        if self.period_ns % self.plant_dt_ns:
+            from drivers.errors import ConfigError
+            raise ConfigError(cfg.path, "sim.plant_dt_s",
+                              f"must divide the rig period {self.period_ns} ns")
+        self.enc = build.encoder(cfg, self.period_ns * 1e-9)
+        self.p_max = cfg.heater.max_power_W
+        self.limit_K = cfg.thermal.temp_limit_K
+        self.dist = cfg.scenario.disturbance
+        self.tx_report = protocol.sender("EncoderReport")
+        self.tx_status = protocol.sender("RigStatus")
+        self.id_report = protocol.codec("EncoderReport").frame_id
+        self.id_status = protocol.codec("RigStatus").frame_id
+        self.rx = protocol.dispatcher(("HeaterCommand", "ControllerStatus"),
+                                      counter_tolerance=cfg.rig.counter_tolerance)
+        hc = protocol.codec("HeaterCommand").signals
+        self.i_echo, self.i_dpos, self.i_dneg = (hc.index(n) for n in ("echo", "duty_pos", "duty_neg"))
+        self.i_cstate = protocol.codec("ControllerStatus").signals.index("state")
+        self.timeout_ns = int(cfg.rig.command_timeout_s * 1e9)
+        self.status_every = max(1, int(round(cfg.rig.status_period_s * cfg.rig.rate_Hz)))
+        self.sent_at_ns = np.zeros(256, dtype=np.int64)
+        self.latency = LatencyRecorder()
+        self.series = np.zeros((series_capacity, len(SERIES)))
+        self.state, self.fault = DISARMED, F_NONE
+        self.duty_pos = self.duty_neg = 0.0
+        self.seq = 0
+        self.ticks = 0
+        self.plant_ns = None          # time the plant has been advanced to
+        self.start_ns = None          # scenario time zero: the first applied command
+        self.last_cmd_ns = 0
+        self.frames_sent = self.frames_received = self.frames_rejected = 0
+        self.commands_applied = self.timeouts = self.rejected_cmds = 0
+        self.heater_on_after_timeout = 0
+
+    # -- plant ------------------------------------------------------------------------
+    def _advance_to(self, now_ns: int) -> None:
+        if self.plant_ns is None:
+            self.plant_ns = now_ns
+            return
+        n = (now_ns - self.plant_ns) // self.plant_dt_ns
+        if n <= 0:
+            return
+        f_a = 0.0
+        if self.start_ns is not None:
+            t = (self.plant_ns - self.start_ns) * 1e-9
+            for a, e, f in self.dist:
+                if a <= t < e:
+                    f_a = f
+                    break
+        p = self.plant
+        h = p.hyst
+        advance(p.state, p.kernels, h.s_lo, h.s_hi, h.two_over_a, h.weights, h.m, p.prm,
+                self.duty_pos * self.p_max, self.duty_neg * self.p_max, f_a, int(n))
+        self.plant_ns += n * self.plant_dt_ns
+        self._f_a = f_a
+
+    def _off(self, fault: int) -> None:
+        self.duty_pos = self.duty_neg = 0.0
+        self.state, self.fault = LATCHED_OFF, fault
+
+    # -- bus events -------------------------------------------------------------------
+    def handle(self, msg, now_ns: int) -> None:
+        """One received frame; never raises for a bad frame (it is counted)."""
+        self.frames_received += 1
+        try:
+            r = self.rx.dispatch(msg)
+        except ProtocolError:
+            self.frames_rejected += 1
+            if msg.arbitration_id == self.rx_heater_id:
+                self.rejected_cmds += 1
+            return
+        if r is None:
+            return
+        name, v = r
+        if name == "HeaterCommand":
+            echo = v[self.i_echo]
+            sent = self.sent_at_ns[echo]
+            if sent:
+                self.latency.record(now_ns - sent)
+                self.sent_at_ns[echo] = 0      # count each report's answer once
+            if self.state != ARMED:
+                return
+            dp, dn = v[self.i_dpos], v[self.i_dneg]
+            self._advance_to(now_ns)
+            if dp > 0.0 and dn > 0.0:
+                self.rejected_cmds += 1
+                self._off(F_BOTH_DUTIES)
+                return
+            self.duty_pos, self.duty_neg = dp, dn
+            self.last_cmd_ns = now_ns
+            self.commands_applied += 1
+            if self.start_ns is None:
+                self.start_ns = now_ns
+        else:
+            cstate = v[self.i_cstate]
+            if (self.state == DISARMED and cstate in (CTRL_ARMED, CTRL_RUNNING)) or \
+                    (self.state == LATCHED_OFF and cstate == CTRL_ARMED):
+                self.state, self.fault = ARMED, F_NONE
+                self.last_cmd_ns = now_ns
+                self.rx.reset()
+
+    @property
+    def rx_heater_id(self) -> int:
+        return self.rx.receivers["HeaterCommand"].codec.frame_id
+
+    # -- the rig's period -------------------------------------------------------------
+    def tick(self, now_ns: int) -> None:
+        """Advance the plant to now, apply the rig's safety, publish the encoder report."""
+        self._advance_to(now_ns)
+        st = self.plant.state
+        if self.state == ARMED and now_ns - self.last_cmd_ns > self.timeout_ns:
+            self.timeouts += 1
+            self._off(F_CMD_TIMEOUT)
+        if st[2] >= self.limit_K or st[3] >= self.limit_K:
+            self._off(F_OVERTEMP)
+        if self.state != ARMED and (self.duty_pos or self.duty_neg):
+            self.heater_on_after_timeout += 1          # must stay 0: checked by tests
+            self.duty_pos = self.duty_neg = 0.0
+        self.enc.sample(st[0])
+        self.seq = (self.seq + 1) & 0xFF
+        angle = min(max(self.enc.angle, -0.6), 0.6)
+        rate = min(max(self.enc.rate, -50.0), 50.0)
+        data = self.tx_report.encode((self.seq, angle, rate))
+        self.sent_at_ns[self.seq] = now_ns
+        send_frame(self.bus, self.id_report, data, 0.005)
+        self.frames_sent += 1
+        k = self.ticks
+        if k % self.status_every == 0:
+            self._send_status()
+        if k < len(self.series):
+            t = (now_ns - self.start_ns) * 1e-9 if self.start_ns is not None else math.nan
+            self.series[k] = (t, st[0], st[1], st[2], st[3], self.duty_pos * self.p_max,
+                              self.duty_neg * self.p_max, st[4], st[5], getattr(self, "_f_a", 0.0))
+        self.ticks = k + 1
+
+    def _send_status(self) -> None:
+        st = self.plant.state
+        data = self.tx_status.encode((
+            int(self.duty_pos > 0), int(self.duty_neg > 0), self.state, 1, 1,
+            min(max(st[2], 0.0), 250.0), min(max(st[3], 0.0), 250.0), self.fault,
+            min(self.rejected_cmds, 255)))
+        send_frame(self.bus, self.id_status, data, 0.005)
+        self.frames_sent += 1
+
+    def stats(self) -> dict:
+        return {
+            "rig_ticks": self.ticks, "rig_state": self.state, "rig_fault": self.fault,
+            "frames_sent": self.frames_sent, "frames_received": self.frames_received,
+            "frames_rejected": self.frames_rejected, "commands_applied": self.commands_applied,
+            "command_timeouts": self.timeouts, "rejected_commands": self.rejected_cmds,
+            "heater_on_while_not_armed": self.heater_on_after_timeout,
+            "rx_counts": self.rx.counts.as_dict(),
+            "latency_us": self.latency.summary(),
+        }
+
+    def series_dict(self) -> dict:
+        n = min(self.ticks, len(self.series))
+        return {c: self.series[:n, i].copy() for i, c in enumerate(SERIES)}
