@@ -1,0 +1,153 @@
+"""One bus abstraction: a validated ``[bus]`` table in, a python-can ``BusABC`` out.
+
+Any python-can interface is configured by the names python-can uses::
+
+    [bus]
+    interface = "udp_multicast"     # or virtual, socketcan, sma_serial, slcan, pcan, ...
+    channel = "239.74.163.2"
+    bitrate = 1000000               # optional; passed on where the backend takes it
+    [bus.kwargs]                    # backend options, e.g. port, baudrate, rx_queue_size
+    port = 43113
+
+For backends whose constructors we know consume only named options (``STRICT``), an
+unknown key in ``[bus.kwargs]`` is a ``ConfigError`` listing the allowed ones; vendor
+backends (pcan, kvaser, ...) take free-form options and get them unchecked.
+
+Errors of python-can, pyserial and the OS become :class:`TransportError` (or
+:class:`TransportTimeout`) here, with ``raise ... from err``.  The bus is opened with
+``ignore_config=True``: no ``~/can.conf`` or ``CAN_*`` environment variable can change
+what the bench file says.
+"""
+from __future__ import annotations
+
+import errno
+import inspect
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import can
+import serial
+
+from .errors import ConfigError, TransportError, TransportTimeout
+
+TOP_KEYS = ("interface", "channel", "bitrate", "kwargs")
+# Backends whose **kwargs only reach BusABC (which ignores them): validate strictly.
+STRICT = frozenset({"virtual", "udp_multicast", "socketcan", "sma_serial", "slcan", "serial"})
+_NOT_OPTIONS = {"self", "channel", "args", "kwargs"}
+
+
+def backend_options(interface: str) -> frozenset[str] | None:
+    """Named constructor options of a strict backend; ``None`` if not checked."""
+    if interface not in STRICT:
+        return None
+    try:
+        cls = can.interface._get_class_for_interface(interface)
+    except (can.CanInterfaceNotImplementedError, NotImplementedError):
+        return None
+    params = inspect.signature(cls.__init__).parameters
+    return frozenset(p for p in params if p not in _NOT_OPTIONS) | {"can_filters"}
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    interface: str
+    channel: str | int | None = None
+    bitrate: int | None = None
+    kwargs: tuple[tuple[str, Any], ...] = ()  # sorted (key, value) pairs: hashable
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], where: str) -> "BusConfig":
+        """Validate a TOML ``[bus]`` table; ``where`` names the file for the error."""
+        if not isinstance(table, Mapping):
+            raise ConfigError(where, "bus", "expected a table")
+        for key in table:
+            if key not in TOP_KEYS:
+                raise ConfigError(where, f"bus.{key}", f"unknown key; allowed: "
+                                  f"{', '.join(TOP_KEYS)} (backend options go in [bus.kwargs])")
+        iface = table.get("interface")
+        if not isinstance(iface, str) or iface not in can.interfaces.VALID_INTERFACES:
+            raise ConfigError(where, "bus.interface", f"{iface!r} is not a python-can "
+                              f"interface; allowed: {', '.join(sorted(can.interfaces.VALID_INTERFACES))}")
+        channel = table.get("channel")
+        if channel is not None and (isinstance(channel, bool)
+                                    or not isinstance(channel, (str, int))):
+            raise ConfigError(where, "bus.channel", f"{channel!r}: expected a string or integer")
+        bitrate = table.get("bitrate")
+        if bitrate is not None and (isinstance(bitrate, bool) or not isinstance(bitrate, int)
+                                    or bitrate <= 0):
+            raise ConfigError(where, "bus.bitrate", f"{bitrate!r}: expected a positive integer "
+                              "(bit/s)")
+        extra = table.get("kwargs", {})
+        if not isinstance(extra, Mapping):
+            raise ConfigError(where, "bus.kwargs", "expected a table of backend options")
+        allowed = backend_options(iface)
+        for key in extra:
+            if key in TOP_KEYS:
+                raise ConfigError(where, f"bus.kwargs.{key}", f"set it as bus.{key}, not here")
+            if allowed is not None and key not in allowed:
+                raise ConfigError(where, f"bus.kwargs.{key}", f"unknown option for interface "
+                                  f"{iface!r}; allowed: {', '.join(sorted(allowed))}")
+        return cls(iface, channel, bitrate, tuple(sorted(extra.items())))
+
+    def bus_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments for ``can.Bus`` (without interface and channel)."""
+        kw = dict(self.kwargs)
+        allowed = backend_options(self.interface)
+        if self.bitrate is not None and (allowed is None or "bitrate" in allowed):
+            kw["bitrate"] = self.bitrate
+        return kw
+
+    def describe(self) -> str:
+        return f"{self.interface} bus on {self.channel!r}"
+
+
+def open_bus(cfg: BusConfig) -> can.BusABC:
+    """Open the configured bus; any failure is a :class:`TransportError`."""
+    try:
+        return can.Bus(interface=cfg.interface, channel=cfg.channel, ignore_config=True,
+                       **cfg.bus_kwargs())
+    except (can.CanError, OSError, serial.SerialException, ValueError, ImportError,
+            NotImplementedError) as err:
+        raise TransportError(f"cannot open {cfg.describe()}: {err}") from err
+
+
+def _translate(err: Exception, bus: can.BusABC, action: str) -> TransportError:
+    where = f"{type(bus).__name__}({bus.channel_info})"
+    if isinstance(err, (can.CanTimeoutError, TimeoutError)):
+        return TransportTimeout(f"{where}: {action} timed out: {err}")
+    hint = ""
+    cause = err.__cause__ if err.__cause__ is not None else err
+    if isinstance(cause, OSError) and cause.errno == errno.ENOBUFS:
+        hint = " (send buffer full)"
+    return TransportError(f"{where}: {action} failed{hint}: {err}")
+
+
+# The errors a bus may raise when its wire fails.  ValueError is among them because a
+# closed udp_multicast socket makes select() raise it; callers' own bad values are
+# rejected before the bus is touched.
+_WIRE_ERRORS = (can.CanError, OSError, serial.SerialException, ValueError)
+
+
+def send_frame(bus: can.BusABC, frame_id: int, data: bytes | bytearray,
+               timeout: float) -> None:
+    """Send one classic 11-bit data frame; never blocks longer than ``timeout``."""
+    if timeout is None or timeout < 0:
+        raise ValueError(f"timeout {timeout!r}: give seconds >= 0 (nothing blocks forever)")
+    if not 0 <= frame_id <= 0x7FF or len(data) > 8:
+        raise ValueError(f"frame 0x{frame_id:x} with {len(data)} bytes: classic CAN allows "
+                         "11-bit IDs and at most 8 data bytes")
+    msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, check=False)
+    try:
+        bus.send(msg, timeout)
+    except _WIRE_ERRORS as err:
+        raise _translate(err, bus, "send") from err
+
+
+def recv(bus: can.BusABC, timeout: float) -> can.Message | None:
+    """Plain ``bus.recv`` (no Notifier) with a mandatory timeout; ``None`` on timeout."""
+    if timeout is None or timeout < 0:
+        raise ValueError(f"timeout {timeout!r}: give seconds >= 0 (nothing blocks forever)")
+    try:
+        return bus.recv(timeout)
+    except _WIRE_ERRORS as err:
+        raise _translate(err, bus, "receive") from err
