@@ -56,10 +56,15 @@ class ControllerNode:
         self.start_ns = None
         self.ticks = self.steps = self.missed_reports = 0
         self.frames_sent = self.frames_received = self.frames_rejected = 0
+        self.own_ids = frozenset(protocol.codec(n).frame_id for n in ('HeaterCommand', 'ControllerStatus'))
+        self.own_echoes = 0
         self.rig_status = None
 
     # -- bus events -------------------------------------------------------------------
     def handle(self, msg, now_ns: int) -> None:
+        if msg.arbitration_id in self.own_ids:
+            self.own_echoes += 1       # udp_multicast hands a sender its own frames back
+            return
         self.frames_received += 1
         if self.trace is not None:
             self.trace(msg)

@@ -42,6 +42,16 @@ def cmd_sim(args) -> int:
     return 0
 
 
+def cmd_run(args) -> int:
+    from hil import run
+    return run.cmd_run(args)
+
+
+def cmd_rig(args) -> int:
+    from hil import run
+    return run.cmd_rig(args)
+
+
 def cmd_bench_plant(args) -> int:
     from hil import bench_plant
     return bench_plant.run(args)
@@ -63,6 +73,39 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, metavar="SECONDS",
                    help="override scenario.duration_s")
     s.set_defaults(fn=cmd_sim)
+
+    r = sub.add_parser(
+        "run", help="the main job: closed loop in real time against the (virtual) rig",
+        description="Run the firmware controller in real time on the configured bus. By default "
+                    "the virtual rig is started as a separate process on an embedded virtual CAN "
+                    "bus (udp_multicast on loopback) and the paper's set-point scenario runs. "
+                    "Prints tracking metrics, loop timing, end-to-end latency and frame counts.")
+    r.add_argument("config", nargs="?", default=None,
+                   help="bench file (default: bench_configs/virtual_rig.toml)")
+    r.add_argument("--duration", type=float, metavar="SECONDS",
+                   help="run this long (default: scenario.duration_s)")
+    r.add_argument("--json", metavar="PATH", help="write every figure as JSON")
+    r.add_argument("--trace", metavar="PATH",
+                   help="record every frame; format by suffix: .log (candump), .asc, .blf, .csv")
+    r.add_argument("--plot", metavar="PATH", help="figure of the run with a latency histogram")
+    r.add_argument("--external-rig", action="store_true",
+                   help="do not start the virtual rig: a physical rig (or another program) is on the bus")
+    r.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    r.set_defaults(fn=cmd_run)
+
+    g = sub.add_parser(
+        "rig", help="run the virtual rig standalone on the configured bus",
+        description="Behave on the bus as the rig's microcontroller: publish encoder reports at "
+                    "rig.rate_Hz, apply heater commands, publish status; heaters off and latched "
+                    "when no valid command arrives for rig.command_timeout_s. Point any controller "
+                    "(or MCU firmware) at it. Stops on SIGINT/SIGTERM or after --duration.")
+    g.add_argument("config", help="bench file: the plant, the rig section and the bus")
+    g.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this long")
+    g.add_argument("--json", metavar="PATH", help="write the rig's figures as JSON at exit")
+    g.add_argument("--series", metavar="PATH", help="write the rig's time series (.npz) at exit")
+    g.add_argument("--no-rt", action="store_true", help="do not try SCHED_FIFO/affinity/mlock")
+    g.add_argument("--quiet", action="store_true")
+    g.set_defaults(fn=cmd_rig)
 
     b = sub.add_parser("bench-plant", help="benchmark: plant step cost and offline real-time factor")
     from hil import bench_plant

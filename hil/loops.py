@@ -101,6 +101,12 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float,
                 if msg is None:
                     break
                 node.handle(msg, clock.now_ns())
+            # take whatever else is queued, so the newest report wins and no backlog of
+            # stale reports can build up after a hiccup
+            msg = recv(bus, 0.0)
+            while msg is not None:
+                node.handle(msg, clock.now_ns())
+                msg = recv(bus, 0.0)
             node.tick(clock.now_ns())
             if progress is not None and k * period >= next_progress * 1_000_000_000:
                 progress(next_progress, node)

@@ -73,8 +73,14 @@ class RigNode:
         self.start_ns = None          # scenario time zero: the first applied command
         self.last_cmd_ns = 0
         self.frames_sent = self.frames_received = self.frames_rejected = 0
+        self.own_ids = frozenset(protocol.codec(n).frame_id for n in ('EncoderReport', 'RigStatus'))
+        self.own_echoes = 0
         self.commands_applied = self.timeouts = self.rejected_cmds = 0
         self.heater_on_after_timeout = 0
+        self._f_a = 0.0
+        p, h = self.plant, self.plant.hyst       # load the compiled step before the loop
+        advance(p.state, p.kernels, h.s_lo, h.s_hi, h.two_over_a, h.weights, h.m, p.prm,
+                0.0, 0.0, 0.0, 0)
 
     # -- plant ------------------------------------------------------------------------
     def _advance_to(self, now_ns: int) -> None:
@@ -104,6 +110,9 @@ class RigNode:
 
     # -- bus events -------------------------------------------------------------------
     def handle(self, msg, now_ns: int) -> None:
+        if msg.arbitration_id in self.own_ids:
+            self.own_echoes += 1       # udp_multicast hands a sender its own frames back
+            return
         """One received frame; never raises for a bad frame (it is counted)."""
         self.frames_received += 1
         try:
@@ -174,7 +183,7 @@ class RigNode:
         if k < len(self.series):
             t = (now_ns - self.start_ns) * 1e-9 if self.start_ns is not None else math.nan
             self.series[k] = (t, st[0], st[1], st[2], st[3], self.duty_pos * self.p_max,
-                              self.duty_neg * self.p_max, st[4], st[5], getattr(self, "_f_a", 0.0))
+                              self.duty_neg * self.p_max, st[4], st[5], self._f_a)
         self.ticks = k + 1
 
     def _send_status(self) -> None:
