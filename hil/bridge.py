@@ -59,6 +59,7 @@ class ControllerNode:
         self.own_ids = frozenset(protocol.codec(n).frame_id for n in ('HeaterCommand', 'ControllerStatus'))
         self.own_echoes = 0
         self.rig_status = None
+        self.watchdog_detect_ns = None    # last fresh report -> fault, when it tripped
 
     # -- bus events -------------------------------------------------------------------
     def handle(self, msg, now_ns: int) -> None:
@@ -103,6 +104,7 @@ class ControllerNode:
         if self.state in (ARMED, RUNNING) and self.last_report_ns is not None \
                 and now_ns - self.last_report_ns > self.watchdog_ns:
             self.state, self.fault = FAULT, F_ENCODER_TIMEOUT
+            self.watchdog_detect_ns = now_ns - self.last_report_ns
         if self.state == ARMED and self.last_report_ns is None and self.start_ns is not None \
                 and now_ns - self.start_ns > self.watchdog_ns:
             self.state, self.fault = FAULT, F_ENCODER_TIMEOUT
@@ -146,7 +148,9 @@ class ControllerNode:
             "controller_ticks": self.ticks, "firmware_steps": self.steps,
             "missed_reports": self.missed_reports, "frames_sent": self.frames_sent,
             "frames_received": self.frames_received, "frames_rejected": self.frames_rejected,
-            "rx_counts": self.rx.counts.as_dict(),
+            "rx_counts": self.rx.counts.as_dict(), "own_echoes": self.own_echoes,
+            "watchdog_tripped_after_s": None if self.watchdog_detect_ns is None
+            else self.watchdog_detect_ns * 1e-9,
         }
 
     def series_dict(self) -> dict:

@@ -76,6 +76,7 @@ class RigNode:
         self.own_ids = frozenset(protocol.codec(n).frame_id for n in ('EncoderReport', 'RigStatus'))
         self.own_echoes = 0
         self.commands_applied = self.timeouts = self.rejected_cmds = 0
+        self.timeout_detect_ns = None     # last valid command -> heaters off, when it tripped
         self.heater_on_after_timeout = 0
         self._f_a = 0.0
         p, h = self.plant, self.plant.hyst       # load the compiled step before the loop
@@ -163,6 +164,7 @@ class RigNode:
         st = self.plant.state
         if self.state == ARMED and now_ns - self.last_cmd_ns > self.timeout_ns:
             self.timeouts += 1
+            self.timeout_detect_ns = now_ns - self.last_cmd_ns
             self._off(F_CMD_TIMEOUT)
         if st[2] >= self.limit_K or st[3] >= self.limit_K:
             self._off(F_OVERTEMP)
@@ -201,6 +203,8 @@ class RigNode:
             "frames_sent": self.frames_sent, "frames_received": self.frames_received,
             "frames_rejected": self.frames_rejected, "commands_applied": self.commands_applied,
             "command_timeouts": self.timeouts, "rejected_commands": self.rejected_cmds,
+            "timeout_heaters_off_after_s": None if self.timeout_detect_ns is None
+            else self.timeout_detect_ns * 1e-9, "own_echoes": self.own_echoes,
             "heater_on_while_not_armed": self.heater_on_after_timeout,
             "rx_counts": self.rx.counts.as_dict(),
             "latency_us": self.latency.summary(),

@@ -1,0 +1,143 @@
+"""The runner's logic on a simulated clock (no sleeping): rig node and controller node on
+the in-process virtual bus, exactly the objects the real-time loops drive."""
+import math
+import uuid
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from drivers.protocol import load_protocol
+from hil import config, sim
+from hil.bridge import FAULT, ControllerNode
+from hil.loops import drain, run_lockstep
+from hil.metrics import tracking_metrics
+from hil.rig import ARMED, F_BOTH_DUTIES, F_CMD_TIMEOUT, LATCHED_OFF, RigNode
+
+CFG = config.load(Path(__file__).resolve().parent.parent / "bench_configs" / "virtual_rig.toml")
+PROTO = load_protocol()
+MS = 1_000_000
+
+
+@pytest.fixture
+def pair():
+    ch = uuid.uuid4().hex
+    rb, cb = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
+    rig, ctl = RigNode(CFG, PROTO, rb), ControllerNode(CFG, PROTO, cb)
+    yield rig, ctl, rb, cb
+    rb.shutdown()
+    cb.shutdown()
+
+
+def metrics(rig, ctl):
+    r, c = rig.series_dict(), ctl.series_dict()
+    ok = np.isfinite(r["t_s"])
+    t = r["t_s"][ok]
+    theta_d = np.interp(t, c["t_s"], c["theta_d_rad"])
+    return tracking_metrics(t, r["theta_rad"][ok], theta_d, kind="setpoint",
+                            step_rad=math.radians(CFG.scenario.setpoint_deg),
+                            disturbance=CFG.scenario.disturbance)
+
+
+def test_closed_loop_reaches_the_setpoint_and_agrees_with_the_offline_sim(pair):
+    rig, ctl, rb, cb = pair
+    run_lockstep(rig, ctl, rb, cb, CFG.scenario.duration_s)
+    m = metrics(rig, ctl)
+    off = sim.simulate(CFG).metrics
+    # the bench adds 0.2 ms of transport per period; 10 ms is the issue's tolerance
+    assert abs(m["response_time_s"] - off["response_time_s"]) <= 0.010
+    assert m["steady_state_error_deg"] < 0.5 and off["steady_state_error_deg"] < 0.5
+    assert rig.state == ARMED and ctl.steps == rig.ticks
+    assert rig.frames_rejected == 0 and ctl.frames_rejected == 0
+
+
+def test_lockstep_is_deterministic():
+    runs = []
+    for _ in range(2):
+        ch = uuid.uuid4().hex
+        rb, cb = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
+        rig, ctl = RigNode(CFG, PROTO, rb), ControllerNode(CFG, PROTO, cb)
+        run_lockstep(rig, ctl, rb, cb, 0.1)
+        runs.append(rig.series_dict())
+        rb.shutdown(); cb.shutdown()
+    assert all(np.array_equal(runs[0][k], runs[1][k], equal_nan=True) for k in runs[0])
+
+
+def step_both(rig, ctl, rb, cb, t, controller_alive=True, rig_alive=True):
+    if rig_alive:
+        rig.tick(t)
+    for m in drain(cb):
+        ctl.handle(m, t + 100_000)
+    if controller_alive:
+        ctl.tick(t + 100_000)
+    for m in drain(rb):
+        rig.handle(m, t + 200_000)
+
+
+def test_rig_turns_heaters_off_when_commands_stop_and_stays_latched(pair):
+    rig, ctl, rb, cb = pair
+    ctl.arm()
+    for m in drain(rb):
+        rig.handle(m, 0)
+    t = 0
+    while rig.duty_pos == 0.0:            # until the controller heats
+        step_both(rig, ctl, rb, cb, t)
+        t += MS
+    t_last = t
+    while rig.state == ARMED:             # the controller dies: no more frames
+        step_both(rig, ctl, rb, cb, t, controller_alive=False)
+        t += MS
+        assert t - t_last <= CFG.rig.command_timeout_s * 1e9 + 2 * MS
+    assert rig.state == LATCHED_OFF and rig.fault == F_CMD_TIMEOUT
+    assert rig.duty_pos == rig.duty_neg == 0.0
+    for _ in range(20):                   # a controller that just carries on RUNNING
+        step_both(rig, ctl, rb, cb, t)    # does not re-arm it
+        t += MS
+    assert rig.state == LATCHED_OFF and rig.duty_pos == rig.duty_neg == 0.0
+    assert rig.heater_on_after_timeout == 0
+    ctl.arm()                              # an explicit ARMED status does
+    for m in drain(rb):
+        rig.handle(m, t)
+    assert rig.state == ARMED
+
+
+def test_controller_watchdog_commands_heaters_off_when_reports_stop(pair):
+    rig, ctl, rb, cb = pair
+    ctl.arm()
+    for m in drain(rb):
+        rig.handle(m, 0)
+    t = 0
+    for _ in range(60):
+        step_both(rig, ctl, rb, cb, t)
+        t += MS
+    t_last_report = t - MS
+    while ctl.state != FAULT:              # the rig dies
+        step_both(rig, ctl, rb, cb, t, rig_alive=False)
+        t += MS
+        assert t - t_last_report <= CFG.runner.watchdog_s * 1e9 + 3 * MS
+    sent = []
+    ctl.tick(t)
+    for m in drain(rb):
+        if m.arbitration_id == PROTO.codec("HeaterCommand").frame_id:
+            sent.append(PROTO.codec("HeaterCommand").decode(m.data))
+    hc = PROTO.codec("HeaterCommand").signals
+    assert sent and all(v[hc.index("duty_pos")] == 0 and v[hc.index("duty_neg")] == 0 for v in sent)
+
+
+def test_rig_refuses_both_duties_and_bad_frames(pair):
+    rig, ctl, rb, cb = pair
+    ctl.arm()
+    for m in drain(rb):
+        rig.handle(m, 0)
+    tx = PROTO.sender("HeaterCommand")
+    fid = PROTO.codec("HeaterCommand").frame_id
+    good = tx.encode((0, 0.5, 0.0))
+    bad_crc = bytes([good[0] ^ 0xFF]) + good[1:]
+    rig.handle(can.Message(arbitration_id=fid, data=bad_crc, is_extended_id=False), 1000)
+    rig.handle(can.Message(arbitration_id=fid, data=good[:5], is_extended_id=False), 2000)
+    rig.handle(can.Message(arbitration_id=0x7AA, data=good, is_extended_id=False), 3000)
+    assert rig.duty_pos == 0.0 and rig.frames_rejected == 3
+    rig.handle(can.Message(arbitration_id=fid, data=tx.encode((0, 0.4, 0.3)), is_extended_id=False), 4000)
+    assert rig.state == LATCHED_OFF and rig.fault == F_BOTH_DUTIES
+    assert rig.duty_pos == rig.duty_neg == 0.0

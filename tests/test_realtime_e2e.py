@@ -1,0 +1,154 @@
+"""Real processes, real time, udp_multicast on loopback: the closed loop, both watchdogs,
+and the shutdown rule.  Bounds are generous (shared, noisy machines): they check that
+the mechanism works, not how fast the machine is."""
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from drivers.protocol import load_protocol
+
+ROOT = Path(__file__).resolve().parent.parent
+PROTO = load_protocol()
+HC = PROTO.codec("HeaterCommand")
+CTRL_IDS = {HC.frame_id, PROTO.codec("ControllerStatus").frame_id}
+
+
+@pytest.fixture
+def bench(tmp_path):
+    """virtual_rig.toml on a port of its own, so parallel runs cannot cross-talk."""
+    port = random.randint(20000, 60000)
+    text = (ROOT / "bench_configs" / "virtual_rig.toml").read_text().replace("port = 43113", f"port = {port}")
+    p = tmp_path / "bench.toml"
+    p.write_text(text)
+    return p, port
+
+
+def cli(*args, **kw):
+    return subprocess.Popen([sys.executable, "-m", "hil.cli", *map(str, args)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+class Sniffer:
+    """Records every frame on the group from the test process."""
+
+    def __init__(self, port):
+        self.bus = can.Bus(interface="udp_multicast", channel="239.74.163.2", port=port)
+        self.frames, self.stop = [], False
+        self.t = threading.Thread(target=self._run, daemon=True)
+        self.t.start()
+
+    def _run(self):
+        while not self.stop:
+            m = self.bus.recv(0.05)
+            if m is not None:
+                self.frames.append((time.monotonic(), m))
+
+    def wait_for_heating(self, timeout=20.0):
+        """Until the controller drives a heater (it is up and the loop is closed)."""
+        i_p, i_n = HC.signals.index("duty_pos"), HC.signals.index("duty_neg")
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for _t, f in list(self.frames):
+                if f.arbitration_id == HC.frame_id:
+                    v = HC.decode(f.data)
+                    if v[i_p] > 0 or v[i_n] > 0:
+                        return
+            time.sleep(0.05)
+        raise AssertionError("the controller never drove a heater")
+
+    def close(self):
+        self.stop = True
+        self.t.join()
+        self.bus.shutdown()
+
+
+def test_closed_loop_between_processes_reaches_the_setpoint(bench, tmp_path):
+    cfg, _ = bench
+    out = tmp_path / "run.json"
+    p = cli("run", cfg, "--duration", "0.4", "--json", out, "--quiet")
+    assert p.wait(60) == 0, p.stderr.read()
+    m = json.loads(out.read_text())
+    assert m["tracking"]["response_time_s"] is not None and m["tracking"]["response_time_s"] < 0.2
+    assert m["tracking"]["steady_state_error_deg"] < 1.0
+    assert m["rig"]["rig_fault"] == 0 and m["controller"]["controller_fault"] == 0
+    assert m["latency_us"]["p50_us"] < 5000
+    assert m["tracking"]["max_wire_temp_K"] < 120
+
+
+def start_rig(cfg, tmp_path, seconds):
+    rig = cli("rig", cfg, "--duration", seconds, "--json", tmp_path / "rig.json", "--quiet")
+    assert rig.stdout.readline().startswith("READY")
+    return rig
+
+
+def test_rig_turns_heaters_off_when_the_controller_process_dies(bench, tmp_path):
+    cfg, port = bench
+    sniff = Sniffer(port)
+    rig = start_rig(cfg, tmp_path, 30)
+    ctl = cli("run", cfg, "--external-rig", "--duration", "30", "--quiet")
+    sniff.wait_for_heating()
+    time.sleep(0.3)
+    ctl.send_signal(signal.SIGKILL)       # no chance to send anything more
+    ctl.wait(10)
+    time.sleep(0.5)
+    rig.send_signal(signal.SIGTERM)
+    sniff.close()
+    assert rig.wait(30) == 0, rig.stderr.read()
+    r = json.loads((tmp_path / "rig.json").read_text())
+    assert r["commands_applied"] > 100
+    assert r["command_timeouts"] == 1 and r["rig_state"] == 2      # LATCHED_OFF
+    assert r["heater_on_while_not_armed"] == 0
+    # configured 20 ms; a generous bound for a shared machine
+    assert r["timeout_heaters_off_after_s"] <= 0.020 + 0.015
+
+
+def test_controller_commands_heaters_off_when_the_rig_process_dies(bench, tmp_path):
+    cfg, port = bench
+    rig = start_rig(cfg, tmp_path, 30)
+    sniff = Sniffer(port)
+    out = tmp_path / "ctl.json"
+    ctl = cli("run", cfg, "--external-rig", "--duration", "30", "--json", out, "--quiet")
+    sniff.wait_for_heating()
+    time.sleep(0.3)
+    rig.send_signal(signal.SIGKILL)
+    t_kill = time.monotonic()
+    time.sleep(0.5)
+    ctl.send_signal(signal.SIGINT)
+    assert ctl.wait(30) == 130, ctl.stderr.read()
+    sniff.close()
+    m = json.loads(out.read_text())
+    c = m["controller"]
+    assert c["controller_fault"] == 1 and c["controller_state"] == 4   # ENCODER_TIMEOUT, FAULT
+    assert c["watchdog_tripped_after_s"] <= 0.010 + 0.015
+    later = [HC.decode(f.data) for t, f in sniff.frames
+             if t > t_kill + 0.05 and f.arbitration_id == HC.frame_id]
+    i_p, i_n = HC.signals.index("duty_pos"), HC.signals.index("duty_neg")
+    assert later and all(v[i_p] == 0 and v[i_n] == 0 for v in later)
+
+
+def test_sigint_leaves_heaters_off_as_the_last_frame(bench, tmp_path):
+    cfg, port = bench
+    sniff = Sniffer(port)
+    p = cli("run", cfg, "--duration", "30", "--quiet")
+    sniff.wait_for_heating()
+    time.sleep(0.2)
+    p.send_signal(signal.SIGINT)
+    assert p.wait(30) == 130, p.stderr.read()
+    time.sleep(0.2)
+    sniff.close()
+    ctl = [f for _t, f in sniff.frames if f.arbitration_id in CTRL_IDS]
+    cmds = [HC.decode(f.data) for f in ctl if f.arbitration_id == HC.frame_id]
+    i_p, i_n = HC.signals.index("duty_pos"), HC.signals.index("duty_neg")
+    assert any(v[i_p] > 0 or v[i_n] > 0 for v in cmds)                 # it was heating
+    assert ctl[-1].arbitration_id == HC.frame_id                        # last frame: a command
+    last = HC.decode(ctl[-1].data)
+    assert last[i_p] == 0 and last[i_n] == 0                             # ... heaters off
