@@ -1,8 +1,9 @@
 """Fast per-message encode/decode, generated at load time from a cantools message.
 
-cantools reads the DBC; this module turns each message's signal layout into two small
-Python functions (``compile``d once) that pack/unpack the whole payload as one integer.
-Nothing here is written per message: change the DBC and the functions change with it.
+cantools reads the DBC; this module describes each signal's place and scaling
+(:class:`SignalLayout`) and :mod:`drivers.codegen` turns those into three small Python
+functions, ``compile``d once: encode, decode, decode with range check.  Nothing here is
+written per message: change the DBC and the functions change with it.
 
 Bit-exactness with cantools is the contract (tests/test_protocol_codec.py checks it with
 Hypothesis): the generated code performs the very same float operations as cantools'
@@ -20,10 +21,12 @@ from __future__ import annotations
 
 import collections
 import math
+import struct
 from typing import Any, Callable
 
 import cantools.database.conversion as conv
 
+from .codegen import generate
 from .errors import ConfigError, RangeError, WrongLengthError
 
 # Same slack cantools grants on strict encode, in units of the signal's scale.
@@ -35,7 +38,7 @@ class SignalLayout:
 
     __slots__ = ("name", "shift", "mask", "signed", "big_endian", "scale", "offset",
                  "minimum", "maximum", "lo", "hi", "unit", "choices", "kind", "length",
-                 "raw_always_in_range")
+                 "raw_always_in_range", "fits")
 
     def __init__(self, sig: Any, msg_length: int):
         self.name: str = sig.name
@@ -60,8 +63,15 @@ class SignalLayout:
         # A signal without DBC limits is still bounded by its bit width.
         self.minimum = sig.minimum if sig.minimum is not None else ends[0]
         self.maximum = sig.maximum if sig.maximum is not None else ends[1]
+        # DBC limits beyond the bit width would make encode wrap silently.
+        self.fits = min(ends) - abs(c.scale) / 2 <= self.minimum <= self.maximum <= \
+            max(ends) + abs(c.scale) / 2
         slack = abs(c.scale) * RANGE_SLACK
         self.lo, self.hi = self.minimum - slack, self.maximum + slack
+        if sig.length > 52 and self.kind is not conv.LinearConversion:
+            # Beyond float precision the slack vanishes and 2**63 would pass as <= 2**63-1;
+            # integer bounds compare exactly.
+            self.lo, self.hi = int(self.minimum), int(self.maximum)
         # Decode-side check is dead code when every raw value is inside the limits.
         self.raw_always_in_range = self.lo <= ends[0] and ends[1] <= self.hi
 
@@ -76,31 +86,11 @@ def _check_supported(msg: Any, where: str) -> None:
         if not sig.name.isidentifier() or sig.name.startswith("_"):
             raise ConfigError(where, f"{key}.{sig.name}",
                               "signal names must be Python identifiers not starting with '_'")
-
-
-def _encode_expr(i: int, s: SignalLayout) -> str:
-    v = f"v{i}"
-    if s.kind is conv.IdentityConversion:
-        raw = f"round({v})"
-    elif s.kind is conv.LinearConversion:
-        raw = f"round({v} / {s.scale!r})" if s.offset == 0 else \
-              f"round(({v} - {s.offset!r}) / {s.scale!r})"
-    else:  # LinearIntegerConversion: reuse cantools' own arithmetic, it is rare
-        raw = f"_to_raw[{i}]({v})"
-    shifted = f" << {s.shift}" if s.shift else ""
-    return f"(({raw} & {s.mask:#x}){shifted})"
-
-
-def _decode_expr(i: int, s: SignalLayout, word: str) -> str:
-    field = f"(({word} >> {s.shift}) & {s.mask:#x})" if s.shift else f"({word} & {s.mask:#x})"
-    if s.signed:
-        sign = 1 << (s.length - 1)
-        field = f"(({field} ^ {sign:#x}) - {sign:#x})"
-    if s.kind is conv.IdentityConversion:
-        return field
-    if s.offset == 0 and s.scale > 0:  # "+ 0" only matters for the sign of a zero
-        return f"({field} * {s.scale!r})"
-    return f"({field} * {s.scale!r} + {s.offset!r})"
+        s = SignalLayout(sig, msg.length)
+        if not s.fits:
+            raise ConfigError(where, f"{key}.{sig.name}", f"range [{s.minimum}, {s.maximum}] "
+                              f"does not fit in {sig.length} {'signed ' if s.signed else ''}"
+                              f"bits at scale {s.scale}, offset {s.offset}")
 
 
 class Codec:
@@ -132,45 +122,22 @@ class Codec:
             self.Values = collections.namedtuple(msg.name, self.signals)
         except ValueError as err:
             raise ConfigError(where, f"BO_ {msg.name}", str(err)) from None
-        self._pack, self.decode, self.decode_checked = self._generate(msg)
+        self._encode, self.decode, self.decode_checked = self._generate(msg)
         # Used bits, for callers that compare frames modulo reserved bits.
         self.used_mask = self._pack_mask()
 
     def _generate(self, msg: Any) -> tuple[Callable, Callable, Callable]:
-        n, L = len(self.layouts), self.length
-        names = ", ".join(f"v{i}" for i in range(n)) + ("," if n == 1 else "")
-        le = [i for i, s in enumerate(self.layouts) if not s.big_endian]
-        be = [i for i, s in enumerate(self.layouts) if s.big_endian]
-        checks = [f"    if not ({s.lo!r} <= v{i} <= {s.hi!r}): raise _range({i}, v{i})"
-                  for i, s in enumerate(self.layouts)]
-        lines = [f"def pack(values):", f"    {names} = values", *checks]
-        lines.append("    xl = " + (" | ".join(_encode_expr(i, self.layouts[i]) for i in le) or "0"))
-        lines.append("    xb = " + (" | ".join(_encode_expr(i, self.layouts[i]) for i in be) or "0"))
-        # One integer per byte order; the big-endian word is mirrored into little order.
-        lines.append("    return xl | _swap(xb)" if be else "    return xl")
-
-        words = ["    xl = _from_bytes(data, 'little')"] if le else []
-        if be:
-            words.append("    xb = _from_bytes(data, 'big')")
-        fields = [_decode_expr(i, s, "xb" if s.big_endian else "xl")
-                  for i, s in enumerate(self.layouts)]
-        head = [f"    if len(data) != {L}: raise _wrong_length(len(data))", *words]
-        lines += ["def decode(data):", *head,
-                  f"    return ({', '.join(fields)}{',' if n == 1 else ''})"]
-        lines += ["def decode_checked(data):", *head]
-        lines += [f"    p{i} = {f}" for i, f in enumerate(fields)]
-        lines += [f"    if not ({s.lo!r} <= p{i} <= {s.hi!r}): raise _range({i}, p{i})"
-                  for i, s in enumerate(self.layouts) if not s.raw_always_in_range]
-        lines.append(f"    return ({', '.join(f'p{i}' for i in range(n))}{',' if n == 1 else ''})")
+        source, fmt = generate(self.layouts, self.length)
         env = {
-            "_from_bytes": int.from_bytes,
+            "_pack": struct.Struct(fmt).pack, "_unpack": struct.Struct(fmt).unpack,
+            "_struct_error": struct.error, "_from_bytes": int.from_bytes,
+            "_swap": lambda x: int.from_bytes(x.to_bytes(self.length, "big"), "little"),
             "_range": self._range_error, "_wrong_length": self._length_error,
-            "_swap": lambda x: int.from_bytes(x.to_bytes(L, "big"), "little"),
             "_to_raw": [sig.conversion.numeric_scaled_to_raw for sig in msg.signals],
         }
-        exec(compile("\n".join(lines), f"<codec {self.name}>", "exec"), env)
-        self.source = "\n".join(lines)  # kept for debugging and docs
-        return env["pack"], env["decode"], env["decode_checked"]
+        exec(compile(source, f"<codec {self.name}>", "exec"), env)
+        self.source = source  # kept for debugging: print(codec.source)
+        return env["encode"], env["decode"], env["decode_checked"]
 
     def _pack_mask(self) -> int:
         xl = xb = 0
@@ -201,7 +168,7 @@ class Codec:
         elif len(values) != len(self.signals):
             raise ValueError(f"{self.name}.encode: {len(values)} values, expected "
                              f"{len(self.signals)}: {', '.join(self.signals)}")
-        return self._pack(values).to_bytes(self.length, "little")
+        return self._encode(values)
 
     def values_from_names(self, named: dict[str, Any], skip: tuple[str, ...] = ()) -> tuple:
         """Order keyword values as ``signals``; ``skip`` names are filled with 0."""

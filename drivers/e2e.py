@@ -40,6 +40,7 @@ def _crc8_table(poly: int) -> tuple[int, ...]:
 
 
 _T = _crc8_table(CRC8H2F_POLY)
+_BYTE = tuple(bytes((i,)) for i in range(256))
 
 
 def crc8h2f(data: bytes | bytearray | memoryview) -> int:
@@ -111,15 +112,14 @@ class E2ESender:
     (``payload_signals``).  The counter advances only when a frame was produced.
     """
 
-    __slots__ = ("codec", "data_id", "counter", "payload_signals", "_pack", "_len")
+    __slots__ = ("codec", "data_id", "counter", "payload_signals", "_encode")
 
     def __init__(self, codec: Any, start_counter: int = 0):
         self.codec = codec
         self.data_id = _spec(codec).data_id
         self.counter = start_counter % COUNTER_MODULO
         self.payload_signals: tuple[str, ...] = codec.signals[2:]
-        self._pack = codec._pack
-        self._len = codec.length
+        self._encode = codec._encode
 
     def encode(self, values: tuple | None = None, /, **named: float) -> bytes:
         if values is None:
@@ -130,12 +130,12 @@ class E2ESender:
             raise ValueError(f"{self.codec.name}: {len(values)} values, expected "
                              f"{len(self.payload_signals)}: {', '.join(self.payload_signals)}")
         c = self.counter
-        x = self._pack((0, c, *values))
+        tail = self._encode((0, c, *values))[1:]  # bytes 1.. do not depend on the CRC
         crc = 0xFF
-        for b in x.to_bytes(self._len, "little")[1:]:
+        for b in tail:
             crc = _T[crc ^ b]
         self.counter = (c + 1) & 0xF
-        return (x | (_T[crc ^ self.data_id] ^ 0xFF)).to_bytes(self._len, "little")
+        return _BYTE[_T[crc ^ self.data_id] ^ 0xFF] + tail
 
 
 class E2EReceiver:

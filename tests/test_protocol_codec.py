@@ -1,8 +1,9 @@
 """The generated codec is bit-exact with cantools, for the project DBC and a synthetic one.
 
-The synthetic DBC exercises what the project DBC does not: Motorola (big-endian) signals,
-offsets, a negative scale, an integer scale (cantools' LinearIntegerConversion), signals
-without limits and short messages, so the generator is shown to be generic.
+The synthetic DBC exercises what the project DBC does not: Motorola (big-endian) signals
+(the word plan), offsets, a negative scale, an integer scale (cantools'
+LinearIntegerConversion), signals without limits, short messages, unused bytes, 8-, 24-,
+32- and 64-bit aligned signals (the struct plan), so the generator is shown to be generic.
 """
 from __future__ import annotations
 
@@ -30,6 +31,15 @@ BO_ 101 Short: 3 A
  SG_ across : 5|19@1+ (1e-3,-100) [-100|424.287] "" B
 BO_ 102 One: 1 A
  SG_ only : 0|8@1+ (1,0) [0|200] "" B
+BO_ 103 Aligned: 8 A
+ SG_ s8 : 0|8@1- (1,0) [-128|127] "" B
+ SG_ u24 : 8|24@1+ (0.5,0) [0|8388607.5] "" B
+ SG_ s16 : 40|16@1- (0.01,0) [-327.68|327.67] "" B
+ SG_ bits : 56|3@1- (1,0) [-4|3] "" B
+BO_ 104 Wide: 8 A
+ SG_ s64 : 0|64@1- (1,0) [0|0] "" B
+BO_ 105 Gap: 6 A
+ SG_ u32 : 16|32@1+ (1,0) [0|4294967295] "" B
 VAL_ 102 only 0 "ZERO" 200 "MAX" ;
 """
 

@@ -1,0 +1,245 @@
+"""Benchmark: codec µs per frame next to cantools', and the udp_multicast round trip.
+
+    python -m drivers.bench_protocol [--seconds 3] [--json out.json]
+
+1. Codec: for every message, encode and decode of the same random in-range frames by the
+   generated codec and by cantools (``encode(strict=True)``, ``decode(decode_choices=False)``,
+   i.e. the outputs the codec is bit-exact with), best of ``--repeats``; plus the E2E
+   sender (encode + counter + CRC) and receiver (length, CRC, counter, range, decode).
+2. Round trip across two processes on ``udp_multicast``: this process pings a
+   ``drivers.echo`` child at ``--rate-hz`` on an absolute time grid, alternating tick by
+   tick between a raw python-can echo (a frame sent back as received) and the protocol
+   path (E2E EncoderReport -> checked, answered by an E2E HeaterCommand echoing its
+   seq -> checked here).  Alternation exposes both to the same machine noise.  Plain
+   ``recv()`` with timeouts on both sides, no Notifier.  p50/p99 in µs; a reply later
+   than ``--reply-timeout-ms`` counts as lost.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import random
+import select
+import socket
+import subprocess
+import sys
+import time
+from typing import Any
+
+import can
+import numpy as np
+
+from .bus import BusConfig, open_bus, recv, send_frame
+from .echo import RAW_LIMIT, REPLY_OFFSET
+from .errors import ProtocolError, TransportError
+from .protocol import Protocol, load_protocol
+
+RAW_ID = 0x010
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--seconds", type=float, default=3.0,
+                        help="duration of the round-trip measurement (default 3)")
+    parser.add_argument("--frames", type=int, default=256,
+                        help="distinct frames per message in the codec timing (default 256)")
+    parser.add_argument("--repeats", type=int, default=7,
+                        help="codec timing repeats, best one reported (default 7)")
+    parser.add_argument("--rate-hz", type=float, default=1000.0,
+                        help="round-trip ping rate (default 1000)")
+    parser.add_argument("--reply-timeout-ms", type=float, default=2.0,
+                        help="a reply later than this is lost (default 2)")
+    parser.add_argument("--group", default="239.74.163.2", help="IPv4 multicast group")
+    parser.add_argument("--port", type=int, default=0, help="UDP port (default: a free one)")
+    parser.add_argument("--no-roundtrip", action="store_true", help="codec timing only")
+    parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
+
+
+# -- codec ------------------------------------------------------------------------------
+def _random_values(codec: Any, rng: random.Random) -> tuple:
+    out = []
+    for s in codec.layouts:
+        if s.scale == 1 and s.offset == 0:
+            out.append(rng.randint(int(s.minimum), int(s.maximum)))
+        else:
+            out.append(rng.uniform(s.minimum, s.maximum))
+    return tuple(out)
+
+
+def _per_frame_us(fn: Any, items: list, repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter_ns()
+        for item in items:
+            fn(item)
+        best = min(best, time.perf_counter_ns() - t0)
+    return best / len(items) / 1e3
+
+
+def bench_codec(proto: Protocol, frames: int, repeats: int) -> dict[str, dict[str, float]]:
+    rng = random.Random(1)
+    frames -= frames % 16  # whole counter cycles, so the E2E receiver sees no jumps
+    results = {}
+    for name, codec in proto.messages.items():
+        msg = codec.message
+        values = [_random_values(codec, rng) for _ in range(frames)]
+        dicts = [dict(zip(codec.signals, v)) for v in values]
+        data = [codec.encode(v) for v in values]
+        sender, receiver = proto.sender(name), proto.receiver(name)
+        payloads = [v[2:] for v in values]
+        protected = [sender.encode(p) for p in payloads]
+        row = {}
+        for _ in range(2):  # interleave ours and cantools' twice: same conditions for both
+            for key, fn, items in (
+                    ("encode", codec.encode, values),
+                    ("cantools_encode", msg.encode, dicts),
+                    ("decode", codec.decode, data),
+                    ("cantools_decode", lambda d: msg.decode(d, decode_choices=False), data),
+                    ("e2e_send", sender.encode, payloads),
+                    ("e2e_check", receiver.check, protected)):
+                t = _per_frame_us(fn, items, max(1, repeats // 2))
+                row[key] = min(row.get(key, float("inf")), t)
+        row["encode_speedup"] = row["cantools_encode"] / row["encode"]
+        row["decode_speedup"] = row["cantools_decode"] / row["decode"]
+        results[name] = row
+    return results
+
+
+# -- round trip -------------------------------------------------------------------------
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("", 0))
+        return s.getsockname()[1]
+
+
+def _start_echo(table: dict, seconds: float) -> subprocess.Popen:
+    child = subprocess.Popen([sys.executable, "-m", "drivers.echo", "--bus", json.dumps(table),
+                              "--seconds", str(seconds)], stdout=subprocess.PIPE, text=True)
+    ready, _, _ = select.select([child.stdout], [], [], 20.0)
+    if not ready or child.stdout.readline().strip() != "ready":
+        child.kill()
+        raise TransportError("echo process did not report ready within 20 s")
+    return child
+
+
+def _percentiles(samples: list[float], ticks: int) -> dict[str, float]:
+    a = np.asarray(samples)
+    return {"p50_us": float(np.percentile(a, 50)) if a.size else float("nan"),
+            "p99_us": float(np.percentile(a, 99)) if a.size else float("nan"),
+            "samples": int(a.size), "lost": ticks - int(a.size)}
+
+
+def bench_roundtrip(proto: Protocol, args: argparse.Namespace) -> dict[str, Any]:
+    port = args.port or _free_udp_port()
+    table = {"interface": "udp_multicast", "channel": args.group,
+             "kwargs": {"port": port, "fd": False}}
+    child = _start_echo(table, args.seconds + 30)
+    report, command = proto.codec("EncoderReport"), proto.codec("HeaterCommand")
+    # A udp_multicast bus hears its own frames: accept only the replies.
+    filters = [{"can_id": RAW_ID + REPLY_OFFSET, "can_mask": 0x7FF},
+               {"can_id": command.frame_id, "can_mask": 0x7FF}]
+    cfg = BusConfig.from_table({**table, "kwargs": {**table["kwargs"], "can_filters": filters}},
+                               "bench")
+    sender = proto.sender("EncoderReport")
+    dispatcher = proto.dispatcher(accept=["HeaterCommand"], counter_tolerance=14)
+    echo_at = command.index["echo"]
+    raw_rtt: list[float] = []
+    codec_rtt: list[float] = []
+    ticks = {"raw": 0, "codec": 0}
+    timeout = args.reply_timeout_ms / 1e3
+    try:
+        with open_bus(cfg) as bus:
+            # Warm-up until the child answers both kinds: its group join is done.
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline:
+                send_frame(bus, RAW_ID, bytes(8), 0.01)
+                if recv(bus, 0.05) is not None:
+                    break
+            else:
+                raise TransportError("no echo from the udp_multicast peer within 10 s")
+            period = 1.0 / args.rate_hz
+            n = int(args.seconds * args.rate_hz)
+            t0 = time.perf_counter()
+            k = 0
+            while k < n:
+                wait = t0 + k * period - time.perf_counter()
+                if wait > 0:
+                    time.sleep(wait)
+                seq = (k >> 1) & 0xFF
+                if k & 1 == 0:
+                    ticks["raw"] += 1
+                    msg = can.Message(arbitration_id=RAW_ID, data=bytes((0, 0, seq, 0, 0, 0, 0, 0)),
+                                      is_extended_id=False, check=False)
+                    start = time.perf_counter_ns()
+                    bus.send(msg, 0.01)
+                    while (reply := bus.recv(timeout)) is not None:
+                        if reply.arbitration_id == RAW_ID + REPLY_OFFSET and reply.data[2] == seq:
+                            raw_rtt.append((time.perf_counter_ns() - start) / 1e3)
+                            break
+                else:
+                    ticks["codec"] += 1
+                    start = time.perf_counter_ns()
+                    send_frame(bus, report.frame_id, sender.encode((seq, 0.1, -2.0)), 0.01)
+                    while (reply := recv(bus, timeout)) is not None:
+                        try:
+                            got = dispatcher.dispatch(reply)
+                        except ProtocolError:
+                            continue
+                        if got is not None and got[1][echo_at] == seq:
+                            codec_rtt.append((time.perf_counter_ns() - start) / 1e3)
+                            break
+                # Skip ticks we are already late for instead of bursting to catch up.
+                k = max(k + 1, int((time.perf_counter() - t0) / period))
+    finally:
+        child.terminate()
+        child.wait(timeout=10)
+    return {"interface": "udp_multicast", "group": args.group, "port": port,
+            "rate_hz": args.rate_hz, "seconds": args.seconds,
+            "raw": _percentiles(raw_rtt, ticks["raw"]),
+            "codec": _percentiles(codec_rtt, ticks["codec"]),
+            "rx_counts": dispatcher.counts.as_dict()}
+
+
+# -- report -----------------------------------------------------------------------------
+def _print_codec(results: dict[str, dict[str, float]]) -> None:
+    import cantools
+    print(f"codec, µs per frame (best of repeats; cantools {cantools.__version__})")
+    print(f"{'message':<18}{'encode':>8}{'cantools':>10}{'×':>6}{'decode':>9}{'cantools':>10}"
+          f"{'×':>6}{'E2E send':>10}{'E2E check':>11}")
+    for name, r in results.items():
+        print(f"{name:<18}{r['encode']:>8.2f}{r['cantools_encode']:>10.2f}"
+              f"{r['encode_speedup']:>6.1f}{r['decode']:>9.2f}{r['cantools_decode']:>10.2f}"
+              f"{r['decode_speedup']:>6.1f}{r['e2e_send']:>10.2f}{r['e2e_check']:>11.2f}")
+
+
+def _print_roundtrip(rt: dict[str, Any]) -> None:
+    print(f"\nround trip, udp_multicast across two processes, {rt['rate_hz']:.0f} Hz "
+          f"alternating, {rt['seconds']} s")
+    print(f"{'path':<34}{'p50 µs':>9}{'p99 µs':>9}{'samples':>9}{'lost':>6}")
+    for key, label in (("raw", "raw python-can echo"), ("codec", "codec + E2E both sides")):
+        r = rt[key]
+        print(f"{label:<34}{r['p50_us']:>9.0f}{r['p99_us']:>9.0f}{r['samples']:>9}{r['lost']:>6}")
+
+
+def run(args: argparse.Namespace) -> int:
+    proto = load_protocol()
+    out: dict[str, Any] = {"codec": bench_codec(proto, args.frames, args.repeats)}
+    _print_codec(out["codec"])
+    if not args.no_roundtrip:
+        out["roundtrip"] = bench_roundtrip(proto, args)
+        _print_roundtrip(out["roundtrip"])
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=2)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m drivers.bench_protocol",
+                                     description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
