@@ -118,7 +118,7 @@ def decode_packet(packet: bytes | bytearray) -> tuple[int, bytes]:
 class DeframerCounts:
     frames: int = 0
     bad_frames: int = 0       # complete packets that failed COBS, length or CRC checks
-    overlong: int = 0         # runs of bytes without a delimiter, dropped
+    overlong: int = 0         # runs of more than MAX_ENCODED bytes without a delimiter
     dropped_bytes: int = 0    # bytes discarded by bad_frames and overlong
 
     def as_dict(self) -> dict[str, int]:
@@ -146,12 +146,12 @@ class Deframer:
             end = buf.find(0)
             if end < 0:
                 if len(buf) > MAX_ENCODED:
-                    self.counts.overlong += 1
                     self.counts.dropped_bytes += len(buf)
                     n = len(buf)
                     del buf[:]
-                    if not self._skipping:
+                    if not self._skipping:  # one error per run, however long it lasts
                         self._skipping = True
+                        self.counts.overlong += 1
                         raise FramingError(f"{n} bytes without a 0x00 delimiter, dropped")
                 return None
             packet = bytes(buf[:end])

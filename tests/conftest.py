@@ -12,15 +12,19 @@ SOCKETCAN_CHANNEL = os.environ.get("SMA_HIL_SOCKETCAN_CHANNEL", "vcan0")
 
 @pytest.fixture
 def no_leaked_buses(monkeypatch):
-    """Fail a test that leaves a python-can bus open (python-can's own tests do this)."""
+    """Fail a test that leaves a bus from ``can.Bus`` open (python-can's tests do this).
+
+    Wraps ``can.Bus`` rather than ``BusABC.__init__``: some backends run the base
+    constructor before they fail, and a bus that never opened cannot leak."""
     created: list[can.BusABC] = []
-    original = can.BusABC.__init__
+    original = can.Bus
 
-    def recording(self, *args, **kwargs):
-        original(self, *args, **kwargs)
-        created.append(self)
+    def recording(*args, **kwargs):
+        bus = original(*args, **kwargs)
+        created.append(bus)
+        return bus
 
-    monkeypatch.setattr(can.BusABC, "__init__", recording)
+    monkeypatch.setattr(can, "Bus", recording)
     yield
     leaked = [b for b in created if not b._is_shutdown]
     for bus in leaked:
