@@ -87,8 +87,10 @@ def test_compiled_and_plain_python_kernels_agree():
     import os
     import subprocess
     import sys
-    code = ("from tests.test_plant import plant\n"
-            "pl = plant(1e-4, F_d=2.0)\n"
+    code = ("from hil.hysteresis import KPHysteresis\n"
+            "from hil.plant import Plant, PlantParams\n"
+            "pl = Plant(PlantParams(0.02, 1e-6, 2e-3, 4545.0, 25.0, 2.0, 0.25, 15.0, 400.0),\n"
+            "           KPHysteresis.gaussian(12, 30.0, 100.0, 73.0, 47.0, 3.0, 2.5e-4), 1e-4)\n"
             "for i in range(40): pl.advance(6.0 * (i % 3 == 0), 4.0 * (i % 5 == 0), 1.0, 10)\n"
             "print(pl.theta_rad, *pl.temps_K, *pl.h)\n")
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
