@@ -107,6 +107,16 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--quiet", action="store_true")
     g.set_defaults(fn=cmd_rig)
 
+    lt = sub.add_parser(
+        "latency", help="benchmark: bridge round trip and loop lateness against the bus's and the machine's floors",
+        description="Measure, in one run: a raw python-can echo round trip over the configured bus "
+                    "(the bus's floor), the bridge's end-to-end latency measured by the rig and its "
+                    "loop lateness, and cyclictest at the same period when rt-tests is installed "
+                    "(the machine's floor). Prints figures and ratios.")
+    from hil import latency as _lat
+    _lat.add_arguments(lt)
+    lt.set_defaults(fn=lambda a: _lat.run(a))
+
     b = sub.add_parser("bench-plant", help="benchmark: plant step cost and offline real-time factor")
     from hil import bench_plant
     bench_plant.add_arguments(b)

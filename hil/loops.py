@@ -71,9 +71,16 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float,
     sched = PeriodicScheduler(period, clock)
     try:
         node.arm()
+        # frames queued while we were starting are old: their arrival time is unknown, so
+        # aligning the grid on one of them would put it at a random phase
+        msg = recv(bus, 0.0)
+        while msg is not None:
+            node.handle(msg, clock.now_ns())
+            msg = recv(bus, 0.0)
+        node.fresh = False
         first = None
         t_give_up = clock.now_ns() + int(2e9)
-        while first is None and not stop.set:           # wait for the rig's first report
+        while first is None and not stop.set:           # wait for the rig's next report
             msg = recv(bus, 0.05)
             if msg is not None:
                 node.handle(msg, clock.now_ns())

@@ -152,3 +152,28 @@ def test_sigint_leaves_heaters_off_as_the_last_frame(bench, tmp_path):
     assert ctl[-1].arbitration_id == HC.frame_id                        # last frame: a command
     last = HC.decode(ctl[-1].data)
     assert last[i_p] == 0 and last[i_n] == 0                             # ... heaters off
+
+
+@pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])
+def test_trace_is_complete_and_readable_by_can_tools(bench, tmp_path, suffix):
+    cfg, _ = bench
+    trace, out = tmp_path / f"run{suffix}", tmp_path / "run.json"
+    p = cli("run", cfg, "--duration", "0.3", "--trace", trace, "--json", out,
+            "--plot", tmp_path / "run.png", "--quiet")
+    assert p.wait(60) == 0, p.stderr.read()
+    m = json.loads(out.read_text())
+    frames = list(can.LogReader(str(trace)))
+    assert len(frames) == m["trace"]["frames_recorded"] == m["trace"]["frames_counted"]
+    ids = {f.arbitration_id for f in frames}
+    assert {0x110, 0x120, 0x150} <= ids
+    for f in frames:                                   # every frame decodes with the DBC
+        PROTO.db.decode_message(f.arbitration_id, f.data)
+    assert (tmp_path / "run.png").stat().st_size > 20_000
+    if suffix == ".log":                               # cantools' own command line
+        r = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line",
+                            str(ROOT / "drivers" / "sma_rig.dbc")], stdin=trace.open(),
+                           capture_output=True, text=True)
+        assert r.returncode == 0
+        decoded = [l for l in r.stdout.splitlines() if "::" in l]
+        assert len(decoded) == len(frames)
+        assert any("HeaterCommand(" in l for l in decoded)
