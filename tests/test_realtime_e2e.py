@@ -71,14 +71,19 @@ class Sniffer:
         self.bus.shutdown()
 
 
-def test_closed_loop_between_processes_reaches_the_setpoint(bench, tmp_path):
+def test_closed_loop_between_processes_reaches_the_setpoint_as_offline(bench, tmp_path):
+    """The issue's agreement: response within 10 ms of the offline simulation of the same
+    file, steady-state error within the 0.5 deg the set-point scenario asks of both."""
+    from hil import config, sim
     cfg, _ = bench
     out = tmp_path / "run.json"
-    p = cli("run", cfg, "--duration", "0.4", "--json", out, "--quiet")
+    p = cli("run", cfg, "--json", out, "--quiet")
     assert p.wait(60) == 0, p.stderr.read()
     m = json.loads(out.read_text())
-    assert m["tracking"]["response_time_s"] is not None and m["tracking"]["response_time_s"] < 0.2
-    assert m["tracking"]["steady_state_error_deg"] < 1.0
+    off = sim.simulate(config.load(cfg)).metrics
+    assert m["tracking"]["response_time_s"] is not None
+    assert abs(m["tracking"]["response_time_s"] - off["response_time_s"]) <= 0.010
+    assert m["tracking"]["steady_state_error_deg"] < 0.5 and off["steady_state_error_deg"] < 0.5
     assert m["rig"]["rig_fault"] == 0 and m["controller"]["controller_fault"] == 0
     assert m["latency_us"]["p50_us"] < 5000
     assert m["tracking"]["max_wire_temp_K"] < 120
