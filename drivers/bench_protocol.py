@@ -30,7 +30,7 @@ import can
 import numpy as np
 
 from .bus import BusConfig, open_bus, recv, send_frame
-from .echo import RAW_LIMIT, REPLY_OFFSET
+from .echo import REPLY_OFFSET
 from .errors import ProtocolError, TransportError
 from .protocol import Protocol, load_protocol
 

@@ -84,6 +84,7 @@ def main() -> int:
     from .protocol import load_protocol
     _PROTOCOL = load_protocol()
     _DISPATCHER = _PROTOCOL.dispatcher(accept=list(_PROTOCOL.messages)[:-1])
+    atheris.instrument_all()  # coverage feedback for the already imported decoder code
     atheris.Setup(sys.argv, one_input)
     atheris.Fuzz()
     return 0

@@ -176,15 +176,19 @@ def test_a_shut_down_bus_raises_transport_errors_without_blocking(link):
 
 
 def test_a_burst_of_a_thousand_frames_arrives_complete_or_only_loses(link):
-    n = 1000
+    # As fast as the link goes, with at most WINDOW frames in flight: receive buffers are
+    # finite on every backend (a SocketCAN socket drops silently when its buffer is full).
+    n, window = 1000, 64
     with link.open() as bus:
         _wait_for_peer(bus, link)
         got: list[can.Message] = []
-        for i in range(n):  # interleave reads: a peer's receive queue is finite
+        for i in range(n):
             send_frame(bus, i % 0x100, i.to_bytes(2, "little"), 0.1)
-            while (m := recv(bus, 0.0)) is not None:
+            while (m := recv(bus, 0.1 if i + 1 - len(got) > window else 0.0)) is not None:
                 got.append(m)
-        got += _collect(bus, n - len(got), 1.0 if not link.reliable else 3.0)
+                if i + 1 - len(got) <= window // 2:
+                    break
+        got += _collect(bus, n - len(got), 3.0 if link.reliable else 1.0)
     numbers = [int.from_bytes(m.data, "little") for m in got]
     if link.reliable:
         assert numbers == list(range(n))
