@@ -4,8 +4,9 @@
 
 1. Codec: for every message, encode and decode of the same random in-range frames by the
    generated codec and by cantools (``encode(strict=True)``, ``decode(decode_choices=False)``,
-   i.e. the outputs the codec is bit-exact with), best of ``--repeats``; plus the E2E
-   sender (encode + counter + CRC) and receiver (length, CRC, counter, range, decode).
+   i.e. the outputs the codec is bit-exact with), interleaved in ``--repeats`` passes: µs
+   of the best pass, speed-up as the median of per-pass ratios.  Plus the E2E sender
+   (encode + counter + CRC) and receiver (length, CRC, counter, range, decode).
 2. Round trip across two processes on ``udp_multicast``: this process pings a
    ``drivers.echo`` child at ``--rate-hz`` on an absolute time grid, alternating tick by
    tick between a raw python-can echo (a frame sent back as received) and the protocol
@@ -43,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=int, default=256,
                         help="distinct frames per message in the codec timing (default 256)")
     parser.add_argument("--repeats", type=int, default=7,
-                        help="codec timing repeats, best one reported (default 7)")
+                        help="codec timing passes: best µs and median speed-up (default 7)")
     parser.add_argument("--rate-hz", type=float, default=1000.0,
                         help="round-trip ping rate (default 1000)")
     parser.add_argument("--reply-timeout-ms", type=float, default=2.0,
@@ -66,6 +67,8 @@ def _random_values(codec: Any, rng: random.Random) -> tuple:
 
 
 def _per_frame_us(fn: Any, items: list, repeats: int) -> float:
+    for item in items:  # warm-up pass, untimed
+        fn(item)
     best = float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter_ns()
@@ -76,6 +79,8 @@ def _per_frame_us(fn: Any, items: list, repeats: int) -> float:
 
 
 def bench_codec(proto: Protocol, frames: int, repeats: int) -> dict[str, dict[str, float]]:
+    """µs per frame: the best pass; speed-ups: the median over passes of the ratio of
+    cantools to ours measured back to back, which survives a noisy neighbour."""
     rng = random.Random(1)
     frames -= frames % 16  # whole counter cycles, so the E2E receiver sees no jumps
     results = {}
@@ -87,19 +92,18 @@ def bench_codec(proto: Protocol, frames: int, repeats: int) -> dict[str, dict[st
         sender, receiver = proto.sender(name), proto.receiver(name)
         payloads = [v[2:] for v in values]
         protected = [sender.encode(p) for p in payloads]
-        row = {}
-        for _ in range(2):  # interleave ours and cantools' twice: same conditions for both
-            for key, fn, items in (
-                    ("encode", codec.encode, values),
-                    ("cantools_encode", msg.encode, dicts),
-                    ("decode", codec.decode, data),
-                    ("cantools_decode", lambda d: msg.decode(d, decode_choices=False), data),
-                    ("e2e_send", sender.encode, payloads),
-                    ("e2e_check", receiver.check, protected)):
-                t = _per_frame_us(fn, items, max(1, repeats // 2))
-                row[key] = min(row.get(key, float("inf")), t)
-        row["encode_speedup"] = row["cantools_encode"] / row["encode"]
-        row["decode_speedup"] = row["cantools_decode"] / row["decode"]
+        cases = (("encode", codec.encode, values),
+                 ("cantools_encode", msg.encode, dicts),
+                 ("decode", codec.decode, data),
+                 ("cantools_decode", lambda d: msg.decode(d, decode_choices=False), data),
+                 ("e2e_send", sender.encode, payloads),
+                 ("e2e_check", receiver.check, protected))
+        passes = [{key: _per_frame_us(fn, items, 3) for key, fn, items in cases}
+                  for _ in range(max(1, repeats))]
+        row = {key: min(p[key] for p in passes) for key, _, _ in cases}
+        for what in ("encode", "decode"):
+            row[f"{what}_speedup"] = float(np.median(
+                [p[f"cantools_{what}"] / p[what] for p in passes]))
         results[name] = row
     return results
 
@@ -202,7 +206,7 @@ def bench_roundtrip(proto: Protocol, args: argparse.Namespace) -> dict[str, Any]
 # -- report -----------------------------------------------------------------------------
 def _print_codec(results: dict[str, dict[str, float]]) -> None:
     import cantools
-    print(f"codec, µs per frame (best of repeats; cantools {cantools.__version__})")
+    print(f"codec, µs per frame (best pass; × = median speed-up; cantools {cantools.__version__})")
     print(f"{'message':<18}{'encode':>8}{'cantools':>10}{'×':>6}{'decode':>9}{'cantools':>10}"
           f"{'×':>6}{'E2E send':>10}{'E2E check':>11}")
     for name, r in results.items():
