@@ -5,6 +5,10 @@ Each link has a peer running :func:`drivers.echo.serve` (raw frames come back wi
 ID + 0x400; an EncoderReport is answered by a HeaterCommand echoing its seq): a thread
 for ``virtual``, the serial pty pair and ``socketcan``, another *process* for
 ``udp_multicast``.  ``loop://`` is its own peer: frames come back unchanged.
+
+The socketcan cases skip without AF_CAN; with ``SMA_HIL_SOCKETCAN_CHANNEL`` (default
+vcan0) they run unchanged on a real kernel stack, e.g. the VM of
+shared/socketcan-microvm.md: ``pytest -m socketcan tests/test_transport_contract.py``.
 """
 from __future__ import annotations
 
