@@ -106,6 +106,9 @@ class RigSection:
     command_timeout_s: float = spec(0.02, lo=0, lo_open=True, hi=10)   # then heaters off, latched
     status_period_s: float = spec(0.01, lo=0, lo_open=True, hi=10)
     counter_tolerance: int = spec(1, lo=0, hi=14)                   # lost frames tolerated (E2E)
+    ctrl_status_timeout_s: float = spec(0.05, lo=0, lo_open=True, hi=10)  # no ControllerStatus: latch
+    max_command_age_s: float = spec(0.005, lo=0, lo_open=True, hi=1)  # a command answering an older
+                                                                       # report is refused
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -134,11 +137,12 @@ class BenchConfig:
     rig: RigSection
     runner: RunnerSection
     bus: Any = None                 # drivers.bus.BusConfig
+    faults: tuple = ()              # hil.faults.Fault, from [[faults]]
     description: str = ""
 
 
 SECTIONS = {f.name: f.type for f in dataclasses.fields(BenchConfig)
-            if f.name not in ("path", "description", "bus")}
+            if f.name not in ("path", "description", "bus", "faults")}
 # the default bus: python-can's udp_multicast on loopback, a cross-process virtual CAN bus
 DEFAULT_BUS = {"interface": "udp_multicast", "channel": "239.74.163.2",
                "kwargs": {"port": 43113}}
@@ -206,7 +210,7 @@ def load(path: str | Path) -> BenchConfig:
 
 
 def from_dict(raw: dict, path: str = "<config>") -> BenchConfig:
-    allowed = set(SECTIONS) | {"description", "bus"}
+    allowed = set(SECTIONS) | {"description", "bus", "faults"}
     for key in raw:
         if key not in allowed:
             raise ConfigError(path, key, f"unknown section; allowed: {', '.join(sorted(allowed))}")
@@ -236,4 +240,9 @@ def from_dict(raw: dict, path: str = "<config>") -> BenchConfig:
     desc = raw.get("description", "")
     if not isinstance(desc, str):
         raise ConfigError(path, "description", "must be a string")
-    return BenchConfig(path=path, description=desc, bus=bus, **sections)
+    from hil.faults import from_tables
+    faults = raw.get("faults", [])
+    if not isinstance(faults, list):
+        raise ConfigError(path, "faults", "must be an array of tables ([[faults]])")
+    return BenchConfig(path=path, description=desc, bus=bus, faults=from_tables(faults, path),
+                       **sections)

@@ -11,8 +11,15 @@ Its own safety, independent of the controller's:
   heaters off; only a ControllerStatus in state ARMED re-arms it (a controller still
   claiming RUNNING after an outage does not);
 - a command with both duties non-zero -> LATCHED_OFF (BOTH_DUTIES);
-- a wire at ``thermal.temp_limit_K`` -> LATCHED_OFF (OVERTEMP).
-Rejected frames are counted and never change the duties.
+- a wire at ``thermal.temp_limit_K`` -> LATCHED_OFF (OVERTEMP), and the rig's main relay
+  opens: no power reaches either wire, even through a heater stuck on;
+- no valid ControllerStatus for ``rig.ctrl_status_timeout_s``, or one saying FAULT ->
+  LATCHED_OFF (CTRL_STATUS_TIMEOUT / CTRL_FAULT);
+- a command answering a report older than ``rig.max_command_age_s`` is refused (stale data
+  never actuates; if they keep coming stale, the command timeout trips).
+Re-arming (DISARMED or LATCHED_OFF -> ARMED) happens only on a valid ControllerStatus in
+state ARMED.  Rejected frames are counted and never change the duties.  Injected faults
+(``hil.faults``) act inside this node (sensor, heater, heat) and in the bus wrapper.
 
 The node never reads a clock: callers pass ``now_ns`` (a real clock in ``hil.loops``,
 a simulated one in lock-step tests).
@@ -24,22 +31,33 @@ import math
 import numpy as np
 
 from drivers.bus import send_frame
-from drivers.errors import ProtocolError
+from drivers.errors import ProtocolError, TransportError
 from hil import build
 from hil.config import BenchConfig
 from hil.plant import advance
 from hil.timing_stats import LatencyRecorder
 
 DISARMED, ARMED, LATCHED_OFF, FAULT = range(4)
-F_NONE, F_CMD_TIMEOUT, F_BOTH_DUTIES, F_CMD_REJECTED, F_OVERTEMP = range(5)
-CTRL_ARMED, CTRL_RUNNING = 2, 3
+(F_NONE, F_CMD_TIMEOUT, F_BOTH_DUTIES, F_CMD_REJECTED, F_OVERTEMP, F_ENCODER,
+ F_CTRL_STATUS_TIMEOUT, F_CTRL_FAULT) = range(8)
+CTRL_IDLE, CTRL_ARMED, CTRL_RUNNING, CTRL_FAULT = 1, 2, 3, 4
 SERIES = ("t_s", "theta_rad", "omega_rad_s", "temp_pos_K", "temp_neg_K", "power_pos_W",
           "power_neg_W", "h_pos", "h_neg", "force_a_N")
 
 
 class RigNode:
-    def __init__(self, cfg: BenchConfig, protocol, bus, series_capacity: int = 600_000):
+    def __init__(self, cfg: BenchConfig, protocol, bus, series_capacity: int = 600_000,
+                 faults=None):
+        from hil.faults import FaultyBus, RigFaults
+        faults = cfg.faults if faults is None else faults
         self.cfg, self.bus = cfg, bus
+        self.rf = RigFaults(faults)
+        self.fault_bus = bus if isinstance(bus, FaultyBus) else None
+        self.relay_open = False
+        self.max_age_ns = int(cfg.rig.max_command_age_s * 1e9)
+        self.ctrl_timeout_ns = int(cfg.rig.ctrl_status_timeout_s * 1e9)
+        self.last_status_ns = None
+        self.stale_commands = 0
         self.period_ns = int(round(1e9 / cfg.rig.rate_Hz))
         self.plant = build.plant(cfg)
         self.plant_dt_ns = int(round(cfg.sim.plant_dt_s * 1e9))
@@ -78,7 +96,8 @@ class RigNode:
         self.commands_applied = self.timeouts = self.rejected_cmds = 0
         self.timeout_detect_ns = None     # last valid command -> heaters off, when it tripped
         self.heater_on_after_timeout = 0
-        self._f_a = 0.0
+        self._f_a = self._p_pos = self._p_neg = 0.0
+        self.send_errors = 0
         p, h = self.plant, self.plant.hyst       # load the compiled step before the loop
         advance(p.state, p.kernels, h.s_lo, h.s_hi, h.two_over_a, h.weights, h.m, p.prm,
                 0.0, 0.0, 0.0, 0)
@@ -98,16 +117,35 @@ class RigNode:
                 if a <= t < e:
                     f_a = f
                     break
+        p_pos, p_neg = self.duty_pos * self.p_max, self.duty_neg * self.p_max
+        if self.rf.faults:
+            t = self._t_s(self.plant_ns)
+            if self.rf.active("heater_stuck_on", t):
+                p_pos = self.p_max
+            f = self.rf.active("over_temperature", t)
+            if f is not None:        # extra heat that would raise the wire by f.mag K
+                th = self.cfg.thermal
+                p_pos += th.cooling_rate_per_s * f.mag / th.heating_gain_K_per_J
+        if self.relay_open:
+            p_pos = p_neg = 0.0
         p = self.plant
         h = p.hyst
         advance(p.state, p.kernels, h.s_lo, h.s_hi, h.two_over_a, h.weights, h.m, p.prm,
-                self.duty_pos * self.p_max, self.duty_neg * self.p_max, f_a, int(n))
+                p_pos, p_neg, f_a, int(n))
+        self._p_pos, self._p_neg = p_pos, p_neg
         self.plant_ns += n * self.plant_dt_ns
         self._f_a = f_a
 
     def _off(self, fault: int) -> None:
         self.duty_pos = self.duty_neg = 0.0
-        self.state, self.fault = LATCHED_OFF, fault
+        if self.state != LATCHED_OFF or self.fault == F_NONE:
+            self.fault = fault
+        self.state = LATCHED_OFF
+        if fault == F_OVERTEMP:
+            self.relay_open = True
+
+    def _t_s(self, now_ns: int) -> float:
+        return -1.0 if self.start_ns is None else (now_ns - self.start_ns) * 1e-9
 
     # -- bus events -------------------------------------------------------------------
     def handle(self, msg, now_ns: int) -> None:
@@ -140,6 +178,9 @@ class RigNode:
                 self.rejected_cmds += 1
                 self._off(F_BOTH_DUTIES)
                 return
+            if not sent or now_ns - sent > self.max_age_ns:
+                self.stale_commands += 1        # answers an old (or unknown) report
+                return
             self.duty_pos, self.duty_neg = dp, dn
             self.last_cmd_ns = now_ns
             self.commands_applied += 1
@@ -147,11 +188,14 @@ class RigNode:
                 self.start_ns = now_ns
         else:
             cstate = v[self.i_cstate]
-            if (self.state == DISARMED and cstate in (CTRL_ARMED, CTRL_RUNNING)) or \
-                    (self.state == LATCHED_OFF and cstate == CTRL_ARMED):
+            self.last_status_ns = now_ns
+            if self.state in (DISARMED, LATCHED_OFF) and cstate == CTRL_ARMED \
+                    and not self.relay_open:
                 self.state, self.fault = ARMED, F_NONE
                 self.last_cmd_ns = now_ns
-                self.rx.reset()
+            elif self.state == ARMED and cstate == CTRL_FAULT:
+                self._advance_to(now_ns)
+                self._off(F_CTRL_FAULT)
 
     @property
     def rx_heater_id(self) -> int:
@@ -162,30 +206,41 @@ class RigNode:
         """Advance the plant to now, apply the rig's safety, publish the encoder report."""
         self._advance_to(now_ns)
         st = self.plant.state
+        t = self._t_s(now_ns)
+        if self.fault_bus is not None:
+            self.fault_bus.t_s, self.fault_bus.now_ns = t, now_ns
         if self.state == ARMED and now_ns - self.last_cmd_ns > self.timeout_ns:
             self.timeouts += 1
             self.timeout_detect_ns = now_ns - self.last_cmd_ns
             self._off(F_CMD_TIMEOUT)
+        if self.state == ARMED and self.last_status_ns is not None \
+                and now_ns - self.last_status_ns > self.ctrl_timeout_ns:
+            self._off(F_CTRL_STATUS_TIMEOUT)
         if st[2] >= self.limit_K or st[3] >= self.limit_K:
             self._off(F_OVERTEMP)
         if self.state != ARMED and (self.duty_pos or self.duty_neg):
             self.heater_on_after_timeout += 1          # must stay 0: checked by tests
             self.duty_pos = self.duty_neg = 0.0
         self.enc.sample(st[0])
-        self.seq = (self.seq + 1) & 0xFF
-        angle = min(max(self.enc.angle, -0.6), 0.6)
-        rate = min(max(self.enc.rate, -50.0), 50.0)
-        data = self.tx_report.encode((self.seq, angle, rate))
-        self.sent_at_ns[self.seq] = now_ns
-        send_frame(self.bus, self.id_report, data, 0.005)
-        self.frames_sent += 1
+        angle, rate = self.enc.angle, self.enc.rate
+        if self.rf.faults:
+            angle = self.rf.angle(angle, t)
         k = self.ticks
-        if k % self.status_every == 0:
-            self._send_status()
+        try:
+            if not (self.rf.faults and self.rf.active("sensor_dropout", t)):
+                self.seq = (self.seq + 1) & 0xFF
+                data = self.tx_report.encode((self.seq, min(max(angle, -0.6), 0.6),
+                                              min(max(rate, -50.0), 50.0)))
+                self.sent_at_ns[self.seq] = now_ns
+                send_frame(self.bus, self.id_report, data, 0.005)
+                self.frames_sent += 1
+            if k % self.status_every == 0:
+                self._send_status()
+        except TransportError:
+            self.send_errors += 1            # the bus is down: the command timeout takes over
         if k < len(self.series):
-            t = (now_ns - self.start_ns) * 1e-9 if self.start_ns is not None else math.nan
-            self.series[k] = (t, st[0], st[1], st[2], st[3], self.duty_pos * self.p_max,
-                              self.duty_neg * self.p_max, st[4], st[5], self._f_a)
+            self.series[k] = (t if self.start_ns is not None else math.nan, st[0], st[1], st[2],
+                              st[3], self._p_pos, self._p_neg, st[4], st[5], self._f_a)
         self.ticks = k + 1
 
     def _send_status(self) -> None:
@@ -206,6 +261,8 @@ class RigNode:
             "timeout_heaters_off_after_s": None if self.timeout_detect_ns is None
             else self.timeout_detect_ns * 1e-9, "own_echoes": self.own_echoes,
             "heater_on_while_not_armed": self.heater_on_after_timeout,
+            "stale_commands_refused": self.stale_commands, "send_errors": self.send_errors,
+            "relay_open": self.relay_open,
             "rx_counts": self.rx.counts.as_dict(),
             "latency_us": self.latency.summary(),
         }

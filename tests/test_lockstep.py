@@ -130,14 +130,19 @@ def test_rig_refuses_both_duties_and_bad_frames(pair):
     ctl.arm()
     for m in drain(rb):
         rig.handle(m, 0)
+    rig.tick(500)                          # one report out: commands may answer it
     tx = PROTO.sender("HeaterCommand")
     fid = PROTO.codec("HeaterCommand").frame_id
-    good = tx.encode((0, 0.5, 0.0))
+    good = tx.encode((rig.seq, 0.5, 0.0))
     bad_crc = bytes([good[0] ^ 0xFF]) + good[1:]
     rig.handle(can.Message(arbitration_id=fid, data=bad_crc, is_extended_id=False), 1000)
     rig.handle(can.Message(arbitration_id=fid, data=good[:5], is_extended_id=False), 2000)
     rig.handle(can.Message(arbitration_id=0x7AA, data=good, is_extended_id=False), 3000)
     assert rig.duty_pos == 0.0 and rig.frames_rejected == 3
-    rig.handle(can.Message(arbitration_id=fid, data=tx.encode((0, 0.4, 0.3)), is_extended_id=False), 4000)
+    stale = tx.encode((rig.seq, 0.5, 0.0))     # valid, but answers a report 10 ms old
+    rig.handle(can.Message(arbitration_id=fid, data=stale, is_extended_id=False), 10_000_500)
+    assert rig.duty_pos == 0.0 and rig.stale_commands == 1
+    rig.handle(can.Message(arbitration_id=fid, data=tx.encode((rig.seq, 0.4, 0.3)),
+                           is_extended_id=False), 10_001_000)
     assert rig.state == LATCHED_OFF and rig.fault == F_BOTH_DUTIES
     assert rig.duty_pos == rig.duty_neg == 0.0
