@@ -116,6 +116,19 @@ def controller(b: Bench) -> Controller:
     return Controller(b.gains)
 
 
+def supervisor(cfg: BenchConfig):
+    """The firmware's safety supervisor, with this bench's thresholds."""
+    from firmware_model.supervisor import Supervisor, SupervisorLimits
+    c, th = cfg.controller, cfg.thermal
+    return Supervisor(SupervisorLimits(
+        dt_s=controller_dt(cfg), stale_after_s=cfg.runner.watchdog_s,
+        e2e_error_tolerance=cfg.safety.e2e_error_tolerance, e2e_window_s=cfg.safety.e2e_window_s,
+        max_angle_rad=math.radians(c.max_angle_deg), max_rate_rad_s=math.radians(c.max_rate_deg_s),
+        p_max_W=cfg.heater.max_power_W, cooling_rate_per_s=th.cooling_rate_per_s,
+        heating_gain_K_per_J=th.heating_gain_K_per_J, derate_start_K=cfg.safety.derate_start_K,
+        temp_limit_K=th.temp_limit_K, max_duty_slew_per_s=cfg.safety.max_duty_slew_per_s))
+
+
 def disturbance_force_N(cfg: BenchConfig, t_s: float) -> float:
     for start, end, force in cfg.scenario.disturbance:
         if start <= t_s < end:

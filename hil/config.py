@@ -78,7 +78,7 @@ class ControllerSection:
     deriv_cutoff_Hz: float = spec(100.0, lo=0, lo_open=True, hi=1e5)
     friction_uncertainty: float = spec(0.5, lo=0, hi=100)   # alpha_M = alpha (1 + this)
     max_angle_deg: float = spec(17.0, lo=0, lo_open=True, hi=180)       # N1
-    max_rate_deg_s: float = spec(1150.0, lo=0, lo_open=True, hi=1e6)    # N2
+    max_rate_deg_s: float = spec(2865.0, lo=0, lo_open=True, hi=1e6)    # N2
     disturbance_bound_N: float = spec(3.0, lo=0, hi=1e4)                # Gamma / r
     allow_condition_31_violation: bool = spec(False)
 
@@ -124,6 +124,18 @@ class RunnerSection:
 
 
 @dataclass(frozen=True, kw_only=True)
+class SafetySection:
+    """The firmware supervisor's thresholds (firmware_model/supervisor.py, docs/safety.md).
+    The staleness limit is runner.watchdog_s; N1, N2 are controller.max_angle_deg/_rate."""
+    e2e_error_tolerance: int = spec(3, lo=0, hi=255)      # rejected frames allowed in the window
+    e2e_window_s: float = spec(0.1, lo=0, lo_open=True, hi=100)
+    derate_start_K: float = spec(100.0, lo=0, lo_open=True, hi=400)  # above ambient; 0 duty at
+                                                                     # thermal.temp_limit_K
+    max_duty_slew_per_s: float = spec(1000.0, lo=0, lo_open=True, hi=1e9)  # duty rise rate
+    rig_status_timeout_s: float = spec(0.05, lo=0, lo_open=True, hi=10)   # no RigStatus: fault
+
+
+@dataclass(frozen=True, kw_only=True)
 class BenchConfig:
     path: str
     plant: PlantSection
@@ -136,6 +148,7 @@ class BenchConfig:
     sim: SimSection
     rig: RigSection
     runner: RunnerSection
+    safety: SafetySection
     bus: Any = None                 # drivers.bus.BusConfig
     faults: tuple = ()              # hil.faults.Fault, from [[faults]]
     description: str = ""
@@ -233,6 +246,10 @@ def from_dict(raw: dict, path: str = "<config>") -> BenchConfig:
     h = sections["hysteresis"]
     if not h.t_max_K > h.t_min_K:
         raise ConfigError(path, "hysteresis.t_max_K", f"must exceed hysteresis.t_min_K ({h.t_min_K})")
+    sf = sections["safety"]
+    if not sf.derate_start_K < sections["thermal"].temp_limit_K:
+        raise ConfigError(path, "safety.derate_start_K",
+                          f"must be below thermal.temp_limit_K ({sections['thermal'].temp_limit_K})")
     if scen.kind == "sine" and not scen.freq_Hz > 0:
         raise ConfigError(path, "scenario.freq_Hz", "must be > 0 for kind = \"sine\"")
     from drivers.bus import BusConfig

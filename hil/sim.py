@@ -1,7 +1,8 @@
 """Offline closed loop: the firmware controller against the plant, as fast as it goes.
 
 Each controller tick: the encoder samples the plant, the reference advances, the
-firmware steps, and the plant runs its fixed sub-steps with the duties held (a
+firmware steps (the control law, then the safety supervisor that alone sets the duties),
+and the plant runs its fixed sub-steps with the duties held (a
 zero-order hold at the controller's rate, as on a bench) and the disturbance held
 over the tick.  Series are preallocated; nothing is logged per tick.
 """
@@ -35,6 +36,9 @@ def simulate(cfg: BenchConfig, duration_s: float | None = None) -> SimResult:
     plant = build.plant(cfg)
     ref = build.reference(cfg)
     ctl = build.controller(b)
+    sup = build.supervisor(cfg)        # the firmware is the law and its supervisor
+    sup.boot_done()
+    sup.arm()
     dt = build.controller_dt(cfg)
     enc = build.encoder(cfg, dt)
     n_sub = build.plant_substeps(cfg)
@@ -52,19 +56,23 @@ def simulate(cfg: BenchConfig, duration_s: float | None = None) -> SimResult:
         t = k * dt
         enc.sample(st[0])
         ctl.step(enc.angle, enc.rate, ref.theta_d, ref.theta_d_dot, ref.theta_d_ddot)
+        # a rig with temperature sensors, read every tick; the sample is always fresh
+        sup.step(0, 0, enc.angle, enc.rate, ctl.duty_pos, ctl.duty_neg, st[2], st[3])
         f_a = 0.0
         for a, e, f in dist:
             if a <= t < e:
                 f_a = f
                 break
-        p_pos, p_neg = ctl.duty_pos * p_max, ctl.duty_neg * p_max
-        buf[k] = (t, st[0], ref.theta_d, enc.rate, ctl.duty_pos, ctl.duty_neg, p_pos, p_neg,
+        p_pos, p_neg = sup.duty_pos * p_max, sup.duty_neg * p_max
+        buf[k] = (t, st[0], ref.theta_d, enc.rate, sup.duty_pos, sup.duty_neg, p_pos, p_neg,
                   st[2], st[3], st[4], st[5], f_a, ctl.z, ctl.u, ctl.w)
         advance(st, kern, s_lo, s_hi, two_a, wts, m, prm, p_pos, p_neg, f_a, n_sub)
         ref.step()
     wall = time.perf_counter() - wall0
     s = {c: buf[:, i].copy() for i, c in enumerate(COLUMNS)}
     metrics = figures(cfg, b, s, dt, wall)
+    metrics["supervisor_state"] = sup.state
+    metrics["supervisor_fault"] = sup.fault
     return SimResult(s, metrics, b)
 
 

@@ -10,6 +10,7 @@ import pytest
 
 from drivers.protocol import load_protocol
 from hil import config, sim
+from firmware_model import supervisor as sv
 from hil.bridge import FAULT, ControllerNode
 from hil.loops import drain, run_lockstep
 from hil.metrics import tracking_metrics
@@ -91,12 +92,13 @@ def test_rig_turns_heaters_off_when_commands_stop_and_stays_latched(pair):
         assert t - t_last <= CFG.rig.command_timeout_s * 1e9 + 2 * MS
     assert rig.state == LATCHED_OFF and rig.fault == F_CMD_TIMEOUT
     assert rig.duty_pos == rig.duty_neg == 0.0
-    for _ in range(20):                   # a controller that just carries on RUNNING
-        step_both(rig, ctl, rb, cb, t)    # does not re-arm it
-        t += MS
+    for _ in range(20):                   # the controller comes back: commands alone do not
+        step_both(rig, ctl, rb, cb, t)    # re-arm the rig, and its status report makes the
+        t += MS                           # controller latch RIG_FAULT
     assert rig.state == LATCHED_OFF and rig.duty_pos == rig.duty_neg == 0.0
     assert rig.heater_on_after_timeout == 0
-    ctl.arm()                              # an explicit ARMED status does
+    assert ctl.state == FAULT and ctl.fault == sv.F_RIG_FAULT
+    assert ctl.clear_fault() and ctl.arm()  # the documented procedure: clear, then re-arm
     for m in drain(rb):
         rig.handle(m, t)
     assert rig.state == ARMED
