@@ -117,6 +117,18 @@ def build_parser() -> argparse.ArgumentParser:
     _lat.add_arguments(lt)
     lt.set_defaults(fn=lambda a: _lat.run(a))
 
+    fm = sub.add_parser(
+        "faults", help="run the fault-injection matrix on the virtual rig",
+        description="Inject every fault (bus: drop, burst, delay, jitter, duplicate, reorder, "
+                    "bit flip, wrong length, replay, frozen counter, bus down; rig: encoder "
+                    "stuck/glitch/noise, sensor dropout, heater stuck on, over-temperature; "
+                    "processes killed) and print one row each: detected, detection latency, "
+                    "heaters off, peak wire temperature, recovered, frames. Exit status 1 if "
+                    "any row is not as expected.")
+    from hil import fault_matrix as _fm
+    _fm.add_arguments(fm)
+    fm.set_defaults(fn=lambda a: _fm.run(a))
+
     b = sub.add_parser("bench-plant", help="benchmark: plant step cost and offline real-time factor")
     from hil import bench_plant
     bench_plant.add_arguments(b)

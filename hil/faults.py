@@ -44,13 +44,14 @@ RIG_KINDS = {
     "noise_burst": "angle noise of magnitude deg rms (default 2)",
     "sensor_dropout": "the rig sends no EncoderReport",
     "heater_stuck_on": "the positive heater runs at full power whatever is commanded",
-    "over_temperature": "the positive wire gets magnitude K of extra heat (default 80)",
+    "over_temperature": "the positive heater's driver delivers extra power, enough to hold the "
+                        "wire magnitude K hotter (default 150); the rig's relay cuts it",
 }
 PROCESS_KINDS = {"rig_killed": "SIGKILL the rig process", "controller_killed": "SIGKILL the controller"}
 KINDS = {**BUS_KINDS, **RIG_KINDS, **PROCESS_KINDS}
 DIRECTIONS = ("to_controller", "to_rig")
 DEFAULT_MAGNITUDE = {"delay": 0.005, "jitter": 0.002, "encoder_glitch": 30.0, "noise_burst": 2.0,
-                     "over_temperature": 80.0}
+                     "over_temperature": 150.0}
 
 
 @dataclass(frozen=True)

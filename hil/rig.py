@@ -15,8 +15,9 @@ Its own safety, independent of the controller's:
   opens: no power reaches either wire, even through a heater stuck on;
 - no valid ControllerStatus for ``rig.ctrl_status_timeout_s``, or one saying FAULT ->
   LATCHED_OFF (CTRL_STATUS_TIMEOUT / CTRL_FAULT);
-- a command answering a report older than ``rig.max_command_age_s`` is refused (stale data
-  never actuates; if they keep coming stale, the command timeout trips).
+- a heating command answering a report older than ``rig.max_command_age_s`` is refused
+  (stale data never actuates; if they keep coming stale, the command timeout trips); a
+  zero-duty command is always applied, whatever it answers.
 Re-arming (DISARMED or LATCHED_OFF -> ARMED) happens only on a valid ControllerStatus in
 state ARMED.  Rejected frames are counted and never change the duties.  Injected faults
 (``hil.faults``) act inside this node (sensor, heater, heat) and in the bus wrapper.
@@ -178,9 +179,9 @@ class RigNode:
                 self.rejected_cmds += 1
                 self._off(F_BOTH_DUTIES)
                 return
-            if not sent or now_ns - sent > self.max_age_ns:
-                self.stale_commands += 1        # answers an old (or unknown) report
-                return
+            if (dp > 0.0 or dn > 0.0) and (not sent or now_ns - sent > self.max_age_ns):
+                self.stale_commands += 1        # heating on an old (or unknown) report: refused;
+                return                          # "heaters off" is always taken
             self.duty_pos, self.duty_neg = dp, dn
             self.last_cmd_ns = now_ns
             self.commands_applied += 1
@@ -245,8 +246,8 @@ class RigNode:
 
     def _send_status(self) -> None:
         st = self.plant.state
-        data = self.tx_status.encode((
-            int(self.duty_pos > 0), int(self.duty_neg > 0), self.state, 1, 1,
+        data = self.tx_status.encode((      # heater bits read back the outputs themselves
+            int(self._p_pos > 0), int(self._p_neg > 0), self.state, 1, 1,
             min(max(st[2], 0.0), 250.0), min(max(st[3], 0.0), 250.0), self.fault,
             min(self.rejected_cmds, 255)))
         send_frame(self.bus, self.id_status, data, 0.005)

@@ -1,0 +1,55 @@
+"""The fault matrix: every injected fault has its documented outcome (hil/fault_matrix.py)."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hil import config, fault_matrix as fm
+from hil.faults import Fault, parse
+
+ROOT = Path(__file__).resolve().parent.parent
+BASE = config.load(ROOT / "bench_configs" / "virtual_rig.toml")
+
+
+@pytest.mark.parametrize("fault,expected,who", fm.ROWS, ids=[f"{f.kind}-{f.direction}" for f, _, _ in fm.ROWS])
+def test_each_fault_has_its_documented_outcome(fault, expected, who):
+    row = fm.run_lockstep_fault(BASE, fault, expected, who)
+    assert row.passed, row
+    assert row.peak_wire_temp_K < BASE.thermal.temp_limit_K + 1.0
+    assert row.frames_recorded == row.frames_counted
+    if who in ("controller", "rig", "both"):
+        assert row.detected and row.heaters_off_after_s is not None
+
+
+def test_heaters_off_bounds_follow_the_configured_timeouts():
+    """Detection within the configured threshold plus one period and one latency."""
+    rows = {(r[0].kind, r[0].direction): r for r in fm.ROWS}
+    enc = fm.run_lockstep_fault(BASE, *rows[("burst_drop", "to_controller")])
+    assert enc.detection_latency_s <= BASE.runner.watchdog_s + 0.002
+    assert enc.heaters_off_after_s <= BASE.runner.watchdog_s + 0.003
+    cmd = fm.run_lockstep_fault(BASE, *rows[("burst_drop", "to_rig")])
+    assert cmd.detection_latency_s <= BASE.rig.command_timeout_s + 0.002
+    assert cmd.heaters_off_after_s <= BASE.rig.command_timeout_s + 0.003
+
+
+def test_the_faults_command_writes_rows_and_exit_status(tmp_path):
+    out = tmp_path / "faults.json"
+    r = subprocess.run([sys.executable, "-m", "hil.cli", "faults", "--json", str(out)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=300)
+    rows = json.loads(out.read_text())["rows"]
+    assert r.returncode == (0 if all(x["passed"] for x in rows) else 1)
+    assert len(rows) == len(fm.ROWS) + len(fm.PROCESS_ROWS)
+    for x in rows:
+        assert {"fault", "expected", "observed", "passed"} <= set(x)
+    assert all(x["passed"] for x in rows), [x for x in rows if not x["passed"]]
+
+
+def test_fault_specs_parse_and_reject_nonsense():
+    assert parse("burst_drop@0.1+0.02:to_rig") == Fault("burst_drop", 0.1, 0.02, "to_rig")
+    assert parse("delay@0.2+0.05=0.003").magnitude == 0.003
+    for bad in ("nope@0.1+0.1", "drop@x+1", "drop@0.1", "drop@0.1+0.1:sideways"):
+        with pytest.raises(Exception) as e:
+            parse(bad)
+        assert "kind@start+duration" in str(e.value)
