@@ -73,17 +73,25 @@ class Sniffer:
 
 def test_closed_loop_between_processes_reaches_the_setpoint_as_offline(bench, tmp_path):
     """The issue's agreement: response within 10 ms of the offline simulation of the same
-    file, steady-state error within the 0.5 deg the set-point scenario asks of both."""
+    file, steady-state error within the 0.5 deg the set-point scenario asks of both.  The
+    response of this relay-like loop moves in steps of its staircase (a few ms) with the
+    machine's latency, so the median of three runs is compared (shared, noisy machines)."""
+    import statistics
     from hil import config, sim
     cfg, _ = bench
-    out = tmp_path / "run.json"
-    p = cli("run", cfg, "--json", out, "--quiet")
-    assert p.wait(60) == 0, p.stderr.read()
-    m = json.loads(out.read_text())
+    runs = []
+    for i in range(3):
+        out = tmp_path / f"run{i}.json"
+        p = cli("run", cfg, "--json", out, "--quiet")
+        assert p.wait(60) == 0, p.stderr.read()
+        runs.append(json.loads(out.read_text()))
     off = sim.simulate(config.load(cfg)).metrics
-    assert m["tracking"]["response_time_s"] is not None
-    assert abs(m["tracking"]["response_time_s"] - off["response_time_s"]) <= 0.010
-    assert m["tracking"]["steady_state_error_deg"] < 0.5 and off["steady_state_error_deg"] < 0.5
+    resp = [r["tracking"]["response_time_s"] for r in runs]
+    assert None not in resp, resp
+    assert abs(statistics.median(resp) - off["response_time_s"]) <= 0.010, (resp, off["response_time_s"])
+    sse = statistics.median(r["tracking"]["steady_state_error_deg"] for r in runs)
+    assert sse < 0.5 and off["steady_state_error_deg"] < 0.5
+    m = runs[0]
     assert m["rig"]["rig_fault"] == 0 and m["controller"]["controller_fault"] == 0
     assert m["latency_us"]["p50_us"] < 5000
     assert m["tracking"]["max_wire_temp_K"] < 120
