@@ -64,8 +64,33 @@ def run_rig(node, bus, clock, stop: StopFlag, duration_s: float | None = None,
     return sched
 
 
+class Memory:
+    """Resident set size, sampled once a second: a soak must not grow."""
+
+    def __init__(self):
+        self.samples_MB = []
+        self.sample()
+
+    def sample(self):
+        try:
+            with open("/proc/self/statm") as f:
+                pages = int(f.read().split()[1])
+            self.samples_MB.append(pages * 4096 / 2 ** 20)
+        except OSError:
+            pass
+
+    def summary(self) -> dict:
+        s = self.samples_MB
+        if not s:
+            return {}
+        # growth after the first minute (allocations of start-up excluded)
+        later = s[min(len(s) - 1, 60):]
+        return {"rss_start_MB": s[0], "rss_end_MB": s[-1], "rss_max_MB": max(s),
+                "rss_growth_after_first_minute_MB": later[-1] - later[0], "samples": len(s)}
+
+
 def run_controller(node, bus, clock, stop: StopFlag, duration_s: float,
-                   progress=None) -> PeriodicScheduler:
+                   progress=None, memory: Memory | None = None) -> PeriodicScheduler:
     """Arm, align to the first report, run ``duration_s``; always ends with heaters off."""
     period = node.period_ns
     sched = PeriodicScheduler(period, clock)
@@ -115,8 +140,11 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float,
                 node.handle(msg, clock.now_ns())
                 msg = recv(bus, 0.0)
             node.tick(clock.now_ns())
-            if progress is not None and k * period >= next_progress * 1_000_000_000:
-                progress(next_progress, node)
+            if k * period >= next_progress * 1_000_000_000:     # once a second, not per tick
+                if memory is not None:
+                    memory.sample()
+                if progress is not None:
+                    progress(next_progress, node)
                 next_progress += 1
     finally:
         node.shutdown()

@@ -25,7 +25,7 @@ from drivers.protocol import load_protocol
 from hil import config, report
 from hil.bridge import ControllerNode
 from hil.clock import MonotonicClock
-from hil.loops import StopFlag, run_controller, run_rig
+from hil.loops import Memory, StopFlag, run_controller, run_rig
 from hil.metrics import tracking_metrics
 from hil.rig import RigNode
 from hil.rtsetup import apply_realtime, restore
@@ -122,7 +122,9 @@ def cmd_run(args) -> int:
             rt = _rt(cfg, cfg.runner.cpu)
             try:
                 show = _progress if duration > 3.0 and not args.quiet else None
-                sched = run_controller(node, bus, _clock(cfg), stop, duration, progress=show)
+                mem = Memory()
+                sched = run_controller(node, bus, _clock(cfg), stop, duration, progress=show,
+                                       memory=mem)
             finally:
                 restore(rt)
                 bus.shutdown()
@@ -133,6 +135,7 @@ def cmd_run(args) -> int:
                 stop_rig(rig)
         rig_stats, rig_series = _read_rig(work) if rig is not None else ({}, None)
     out = merge(cfg, node, sched, rt.describe(), rig_stats, rig_series, trace)
+    out["memory"] = mem.summary()
     if not args.quiet:
         print(report.table(_flat(out), f"closed loop in real time ({path})"))
     if args.json:
