@@ -78,7 +78,7 @@ class ControllerSection:
     deriv_cutoff_Hz: float = spec(100.0, lo=0, lo_open=True, hi=1e5)
     friction_uncertainty: float = spec(0.5, lo=0, hi=100)   # alpha_M = alpha (1 + this)
     max_angle_deg: float = spec(17.0, lo=0, lo_open=True, hi=180)       # N1
-    max_rate_deg_s: float = spec(2865.0, lo=0, lo_open=True, hi=1e6)    # N2
+    max_rate_deg_s: float = spec(2864.0, lo=0, lo_open=True, hi=1e6)    # N2
     disturbance_bound_N: float = spec(3.0, lo=0, hi=1e4)                # Gamma / r
     allow_condition_31_violation: bool = spec(False)
 
@@ -209,6 +209,34 @@ def _check_disturbance(path: str, rows) -> list:
     return out
 
 
+# what the EncoderReport can carry (drivers/sma_rig.dbc): bounds beyond it would be unseeable
+REPORT_ANGLE_MAX_DEG = math.degrees(0.6)
+REPORT_RATE_MAX_DEG_S = math.degrees(50.0)
+
+
+def _check_combinations(path: str, s: dict) -> None:
+    """Values each fine alone but wrong together."""
+    c, rig, run = s["controller"], s["rig"], s["runner"]
+    if run.watchdog_s < 2.0 / c.rate_Hz:
+        raise ConfigError(path, "runner.watchdog_s", f"{run.watchdog_s} s is shorter than two "
+                          f"controller periods ({2.0 / c.rate_Hz:g} s): one late report would trip it")
+    if rig.command_timeout_s < 2.0 / rig.rate_Hz:
+        raise ConfigError(path, "rig.command_timeout_s", f"{rig.command_timeout_s} s is shorter "
+                          f"than two rig periods ({2.0 / rig.rate_Hz:g} s)")
+    if rig.max_command_age_s < 1.0 / rig.rate_Hz:
+        raise ConfigError(path, "rig.max_command_age_s", f"{rig.max_command_age_s} s is shorter "
+                          f"than one rig period ({1.0 / rig.rate_Hz:g} s): every command would be stale")
+    if c.max_angle_deg > REPORT_ANGLE_MAX_DEG:
+        raise ConfigError(path, "controller.max_angle_deg", f"N1 = {c.max_angle_deg} deg exceeds what "
+                          f"an EncoderReport carries ({REPORT_ANGLE_MAX_DEG:.1f} deg)")
+    if c.max_rate_deg_s > REPORT_RATE_MAX_DEG_S + 1e-9:
+        raise ConfigError(path, "controller.max_rate_deg_s", f"N2 = {c.max_rate_deg_s} deg/s exceeds "
+                          f"what an EncoderReport carries ({REPORT_RATE_MAX_DEG_S:.0f} deg/s)")
+    if s["scenario"].kind == "setpoint" and abs(s["scenario"].setpoint_deg) > c.max_angle_deg:
+        raise ConfigError(path, "scenario.setpoint_deg", f"{s['scenario'].setpoint_deg} deg is "
+                          f"beyond N1 = controller.max_angle_deg ({c.max_angle_deg} deg)")
+
+
 def load(path: str | Path) -> BenchConfig:
     p = Path(path)
     try:
@@ -246,6 +274,7 @@ def from_dict(raw: dict, path: str = "<config>") -> BenchConfig:
     h = sections["hysteresis"]
     if not h.t_max_K > h.t_min_K:
         raise ConfigError(path, "hysteresis.t_max_K", f"must exceed hysteresis.t_min_K ({h.t_min_K})")
+    _check_combinations(path, sections)
     sf = sections["safety"]
     if not sf.derate_start_K < sections["thermal"].temp_limit_K:
         raise ConfigError(path, "safety.derate_start_K",

@@ -195,6 +195,23 @@ def _cli(*args):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+def _wait_for_heating(cfg, timeout_s: float = 30.0) -> None:
+    """Listen on the bench's bus until the controller drives a heater: it is up."""
+    from drivers.bus import open_bus, recv
+    proto = load_protocol()
+    hc = proto.codec("HeaterCommand")
+    i_p, i_n = hc.signals.index("duty_pos"), hc.signals.index("duty_neg")
+    end = time.monotonic() + timeout_s
+    with open_bus(cfg.bus) as bus:
+        while time.monotonic() < end:
+            m = recv(bus, 0.1)
+            if m is not None and m.arbitration_id == hc.frame_id:
+                v = hc.decode(m.data)
+                if v[i_p] > 0 or v[i_n] > 0:
+                    return
+    raise RuntimeError(f"the controller never drove a heater within {timeout_s:g} s")
+
+
 def run_process_fault(path: str, fault: Fault, expected: str, who: str) -> Row:
     with tempfile.TemporaryDirectory(prefix="sma-hil-faults-") as w:
         rig = _cli("rig", path, "--json", f"{w}/rig.json", "--series", f"{w}/rig.npz", "--quiet")
@@ -203,7 +220,8 @@ def run_process_fault(path: str, fault: Fault, expected: str, who: str) -> Row:
             raise RuntimeError("the rig did not start: " + rig.stderr.read()[-300:])
         ctl = _cli("run", path, "--external-rig", "--duration", "30", "--json", f"{w}/ctl.json",
                    "--trace", f"{w}/ctl.log", "--quiet")
-        time.sleep(2.5)                      # start-up and a settled loop
+        _wait_for_heating(config.load(path))
+        time.sleep(0.5)                      # a settled loop
         victim = ctl if fault.kind == "controller_killed" else rig
         victim.send_signal(signal.SIGKILL)
         victim.wait(10)
@@ -224,7 +242,10 @@ def run_process_fault(path: str, fault: Fault, expected: str, who: str) -> Row:
             counted = r["frames_sent"] + r["frames_received"]
             recorded = None            # the killed controller's trace is cut short by design
         else:
-            c = json.loads(open(f"{w}/ctl.json").read())
+            try:
+                c = json.loads(open(f"{w}/ctl.json").read())
+            except OSError as err:
+                raise RuntimeError(f"the controller left no figures: {ctl.stderr.read()[-400:]}") from err
             lat = c["controller"]["watchdog_tripped_after_s"]
             detected = c["controller"]["controller_fault"] == sv.F_ENCODER_TIMEOUT
             observed = (f"controller {c['controller']['fault_name']} "

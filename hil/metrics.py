@@ -19,6 +19,9 @@ def tracking_metrics(t, theta, theta_d, *, kind: str, step_rad: float = 0.0,
     out = {"scenario": kind, "response_time_s": None, "overshoot_pct": None,
            "disturbance_peak_deviation_deg": None, "tracking_error_max_pct": None,
            "tracking_error_rms_pct": None}
+    if n == 0:                      # the loop never ran (stopped before the first step)
+        out.update(steady_state_error_deg=None, disturbance_peak_by_window_deg=None)
+        return out
     tail = err[int(n * 0.8):] if n >= 5 else err
     out["steady_state_error_deg"] = float(np.degrees(tail.mean())) if len(tail) else None
     start = 0.0

@@ -191,7 +191,7 @@ def merge(cfg, node, sched, rt_desc, rig_stats, rig_series, trace) -> dict:
     m = tracking_metrics(t, theta, theta_d, kind=sc.kind, step_rad=math.radians(sc.setpoint_deg),
                          freq_Hz=sc.freq_Hz, amplitude_rad=math.radians(sc.amplitude_deg),
                          disturbance=sc.disturbance)
-    if rig_series is not None and len(t):
+    if rig_series is not None and len(t) and len(s["temp_pos_K"]):
         m["max_wire_temp_K"] = float(max(s["temp_pos_K"].max(), s["temp_neg_K"].max()))
         m["energy_J"] = float((s["power_pos_W"].sum() + s["power_neg_W"].sum()) / cfg.rig.rate_Hz)
     st = sched.stats()

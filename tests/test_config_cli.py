@@ -29,7 +29,12 @@ def variant(tmp_path, old, new):
     ("[sim]", "[simulation]", "simulation", "unknown section"),
     ("disturbance = [[0.05, 0.10, 3.0]", "disturbance = [[0.10, 0.05, 3.0]", "scenario.disturbance[0]", "start_s < end_s"),
     ("kd_W_s = 0.1 ", "kd_W_s = 0.001 ", "controller.kd_W_s", "violates (31)"),
+    ("max_rate_deg_s = 2864.0", "max_rate_deg_s = 5000.0", "controller.max_rate_deg_s", "EncoderReport"),
+    ("setpoint_deg = 14.3", "setpoint_deg = 25.0", "scenario.setpoint_deg", "beyond N1"),
+    ("heat_center_K = 73.0", "heat_center_K = -5.0", "hysteresis.heat_center_K", "allowed [0"),
 ])
+
+
 def test_bad_values_name_file_key_and_allowed(tmp_path, capsys, old, new, key, allowed):
     p = variant(tmp_path, old, new)
     assert cli.main(["sim", str(p)]) == 2
@@ -38,6 +43,20 @@ def test_bad_values_name_file_key_and_allowed(tmp_path, capsys, old, new, key, a
     assert str(p) in err and key in err and allowed in err
 
 
+@pytest.mark.parametrize("old,new,key,allowed", [
+    ("watchdog_s = 0.01 ", "watchdog_s = 0.001 ", "runner.watchdog_s", "two controller periods"),
+    ("command_timeout_s = 0.02 ", "command_timeout_s = 0.0015 ", "rig.command_timeout_s", "two rig periods"),
+    ("[bus.kwargs]\nport = 43113", "[bus.kwargs]\nprot = 43113", "bus.kwargs.prot", "allowed"),
+    ('interface = "udp_multicast"', 'interface = "udp_multicats"', "bus.interface", "allowed"),
+])
+def test_bad_real_time_settings_are_caught_at_load(tmp_path, capsys, old, new, key, allowed):
+    text = (PRESET.parent / "virtual_rig.toml").read_text()
+    assert old in text, old
+    p = tmp_path / "rt.toml"
+    p.write_text(text.replace(old, new, 1))
+    assert cli.main(["run", str(p)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and key in err and allowed in err, err
 def test_missing_file(capsys):
     assert cli.main(["sim", "no/such/bench.toml"]) == 2
     assert "no/such/bench.toml" in capsys.readouterr().err

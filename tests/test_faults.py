@@ -35,9 +35,15 @@ def test_heaters_off_bounds_follow_the_configured_timeouts():
 
 
 def test_the_faults_command_writes_rows_and_exit_status(tmp_path):
+    import random
+    port = random.randint(20000, 60000)     # a bus of its own: other runs may be on the default
+    cfg = tmp_path / "bench.toml"
+    cfg.write_text((ROOT / "bench_configs" / "virtual_rig.toml").read_text()
+                   .replace("port = 43113", f"port = {port}"))
     out = tmp_path / "faults.json"
-    r = subprocess.run([sys.executable, "-m", "hil.cli", "faults", "--json", str(out)], cwd=ROOT,
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run([sys.executable, "-m", "hil.cli", "faults", str(cfg), "--json", str(out)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.exists(), r.stderr[-2000:]
     rows = json.loads(out.read_text())["rows"]
     assert r.returncode == (0 if all(x["passed"] for x in rows) else 1)
     assert len(rows) == len(fm.ROWS) + len(fm.PROCESS_ROWS)
