@@ -19,8 +19,8 @@ def test_messages_ids_cycle_times_and_data_ids():
     table = {n: (c.frame_id, c.length, c.cycle_time_ms, c.e2e.data_id, c.timeout_ms)
              for n, c in P.messages.items()}
     assert table == {
-        "EncoderReport": (0x110, 8, 1, 0x1A, 5),
-        "HeaterCommand": (0x120, 8, 1, 0x2B, 5),
+        "EncoderReport": (0x110, 8, 1, 0x1A, 10),
+        "HeaterCommand": (0x120, 8, 1, 0x2B, 20),
         "RigStatus": (0x140, 8, 10, 0x3C, 50),
         "ControllerStatus": (0x150, 4, 10, 0x4D, 50),
         "Reference": (0x160, 8, 10, 0x5E, 100),
