@@ -162,14 +162,19 @@ DEFAULT_BUS = {"interface": "udp_multicast", "channel": "239.74.163.2",
 _TYPES = {"float": (int, float), "int": (int,), "str": (str,), "bool": (bool,), "list": (list,)}
 
 
+def _reject_unknown(path: str, section: str, cls, table: dict) -> None:
+    known = {f.name for f in dataclasses.fields(cls)}
+    for key in table:
+        if key not in known:
+            raise ConfigError(path, f"{section}.{key}",
+                              f"unknown key; allowed: {', '.join(sorted(known))}")
+
+
 def _check(path: str, section: str, cls, table: dict):
     if not isinstance(table, dict):
         raise ConfigError(path, section, "must be a table ([%s])" % section)
+    _reject_unknown(path, section, cls, table)
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    for key in table:
-        if key not in fields:
-            raise ConfigError(path, f"{section}.{key}",
-                              f"unknown key; allowed: {', '.join(sorted(fields))}")
     values = {}
     for name, f in fields.items():
         key = f"{section}.{name}"
@@ -259,11 +264,7 @@ def from_dict(raw: dict, path: str = "<config>") -> BenchConfig:
     for name, cls_name in SECTIONS.items():
         table = raw.get(name, {})
         if isinstance(table, dict):
-            known = {f.name for f in dataclasses.fields(globals()[cls_name])}
-            for key in table:
-                if key not in known:
-                    raise ConfigError(path, f"{name}.{key}",
-                                      f"unknown key; allowed: {', '.join(sorted(known))}")
+            _reject_unknown(path, name, globals()[cls_name], table)
     sections = {}
     for name, cls_name in SECTIONS.items():
         cls = globals()[cls_name]

@@ -38,6 +38,26 @@ class StopFlag:
         return self
 
 
+def listen(node, bus, clock, until_ns: int, until_fresh: bool = False) -> None:
+    """Hand frames to ``node`` as they arrive, until ``until_ns`` (or a fresh report)."""
+    while not (until_fresh and node.fresh):
+        left = until_ns - clock.now_ns()
+        if left <= 0:
+            return
+        msg = recv(bus, left * 1e-9)
+        if msg is None:
+            return
+        node.handle(msg, clock.now_ns())
+
+
+def take_queued(node, bus, clock) -> None:
+    """Whatever is already queued, without waiting."""
+    msg = recv(bus, 0.0)
+    while msg is not None:
+        node.handle(msg, clock.now_ns())
+        msg = recv(bus, 0.0)
+
+
 def run_rig(node, bus, clock, stop: StopFlag, duration_s: float | None = None,
             on_start=None) -> PeriodicScheduler:
     sched = PeriodicScheduler(node.period_ns, clock)
@@ -52,15 +72,7 @@ def run_rig(node, bus, clock, stop: StopFlag, duration_s: float | None = None,
         if end is not None and now >= end:
             break
         node.tick(now)
-        until = sched.deadline_ns + period - MARGIN_NS
-        while True:
-            left = until - clock.now_ns()
-            if left <= 0:
-                break
-            msg = recv(bus, left * 1e-9)
-            if msg is None:
-                break
-            node.handle(msg, clock.now_ns())
+        listen(node, bus, clock, sched.deadline_ns + period - MARGIN_NS)
     return sched
 
 
@@ -98,10 +110,7 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float,
         node.arm()
         # frames queued while we were starting are old: their arrival time is unknown, so
         # aligning the grid on one of them would put it at a random phase
-        msg = recv(bus, 0.0)
-        while msg is not None:
-            node.handle(msg, clock.now_ns())
-            msg = recv(bus, 0.0)
+        take_queued(node, bus, clock)
         node.fresh = False
         first = None
         t_give_up = clock.now_ns() + int(2e9)
@@ -124,21 +133,10 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float,
             k = sched.wait_next()
             if sched.deadline_ns >= end:
                 break
-            until = sched.deadline_ns + period - MARGIN_NS
-            while not node.fresh:
-                left = until - clock.now_ns()
-                if left <= 0:
-                    break
-                msg = recv(bus, left * 1e-9)
-                if msg is None:
-                    break
-                node.handle(msg, clock.now_ns())
+            listen(node, bus, clock, sched.deadline_ns + period - MARGIN_NS, until_fresh=True)
             # take whatever else is queued, so the newest report wins and no backlog of
             # stale reports can build up after a hiccup
-            msg = recv(bus, 0.0)
-            while msg is not None:
-                node.handle(msg, clock.now_ns())
-                msg = recv(bus, 0.0)
+            take_queued(node, bus, clock)
             node.tick(clock.now_ns())
             if k * period >= next_progress * 1_000_000_000:     # once a second, not per tick
                 if memory is not None:
