@@ -90,6 +90,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--plot", metavar="PATH", help="figure of the run with a latency histogram")
     r.add_argument("--external-rig", action="store_true",
                    help="do not start the virtual rig: a physical rig (or another program) is on the bus")
+    r.add_argument("--fault", action="append", metavar="SPEC",
+                   help="inject a fault into the virtual rig: kind@start+duration[:to_rig|"
+                        "to_controller][=magnitude], times from the scenario's start; repeatable "
+                        "(kinds: sma-hil faults --help, docs/safety.md)")
     r.add_argument("--quiet", action="store_true", help="print nothing but errors")
     r.set_defaults(fn=cmd_run)
 
@@ -104,6 +108,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--json", metavar="PATH", help="write the rig's figures as JSON at exit")
     g.add_argument("--series", metavar="PATH", help="write the rig's time series (.npz) at exit")
     g.add_argument("--no-rt", action="store_true", help="do not try SCHED_FIFO/affinity/mlock")
+    g.add_argument("--fault", action="append", metavar="SPEC",
+                   help="inject a fault: kind@start+duration[:to_rig|to_controller][=magnitude]")
     g.add_argument("--quiet", action="store_true")
     g.set_defaults(fn=cmd_rig)
 

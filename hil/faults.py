@@ -92,8 +92,9 @@ def parse(text: str, where: str = "--fault") -> Fault:
         start, dur = rest.split("+", 1)
         return Fault(kind, float(start), float(dur), direction, mag)
     except ValueError as err:
-        raise ConfigError(where, text, f"{err}; form: kind@start+duration[:to_rig|to_controller]"
-                          f"[=magnitude], kinds: {', '.join(KINDS)}") from err
+        msg = str(err) if "allowed" in str(err) else f"{err}; kinds: {', '.join(KINDS)}"
+        raise ConfigError(where, text, f"{msg}; form: kind@start+duration"
+                          "[:to_rig|to_controller][=magnitude]") from err
 
 
 def from_tables(rows, path: str) -> tuple[Fault, ...]:

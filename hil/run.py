@@ -44,12 +44,27 @@ def _clock(cfg) -> MonotonicClock:
 
 
 # -- the rig process -------------------------------------------------------------------
+def _faults(cfg, specs) -> tuple:
+    from hil.faults import PROCESS_KINDS, parse
+    faults = tuple(cfg.faults) + tuple(parse(f) for f in specs or ())
+    for f in faults:
+        if f.kind in PROCESS_KINDS:
+            from drivers.errors import ConfigError
+            raise ConfigError(cfg.path, f.kind, "process faults are run by `sma-hil faults`, "
+                              "not injected into a rig")
+    return faults
+
+
 def cmd_rig(args) -> int:
+    from hil.faults import BUS_KINDS, FaultyBus
     cfg = config.load(args.config)
+    faults = _faults(cfg, args.fault)
     proto = load_protocol()
     bus = open_bus(cfg.bus)
+    if any(f.kind in BUS_KINDS for f in faults):
+        bus = FaultyBus(bus, faults)        # the rig's side of the wire
     stop = StopFlag().install()
-    node = RigNode(cfg, proto, bus)
+    node = RigNode(cfg, proto, bus, faults=faults)
     rt = _rt(cfg, cfg.runner.rig_cpu) if not args.no_rt else None
     try:
         def ready():
@@ -82,6 +97,7 @@ def _flat(d: dict, prefix: str = "") -> dict:
 
 # -- the main job ---------------------------------------------------------------------
 def start_rig(config_path: str, workdir: str, duration_s: float, extra=()) -> subprocess.Popen:
+    """The virtual rig as a process of its own; returns once its loop runs."""
     cmd = [sys.executable, "-m", "hil.cli", "rig", config_path, "--quiet",
            "--json", os.path.join(workdir, "rig.json"),
            "--series", os.path.join(workdir, "rig.npz"), "--duration", str(duration_s), *extra]
@@ -111,7 +127,9 @@ def cmd_run(args) -> int:
     proto = load_protocol()
     trace = None
     with tempfile.TemporaryDirectory(prefix="sma-hil-") as work:
-        rig = None if args.external_rig else start_rig(path, work, duration + 5.0)
+        _faults(cfg, args.fault)              # refuse bad specs before anything starts
+        extra = [a for f in args.fault or () for a in ("--fault", f)]
+        rig = None if args.external_rig else start_rig(path, work, duration + 5.0, extra)
         try:
             bus = open_bus(cfg.bus)
             if args.trace:

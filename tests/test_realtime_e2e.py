@@ -190,3 +190,20 @@ def test_trace_is_complete_and_readable_by_can_tools(bench, tmp_path, suffix):
         decoded = [l for l in r.stdout.splitlines() if "::" in l]
         assert len(decoded) == len(frames)
         assert any("HeaterCommand(" in l for l in decoded)
+
+
+def test_faults_from_the_command_line_and_the_bench_file(bench, tmp_path):
+    """--fault and [[faults]] reach the virtual rig process; the controller's watchdog trips."""
+    cfg, _ = bench
+    for extra, text in ((["--fault", "sensor_dropout@0.2+0.03"], None),
+                        ([], '\n[[faults]]\nkind = "burst_drop"\nstart_s = 0.2\nduration_s = 0.03\n')):
+        path = cfg
+        if text:
+            path = tmp_path / "with_faults.toml"
+            path.write_text(cfg.read_text() + text)
+        out = tmp_path / "f.json"
+        p = cli("run", path, "--duration", "0.5", "--json", out, "--quiet", *extra)
+        assert p.wait(60) == 0, p.stderr.read()
+        m = json.loads(out.read_text())
+        assert m["controller"]["fault_name"] == "ENCODER_TIMEOUT"
+        assert m["controller"]["watchdog_tripped_after_s"] <= 0.010 + 0.015
