@@ -207,3 +207,21 @@ def test_faults_from_the_command_line_and_the_bench_file(bench, tmp_path):
         m = json.loads(out.read_text())
         assert m["controller"]["fault_name"] == "ENCODER_TIMEOUT"
         assert m["controller"]["watchdog_tripped_after_s"] <= 0.010 + 0.015
+
+
+def test_latency_command_reports_ratios(bench, tmp_path):
+    cfg, _ = bench
+    out = tmp_path / "lat.json"
+    p = cli("latency", cfg, "--seconds", "0.5", "--json", out, "--plot", tmp_path / "lat.png")
+    assert p.wait(120) == 0, p.stderr.read()
+    m = json.loads(out.read_text())
+    for k in ("round_trip_ratio_p50", "round_trip_ratio_p99", "lateness_ratio_p99",
+              "raw_echo_round_trip_us", "bridge_round_trip_us", "loop_lateness_us"):
+        assert k in m
+    assert m["raw_echo_round_trip_us"]["count"] > 300 and m["bridge_round_trip_us"]["count"] > 300
+    assert m["round_trip_ratio_p50"] > 0
+    if m["cyclictest_us"] is None:                 # rt-tests not installed: said, not faked
+        assert m["lateness_ratio_p99"] is None and m["cyclictest_note"]
+    else:
+        assert m["lateness_ratio_p99"] > 0
+    assert (tmp_path / "lat.png").stat().st_size > 10_000
