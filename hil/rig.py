@@ -59,6 +59,7 @@ class RigNode:
         self.ctrl_timeout_ns = int(cfg.rig.ctrl_status_timeout_s * 1e9)
         self.last_status_ns = None
         self.stale_commands = 0
+        self.last_sample_ns = None
         self.period_ns = int(round(1e9 / cfg.rig.rate_Hz))
         self.plant = build.plant(cfg)
         self.plant_dt_ns = int(round(cfg.sim.plant_dt_s * 1e9))
@@ -222,7 +223,9 @@ class RigNode:
         if self.state != ARMED and (self.duty_pos or self.duty_neg):
             self.heater_on_after_timeout += 1          # must stay 0: checked by tests
             self.duty_pos = self.duty_neg = 0.0
-        self.enc.sample(st[0])
+        dt = self.period_ns if self.last_sample_ns is None else now_ns - self.last_sample_ns
+        self.last_sample_ns = now_ns
+        self.enc.sample(st[0], dt * 1e-9 if dt != self.period_ns else None)
         angle, rate = self.enc.angle, self.enc.rate
         if self.rf.faults:
             angle = self.rf.angle(angle, t)

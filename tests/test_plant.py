@@ -102,3 +102,15 @@ def test_compiled_and_plain_python_kernels_agree():
         outs.append([float(x) for x in out.split()])
     assert outs[0][0] != 0.0
     assert outs[0] == pytest.approx(outs[1], rel=1e-12, abs=1e-15)
+
+
+def test_encoder_rate_divides_by_the_time_that_elapsed():
+    """A late sample (a stalled real-time tick) must not read as a rate spike."""
+    from hil.sensor import Encoder
+    a, b = Encoder(1 << 20, 1e-3, 1e9), Encoder(1 << 20, 1e-3, 1e9)   # filter corner far away
+    for e in (a, b):
+        e.sample(0.0)
+    a.sample(0.010, dt_s=5e-3)           # 10 mrad in 5 ms: 2 rad/s, not 10
+    assert a.rate == pytest.approx(2.0, rel=1e-3)
+    b.sample(0.002)                      # the nominal period
+    assert b.rate == pytest.approx(2.0, rel=1e-3)

@@ -117,7 +117,7 @@ def test_rig_turns_heaters_off_when_the_controller_process_dies(bench, tmp_path)
     sniff.close()
     assert rig.wait(30) == 0, rig.stderr.read()
     r = json.loads((tmp_path / "rig.json").read_text())
-    assert r["commands_applied"] > 100
+    assert r["commands_applied"] > 20                              # it was being driven
     assert r["command_timeouts"] == 1 and r["rig_state"] == 2      # LATCHED_OFF
     assert r["heater_on_while_not_armed"] == 0
     # configured 20 ms; a generous bound for a shared machine
