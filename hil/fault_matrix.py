@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import can
 import numpy as np
 
+from drivers.errors import SmaHilError
 from drivers.protocol import load_protocol
 from firmware_model import supervisor as sv
 from hil import config, report
@@ -209,7 +210,7 @@ def _wait_for_heating(cfg, timeout_s: float = 30.0) -> None:
                 v = hc.decode(m.data)
                 if v[i_p] > 0 or v[i_n] > 0:
                     return
-    raise RuntimeError(f"the controller never drove a heater within {timeout_s:g} s")
+    raise SmaHilError(f"the controller never drove a heater within {timeout_s:g} s")
 
 
 def run_process_fault(path: str, fault: Fault, expected: str, who: str) -> Row:
@@ -217,7 +218,7 @@ def run_process_fault(path: str, fault: Fault, expected: str, who: str) -> Row:
         rig = _cli("rig", path, "--json", f"{w}/rig.json", "--series", f"{w}/rig.npz", "--quiet")
         if not rig.stdout.readline().startswith("READY"):
             rig.kill()
-            raise RuntimeError("the rig did not start: " + rig.stderr.read()[-300:])
+            raise SmaHilError("the rig did not start: " + rig.stderr.read()[-300:])
         ctl = _cli("run", path, "--external-rig", "--duration", "30", "--json", f"{w}/ctl.json",
                    "--trace", f"{w}/ctl.log", "--quiet")
         _wait_for_heating(config.load(path))
@@ -245,7 +246,7 @@ def run_process_fault(path: str, fault: Fault, expected: str, who: str) -> Row:
             try:
                 c = json.loads(open(f"{w}/ctl.json").read())
             except OSError as err:
-                raise RuntimeError(f"the controller left no figures: {ctl.stderr.read()[-400:]}") from err
+                raise SmaHilError(f"the controller left no figures: {ctl.stderr.read()[-400:]}") from err
             lat = c["controller"]["watchdog_tripped_after_s"]
             detected = c["controller"]["controller_fault"] == sv.F_ENCODER_TIMEOUT
             observed = (f"controller {c['controller']['fault_name']} "
