@@ -44,7 +44,6 @@ class ControllerNode:
         self.sup = build.supervisor(cfg)
         self.ref = build.reference(cfg)
         self.period_ns = int(round(1e9 / cfg.controller.rate_Hz))
-        self.watchdog_ns = int(cfg.runner.watchdog_s * 1e9)
         self.rig_timeout_ticks = max(1, int(round(cfg.safety.rig_status_timeout_s
                                                   * cfg.controller.rate_Hz)))
         self.tx_cmd = protocol.sender("HeaterCommand")
@@ -76,7 +75,6 @@ class ControllerNode:
         self.frames_sent = self.frames_received = self.frames_rejected = 0
         self.own_echoes = self.send_errors = 0
         self.watchdog_detect_ns = None
-        self.fault_time_ns = None
         self.sup.boot_done()
 
     @property
@@ -163,10 +161,9 @@ class ControllerNode:
         was = sup.state
         sup.step(k - self.report_tick, self.frames_rejected, self.angle, self.rate,
                  self.req_pos, self.req_neg, self.temp_meas[0], self.temp_meas[1])
-        if sup.state == FAULT and was != FAULT:
-            self.fault_time_ns = now_ns
-            if sup.fault == F_ENCODER_TIMEOUT and self.last_report_ns is not None:
-                self.watchdog_detect_ns = now_ns - self.last_report_ns
+        if sup.state == FAULT and was != FAULT and sup.fault == F_ENCODER_TIMEOUT \
+                and self.last_report_ns is not None:
+            self.watchdog_detect_ns = now_ns - self.last_report_ns
         self._send(self.id_cmd, self.tx_cmd.encode((self.seq, sup.duty_pos, sup.duty_neg)))
         if k % self.status_every == 0:
             self.send_status()
