@@ -16,7 +16,9 @@ import gzip
 import hashlib
 import io
 import lzma
+import os
 import struct
+import time
 from pathlib import Path
 
 from . import VMError
@@ -27,6 +29,7 @@ HOST_MOUNT = "/host"
 RESULTS_MOUNT = "/results"
 JOB = "job.sh"             # in the results share, written by the host
 NINEP = "trans=virtio,version=9p2000.L,msize=512000"
+STALE_S = 7 * 86400        # initramfs images of other init scripts are removed after this
 
 INIT = r"""#!/bin/busybox sh
 /bin/busybox --install -s /bin
@@ -46,7 +49,7 @@ say "vcan0 up"
 mkdir -p @HOST@ @RESULTS@
 mount -t 9p -o @NINEP@,ro,cache=loose host @HOST@ || fail "mount the host's root (9p tag host)"
 mount -t 9p -o @NINEP@ results @RESULTS@ || fail "mount the results share (9p tag results)"
-[ -f @RESULTS@/@JOB@ ] || fail "no @JOB@ in the results share"
+[ -f @RESULTS@/@JOB@ ] && [ -f @RESULTS@/vm.env ] || fail "no @JOB@ or vm.env in the results share"
 . @RESULTS@/vm.env
 mount -t proc proc @HOST@/proc
 mount -t sysfs sys @HOST@/sys
@@ -202,10 +205,11 @@ def build(kit) -> Path:
     c.file("modules.list", "".join(f"{n}\n" for n, _ in mods).encode())
     for name, data in mods:
         c.file(f"lib/modules/{name}", data)
-    tmp = out.with_suffix(".part")
+    tmp = out.with_name(f"{out.name}.{os.getpid()}.part")
     tmp.write_bytes(gzip.compress(c.finish(), compresslevel=6, mtime=0))
     tmp.rename(out)
+    stale = time.time() - STALE_S       # other checkouts may be booting theirs right now
     for old in kit.cache.glob("initramfs-*.cpio.gz"):
-        if old != out:
-            old.unlink()
+        if old != out and old.stat().st_mtime < stale:
+            old.unlink(missing_ok=True)
     return out

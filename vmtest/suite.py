@@ -156,11 +156,11 @@ def inner_test_ids() -> list[str]:
     key = _fingerprint()
     cache = packages.cache_dir() / "inner-tests.json"
     try:
-        known = json.loads(cache.read_text())
-        if known.get("key") == key:
-            return known["ids"]
-    except (OSError, ValueError, AttributeError):
-        pass
+        known = json.loads(cache.read_text())        # {fingerprint: ids}, several checkouts
+        if key in known:
+            return known[key]
+    except (OSError, ValueError, TypeError):
+        known = {}
     env = dict(os.environ, **{COLLECT_ENV: "1"})
     cmd = [sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider",
            "-m", MARK, *INNER_PATHS]
@@ -169,9 +169,12 @@ def inner_test_ids() -> list[str]:
     if r.returncode != 0 or not ids:
         raise VMError(f"listing the inner tests failed ({' '.join(cmd)}, exit {r.returncode}):\n"
                       + (r.stdout + r.stderr)[-3000:])
+    known = dict(list(known.items())[-19:] if isinstance(known, dict) else [], **{key: ids})
     try:
         cache.parent.mkdir(parents=True, exist_ok=True)
-        cache.write_text(json.dumps({"key": key, "ids": ids}, indent=1) + "\n")
+        tmp = cache.with_name(f"{cache.name}.{os.getpid()}")
+        tmp.write_text(json.dumps(known, indent=1) + "\n")
+        tmp.replace(cache)
     except OSError:
         pass
     return ids

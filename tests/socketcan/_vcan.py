@@ -25,24 +25,27 @@ RESULTS_ENV = "SMA_HIL_VM_RESULTS"       # the VM's writable share (set by vmtes
 MARKER_ID = 0x7FF                        # candump's readiness frame; not in the protocol
 
 # The bench the tests run inside the VM: virtual_rig_vcan0.toml changed where an emulated
-# CPU needs it.  Python runs 20-60x slower in the guest (TCG) than on the host: a rig tick
-# costs ~3 ms there, so the loop runs at 100 Hz instead of 1 kHz.  The paper-scale wire
-# (tau = 67 ms) cannot be held by a 100 Hz loop with a few ms of latency, so the wire is
-# 10x slower (a, b / 10; k_d x 10 keeps design condition (31)): offline and in lock-step
-# with 4 ms latency it reaches 14.3 deg in ~0.6 s with < 0.1 deg steady-state error.
-# No SCHED_FIFO, pinning or mlockall (the guest's two vCPUs are host threads; locking a
-# process's memory takes seconds under emulation); watchdogs of 25-50 periods.
+# CPU needs it.  Python runs 20-60x slower in the guest (TCG, no KVM on these machines)
+# than on the host: a rig tick with its frames costs several ms there, and at 100 Hz the
+# rig already fell behind (its latency grew by 0.7 ms a period), so the loop runs at
+# 50 Hz instead of 1 kHz, and the plant takes 1 ms steps (20 per period; offline results
+# agree with 0.1 ms steps to 0.001 deg): the compiled plant costs ~35 us a step there.  The paper-scale wire (tau = 67 ms) cannot be held at 50 Hz, so
+# the wire is 10x slower (a, b / 10; k_d x 10 keeps design condition (31)): offline it
+# reaches 14.3 deg in 0.86 s, in lock-step with 1-19 ms latency in 0.62-0.86 s, steady-
+# state error < 0.05 deg.  No SCHED_FIFO, pinning or mlockall (the guest's two vCPUs are
+# host threads; locking a process's memory takes seconds under emulation); watchdogs of
+# 25-50 periods.
 VM_BENCH = {
-    "controller.rate_Hz": 100.0,
-    "rig.rate_Hz": 100.0,
-    "sim.plant_dt_s": 2e-4,
+    "controller.rate_Hz": 50.0,
+    "rig.rate_Hz": 50.0,
+    "sim.plant_dt_s": 1e-3,
     "thermal.cooling_rate_per_s": 1.5,
     "thermal.heating_gain_K_per_J": 40.0,
     "controller.kd_W_s": 1.0,
-    "scenario.duration_s": 2.0,
-    "rig.command_timeout_s": 0.5,
-    "rig.status_period_s": 0.02,
-    "runner.watchdog_s": 0.25,
+    "scenario.duration_s": 3.0,
+    "rig.command_timeout_s": 1.0,
+    "rig.status_period_s": 0.04,
+    "runner.watchdog_s": 0.5,
     "runner.priority": 0,
     "runner.cpu": -1,
     "runner.rig_cpu": -1,

@@ -1,10 +1,16 @@
 """A ``cangen`` flood of unrelated traffic on vcan0 does not stop the closed loop.
 
-The flood: random 29-bit IDs, lengths and data (``cangen -e -I r -L r -D r``) every
-``GAP_MS``: frames no node of the protocol uses (it has 11-bit IDs only), so each one
-reaches both processes' sockets and is rejected as an unknown ID in Python.  The run is
-the same as test_closed_loop's; its figures (overruns, latency, missed reports) are
-reported next to the quiet run's.
+Two cangen processes during the whole run (both nodes' start-up included):
+
+* the flood: random 29-bit IDs, lengths and data every 0.5 ms (``cangen -e -I r -L r
+  -D r -g 0.5``), frames no node of the protocol uses (its IDs are 11-bit);
+* background: one unrelated 11-bit ID (0x0A5) every 20 ms.
+
+The bench keeps 29-bit frames out of the nodes' sockets with a kernel filter
+(``[bus.kwargs] can_filters``: standard frames only), the configuration for a shared
+bus: the flood then costs the guest's kernel, never the loop's Python.  The background
+frames do reach both nodes and are rejected there as unknown IDs.  Without the filter the
+same flood starves the controller in the VM: see docs/socketcan.md ("Findings").
 """
 from __future__ import annotations
 
@@ -14,33 +20,37 @@ from ._vcan import Cangen, ClosedLoop, record, workdir, write_bench
 
 pytestmark = pytest.mark.socketcan
 
-GAP_MS = "2"            # ~500 frames/s offered: about 6 % of a 1 Mbit/s bus
+FLOOD = ("-e", "-I", "r", "-L", "r", "-D", "r", "-g", "0.5")
+BACKGROUND = ("-I", "0A5", "-L", "8", "-D", "i", "-g", "20")
+STANDARD_FRAMES_ONLY = [{"can_id": 0, "can_mask": 0, "extended": False}]
 
 
 @pytest.fixture(scope="module")
 def flooded(vcan, tmp_path_factory) -> ClosedLoop:
     work = workdir(tmp_path_factory, "flood")
-    bench = write_bench(work / "bench.toml", vcan)
-    with Cangen(vcan, "-e", "-I", "r", "-L", "r", "-D", "r", "-g", GAP_MS) as flood:
-        loop = ClosedLoop(vcan, work, bench, capture=False).run()
-    loop.flood_cmd = " ".join(flood.cmd[1:])
-    return loop
+    bench = write_bench(work / "bench.toml", vcan,
+                        {"bus.kwargs.can_filters": STANDARD_FRAMES_ONLY})
+    with Cangen(vcan, *FLOOD), Cangen(vcan, *BACKGROUND):
+        return ClosedLoop(vcan, work, bench, capture=False).run()
 
 
 def test_the_loop_survives_a_cangen_flood_and_still_reaches_the_setpoint(flooded):
     f = flooded.figures()
-    protocol = f["controller_frames_sent"] + f["rig_frames_sent"]
-    f.update(flood=f"cangen {flooded.flood_cmd}", flood_frames=f["vcan_frames"] - protocol,
-             flood_frames_per_s=(f["vcan_frames"] - protocol) / f["wall_s"])
-    record("closed_loop_vcan0_cangen_flood", f)
     c, r, t = flooded.ctl["controller"], flooded.rig, flooded.ctl["tracking"]
-    assert f["flood_frames"] > 0
-    # the flood reached both nodes and was rejected there, nothing else was
-    assert c["rx_counts"]["unknown_id"] > 0 and r["rx_counts"]["unknown_id"] > 0
+    others = f["vcan_frames"] - f["controller_frames_sent"] - f["rig_frames_sent"]
+    f.update(flood=f"cangen {' '.join(FLOOD)} + cangen {' '.join(BACKGROUND)}",
+             unrelated_frames=others, unrelated_frames_per_s=others / f["wall_s"],
+             controller_unknown_ids=c["rx_counts"]["unknown_id"],
+             rig_unknown_ids=r["rx_counts"]["unknown_id"])
+    record("closed_loop_vcan0_cangen_flood", f)
+    background_max = 60 * f["wall_s"]                 # 50/s offered
+    assert others > 10 * background_max, f"no flood: {others} unrelated frames"
+    # the background reached both nodes and was rejected there; the flood never did
     for counts in (c["rx_counts"], r["rx_counts"]):
+        assert 0 < counts["unknown_id"] <= background_max, counts
         assert counts["crc"] == counts["wrong_length"] == counts["range"] == 0, counts
     assert c["controller_fault"] == 0 and r["heater_on_while_not_armed"] == 0
     assert r["command_timeouts"] <= 1                 # only the one after the run
     assert t["response_time_s"] is not None and t["response_time_s"] < 1.5, t
     assert t["steady_state_error_deg"] < 0.5, t
-    assert c["firmware_steps"] >= 0.5 * flooded.ctl["loop"]["ticks"]
+    assert c["firmware_steps"] >= 0.8 * flooded.ctl["loop"]["ticks"]

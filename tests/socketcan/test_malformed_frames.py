@@ -62,6 +62,13 @@ class RigThread:
         self.node = RigNode(cfg, PROTO, self.bus)
         self.stop = StopFlag()                       # not installed: the test stops it
         self.error = None
+        self.handled = 0                             # frames whose handling has finished
+        handle = self.node.handle
+
+        def counted(msg, now_ns):
+            handle(msg, now_ns)
+            self.handled += 1
+        self.node.handle = counted
         self.thread = threading.Thread(target=self._run, name="rig", daemon=True)
         self.thread.start()
 
@@ -99,9 +106,9 @@ def injected(vcan, tmp_path_factory):
             rig.wait("ticked", lambda: n.ticks > 3)
 
             def inject(name, frame_id, extended, data):
-                seen = n.frames_received
+                seen = rig.handled
                 cansend(vcan, frame_id, data, extended)
-                rig.wait(f"received {name!r}", lambda: n.frames_received > seen)
+                rig.wait(f"handled {name!r}", lambda: rig.handled > seen)
                 steps.append({"name": name, "duty": (n.duty_pos, n.duty_neg),
                               "applied": n.commands_applied, "state": n.state,
                               "fault": n.fault, "rx": n.rx.counts.as_dict(),
