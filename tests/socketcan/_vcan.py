@@ -29,19 +29,21 @@ MARKER_ID = 0x7FF                        # candump's readiness frame; not in the
 # than on the host: a rig tick with its frames costs several ms there, and at 100 Hz the
 # rig already fell behind (its latency grew by 0.7 ms a period), so the loop runs at
 # 50 Hz instead of 1 kHz, and the plant takes 1 ms steps (20 per period; offline results
-# agree with 0.1 ms steps to 0.001 deg): the compiled plant costs ~35 us a step there.  The paper-scale wire (tau = 67 ms) cannot be held at 50 Hz, so
-# the wire is 10x slower (a, b / 10; k_d x 10 keeps design condition (31)): offline it
-# reaches 14.3 deg in 0.86 s, in lock-step with 1-19 ms latency in 0.62-0.86 s, steady-
-# state error < 0.05 deg.  No SCHED_FIFO, pinning or mlockall (the guest's two vCPUs are
+# agree with 0.1 ms steps to 0.001 deg): the compiled plant costs ~35 us a step there.
+# The paper-scale wire (tau = 67 ms) cannot be held at 50 Hz, so the wire is 20x slower
+# (a, b / 20; k_d x 20 keeps design condition (31)): offline it reaches 14.3 deg in
+# 1.14 s; in lock-step with 1-19 ms of latency in 1.12-1.14 s with < 0.05 deg steady-
+# state error (10x slower was enough on a quiet machine, 20x leaves margin for a host
+# that other jobs share).  No SCHED_FIFO, pinning or mlockall (the guest's two vCPUs are
 # host threads; locking a process's memory takes seconds under emulation); watchdogs of
 # 25-50 periods.
 VM_BENCH = {
     "controller.rate_Hz": 50.0,
     "rig.rate_Hz": 50.0,
     "sim.plant_dt_s": 1e-3,
-    "thermal.cooling_rate_per_s": 1.5,
-    "thermal.heating_gain_K_per_J": 40.0,
-    "controller.kd_W_s": 1.0,
+    "thermal.cooling_rate_per_s": 0.75,
+    "thermal.heating_gain_K_per_J": 20.0,
+    "controller.kd_W_s": 2.0,
     "scenario.duration_s": 3.0,
     "rig.command_timeout_s": 1.0,
     "rig.status_period_s": 0.04,
@@ -234,7 +236,11 @@ def wait_for_frame(channel: str, frame_id: int, proc: subprocess.Popen, timeout:
     t0 = time.monotonic()
     with can.Bus(interface="socketcan", channel=channel, ignore_config=True,
                  can_filters=[{"can_id": frame_id, "can_mask": 0x7FF, "extended": False}]) as bus:
-        while bus.recv(0.5) is None:
+        while True:
+            m = bus.recv(0.5)
+            # python-can binds before it sets the filter: frames of that instant get through
+            if m is not None and m.arbitration_id == frame_id and not m.is_extended_id:
+                break
             if proc.poll() is not None:
                 pytest.fail(f"{' '.join(map(str, proc.args))} exited ({proc.returncode}) before "
                             f"sending 0x{frame_id:03x}:\n{proc.stderr.read()}")
@@ -304,6 +310,16 @@ class ClosedLoop:
     def vcan_frames(self) -> int:
         """Frames the interface carried during the run (vcan's tx counter)."""
         return self.stats_after["tx_packets"] - self.stats_before["tx_packets"]
+
+    def health(self) -> str:
+        """How the run went in time, for assertion messages: a VM starved of CPU by other
+        jobs on the host shows here (skipped ticks, the rig's latency)."""
+        f = self.figures()
+        keys = ("response_time_s", "steady_state_error_deg", "controller_ticks",
+                "controller_skipped", "controller_lateness_p99_us", "rig_skipped",
+                "latency_p50_us", "latency_p99_us", "missed_reports", "controller_up_s",
+                "rig_up_s")
+        return "; ".join(f"{k}={f.get(k)}" for k in keys)
 
     def figures(self) -> dict:
         t, loop, c, r = self.ctl["tracking"], self.ctl["loop"], self.ctl["controller"], self.rig

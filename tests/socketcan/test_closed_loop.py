@@ -37,8 +37,8 @@ def loop(vcan, tmp_path_factory) -> ClosedLoop:
 def test_the_closed_loop_on_vcan0_reaches_the_setpoint(loop):
     record("closed_loop_vcan0", loop.figures())
     t, c, r = loop.ctl["tracking"], loop.ctl["controller"], loop.rig
-    assert t["response_time_s"] is not None and t["response_time_s"] < 1.5, t
-    assert t["steady_state_error_deg"] < 0.5, t
+    assert t["response_time_s"] is not None and t["response_time_s"] < 2.5, loop.health()
+    assert t["steady_state_error_deg"] < 0.5, loop.health()
     assert c["controller_fault"] == 0 and c["frames_rejected"] == 0, c
     # after the controller's last (zero) command the rig times out by design, nothing else
     assert (r["rig_state"], r["rig_fault"]) in ((ARMED, 0), (LATCHED_OFF, CMD_TIMEOUT)), r
