@@ -113,7 +113,8 @@ class SuiteRun:
         inner = self.inner_s
         lines = [
             f"accelerator {self.accel} ({self.accel_why}); {self.kit.describe()}",
-            f"host preparation {self.prepare_s:.1f} s; boot to vcan0 up {b.boot_s or float('nan'):.1f} s; "
+            f"host preparation {self.prepare_s:.1f} s; "
+            f"boot to vcan0 up {b.boot_s or float('nan'):.1f} s; "
             f"inner pytest {inner if inner is not None else float('nan'):.1f} s; "
             f"VM wall time {b.wall_s:.1f} s",
             "inner tests: " + ", ".join(f"{n} {k}" for k, n in sorted(self.counts().items()))
@@ -188,7 +189,8 @@ def parse_junit(path: Path) -> dict[str, Case]:
     for tc in root.iter("testcase"):
         file, cls, name = tc.get("file", ""), tc.get("classname", ""), tc.get("name", "")
         module = file[:-3].replace("/", ".") if file.endswith(".py") else ""
-        classes = cls[len(module) + 1:].split(".") if module and cls.startswith(module + ".") else []
+        inner = module and cls.startswith(module + ".")
+        classes = cls[len(module) + 1:].split(".") if inner else []
         nodeid = "::".join([file or cls.replace(".", "/") + ".py", *filter(None, classes), name])
         outcome, message = "passed", ""
         for tag in ("failure", "error", "skipped"):

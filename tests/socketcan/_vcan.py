@@ -201,7 +201,8 @@ def capture_latency_us(frames: list[can.Message]) -> dict:
     """EncoderReport -> the HeaterCommand echoing its seq, on candump's kernel timestamps:
     the end-to-end latency as a tool outside the project sees it."""
     db = dbc()
-    report, command = db.get_message_by_name("EncoderReport"), db.get_message_by_name("HeaterCommand")
+    report = db.get_message_by_name("EncoderReport")
+    command = db.get_message_by_name("HeaterCommand")
     sent, lat = {}, []
     for m in frames:
         if m.arbitration_id == report.frame_id:
@@ -279,7 +280,8 @@ class ClosedLoop:
             self.controller_up_s = wait_for_frame(self.channel, 0x150, ctl, timeout)
             rig = subprocess.Popen([*py, "rig", str(self.bench), "--quiet",
                                     "--json", str(w / "rig.json")],
-                                   cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                   cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                   text=True)
             line = rig.stdout.readline()
             if not line.startswith("READY"):
                 pytest.fail(f"the rig did not start ({line!r}):\n{rig.stderr.read()}")

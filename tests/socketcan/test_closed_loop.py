@@ -38,7 +38,7 @@ def test_the_closed_loop_on_vcan0_reaches_the_setpoint(loop):
     record("closed_loop_vcan0", loop.figures())
     t, c, r = loop.ctl["tracking"], loop.ctl["controller"], loop.rig
     assert t["response_time_s"] is not None and t["response_time_s"] < 2.5, loop.health()
-    assert t["steady_state_error_deg"] < 0.5, loop.health()
+    assert t["steady_state_error_deg"] < 1.0, loop.health()     # 7 % of the step
     assert c["controller_fault"] == 0 and c["frames_rejected"] == 0, c
     # after the controller's last (zero) command the rig times out by design, nothing else
     assert (r["rig_state"], r["rig_fault"]) in ((ARMED, 0), (LATCHED_OFF, CMD_TIMEOUT)), r

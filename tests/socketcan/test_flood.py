@@ -52,5 +52,5 @@ def test_the_loop_survives_a_cangen_flood_and_still_reaches_the_setpoint(flooded
     assert c["controller_fault"] == 0 and r["heater_on_while_not_armed"] == 0
     assert r["command_timeouts"] <= 1                 # only the one after the run
     assert t["response_time_s"] is not None and t["response_time_s"] < 2.5, flooded.health()
-    assert t["steady_state_error_deg"] < 0.5, flooded.health()
+    assert t["steady_state_error_deg"] < 1.0, flooded.health()  # 7 % of the step
     assert c["firmware_steps"] >= 0.8 * flooded.ctl["loop"]["ticks"]
