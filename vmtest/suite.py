@@ -226,7 +226,9 @@ def warm_numba(kit: packages.Kit, log: Log) -> Path:
 
 
 def write_job(results: Path, kit: packages.Kit, numba_cache: Path, pytest_args=()) -> None:
-    inner = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-o", "junit_family=xunit1",
+    # no cache (read-only root), no hypothesis plugin (no inner test uses it; 5 s to import)
+    inner = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-p", "no:hypothesispytest",
+             "-o", "junit_family=xunit1",
              f"--junitxml={results / 'junit.xml'}", "-q", "-rA", "-m", MARK, *INNER_PATHS,
              *pytest_args]
     q = shlex.quote

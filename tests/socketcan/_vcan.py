@@ -32,9 +32,10 @@ MARKER_ID = 0x7FF                        # candump's readiness frame; not in the
 # agree with 0.1 ms steps to 0.001 deg): the compiled plant costs ~35 us a step there.
 # The paper-scale wire (tau = 67 ms) cannot be held at 50 Hz, so the wire is 20x slower
 # (a, b / 20; k_d x 20 keeps design condition (31)): offline it reaches 14.3 deg in
-# 1.14 s; in lock-step with 1-19 ms of latency in 1.12-1.14 s with < 0.05 deg steady-
-# state error (10x slower was enough on a quiet machine, 20x leaves margin for a host
-# that other jobs share).  No SCHED_FIFO, pinning or mlockall (the guest's two vCPUs are
+# 1.14 s; in lock-step with 1-30 ms of latency in 1.10-1.14 s, with an overshoot that
+# takes ~2 s to settle, hence 5 s runs (the steady-state error is the last 20 % of a run:
+# 0.62 deg at 3 s, 0.03 deg at 5 s).  10x slower was enough on a quiet machine; 20x
+# leaves margin for a host that other jobs share.  No SCHED_FIFO, pinning or mlockall (the guest's two vCPUs are
 # host threads; locking a process's memory takes seconds under emulation); watchdogs of
 # 25-50 periods.
 VM_BENCH = {
@@ -44,7 +45,7 @@ VM_BENCH = {
     "thermal.cooling_rate_per_s": 0.75,
     "thermal.heating_gain_K_per_J": 20.0,
     "controller.kd_W_s": 2.0,
-    "scenario.duration_s": 3.0,
+    "scenario.duration_s": 5.0,
     "rig.command_timeout_s": 1.0,
     "rig.status_period_s": 0.04,
     "runner.watchdog_s": 0.5,
