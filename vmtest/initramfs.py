@@ -57,8 +57,14 @@ mount -t devtmpfs dev @HOST@/dev
 mkdir -p @HOST@/dev/pts @HOST@/dev/shm
 mount -t devpts devpts @HOST@/dev/pts
 mount -t tmpfs shm @HOST@/dev/shm
+# the checkout may live under /tmp or /run (CI clones anywhere): keep it visible through
+# the tmpfs mounted there (an empty SMA_HIL_VM_ROOT binds the root onto itself: harmless)
+mkdir -p /keep
+mount -o bind "@HOST@$SMA_HIL_VM_ROOT" /keep || fail "bind the checkout"
 mount -t tmpfs tmp @HOST@/tmp
 mount -t tmpfs run @HOST@/run
+mkdir -p "@HOST@$SMA_HIL_VM_ROOT"
+mount -o bind /keep "@HOST@$SMA_HIL_VM_ROOT" || fail "re-bind the checkout"
 mkdir -p "@HOST@$SMA_HIL_VM_RESULTS"
 mount -o bind @RESULTS@ "@HOST@$SMA_HIL_VM_RESULTS" || fail "bind the results share"
 say "chroot"

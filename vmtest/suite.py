@@ -236,7 +236,8 @@ def write_job(results: Path, kit: packages.Kit, numba_cache: Path, pytest_args=(
         root=q(str(ROOT)), can_utils=q(str(kit.can_utils_bin)), results=q(str(results)),
         numba_env=" ".join(f"{k}={q(v)}" for k, v in GUEST_NUMBA.items()),
         numba_cache=q(str(numba_cache)), pytest=" ".join(q(a) for a in inner)))
-    (results / "vm.env").write_text(f"SMA_HIL_VM_RESULTS={q(str(results))}\n")
+    (results / "vm.env").write_text(f"SMA_HIL_VM_RESULTS={q(str(results))}\n"
+                                    f"SMA_HIL_VM_ROOT={q(str(ROOT))}\n")
 
 
 def run(results: Path | None = None, accel: str | None = None, pytest_args=(),
