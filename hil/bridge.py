@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from drivers.bus import send_frame
-from drivers.errors import ProtocolError, TransportError
+from drivers.errors import ProtocolError, TransportError, UnknownIdError
 from firmware_model import supervisor as sv
 from hil import build
 from hil.config import BenchConfig
@@ -73,6 +73,7 @@ class ControllerNode:
         self.run_start_ns = None
         self.ticks = self.steps = self.missed_reports = 0
         self.frames_sent = self.frames_received = self.frames_rejected = 0
+        self.e2e_errors = 0                # rejected frames on the protocol's own IDs
         self.own_echoes = self.send_errors = 0
         self.watchdog_detect_ns = None
         self.sup.boot_done()
@@ -87,7 +88,7 @@ class ControllerNode:
 
     # -- bus events -------------------------------------------------------------------
     def handle(self, msg, now_ns: int) -> None:
-        if msg.arbitration_id in self.own_ids:
+        if msg.arbitration_id in self.own_ids and not msg.is_extended_id:
             self.own_echoes += 1       # udp_multicast hands a sender its own frames back
             return
         self.frames_received += 1
@@ -95,8 +96,12 @@ class ControllerNode:
             self.trace(msg)
         try:
             r = self.rx.dispatch(msg)
+        except UnknownIdError:
+            self.frames_rejected += 1      # another node's traffic on a shared bus: counted,
+            return                         # but it is no evidence against the rig's frames
         except ProtocolError:
             self.frames_rejected += 1
+            self.e2e_errors += 1
             return
         if r is None:
             return
@@ -159,7 +164,7 @@ class ControllerNode:
             elif self.rig_status_tick is not None and k - self.rig_status_tick > self.rig_timeout_ticks:
                 sup.trip(sv.F_RIG_STATUS_TIMEOUT)
         was = sup.state
-        sup.step(k - self.report_tick, self.frames_rejected, self.angle, self.rate,
+        sup.step(k - self.report_tick, self.e2e_errors, self.angle, self.rate,
                  self.req_pos, self.req_neg, self.temp_meas[0], self.temp_meas[1])
         if sup.state == FAULT and was != FAULT and sup.fault == F_ENCODER_TIMEOUT \
                 and self.last_report_ns is not None:

@@ -50,11 +50,15 @@ def listen(node, bus, clock, until_ns: int, until_fresh: bool = False) -> None:
         node.handle(msg, clock.now_ns())
 
 
-def take_queued(node, bus, clock) -> None:
-    """Whatever is already queued, without waiting."""
+def take_queued(node, bus, clock, until_ns: int | None = None) -> None:
+    """Whatever is already queued, without waiting; never past ``until_ns`` (a flood the
+    node cannot keep up with must not stop the loop)."""
     msg = recv(bus, 0.0)
     while msg is not None:
-        node.handle(msg, clock.now_ns())
+        now = clock.now_ns()
+        node.handle(msg, now)
+        if until_ns is not None and now >= until_ns:
+            return
         msg = recv(bus, 0.0)
 
 
@@ -136,7 +140,7 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float,
             listen(node, bus, clock, sched.deadline_ns + period - MARGIN_NS, until_fresh=True)
             # take whatever else is queued, so the newest report wins and no backlog of
             # stale reports can build up after a hiccup
-            take_queued(node, bus, clock)
+            take_queued(node, bus, clock, sched.deadline_ns + period - MARGIN_NS)
             node.tick(clock.now_ns())
             if k * period >= next_progress * 1_000_000_000:     # once a second, not per tick
                 if memory is not None:

@@ -151,16 +151,16 @@ class RigNode:
 
     # -- bus events -------------------------------------------------------------------
     def handle(self, msg, now_ns: int) -> None:
-        if msg.arbitration_id in self.own_ids:
+        """One received frame; never raises for a bad frame (it is counted)."""
+        if msg.arbitration_id in self.own_ids and not msg.is_extended_id:
             self.own_echoes += 1       # udp_multicast hands a sender its own frames back
             return
-        """One received frame; never raises for a bad frame (it is counted)."""
         self.frames_received += 1
         try:
             r = self.rx.dispatch(msg)
         except ProtocolError:
             self.frames_rejected += 1
-            if msg.arbitration_id == self.rx_heater_id:
+            if msg.arbitration_id == self.rx_heater_id and not msg.is_extended_id:
                 self.rejected_cmds += 1
             return
         if r is None:

@@ -129,14 +129,19 @@ def cmd_run(args) -> int:
     with tempfile.TemporaryDirectory(prefix="sma-hil-") as work:
         _faults(cfg, args.fault)              # refuse bad specs before anything starts
         extra = [a for f in args.fault or () for a in ("--fault", f)]
-        rig = None if args.external_rig else start_rig(path, work, duration + 5.0, extra)
+        # the controller is built (the slow part: design, numba load) before the rig starts,
+        # so the rig's run covers the whole loop; frames queued meanwhile are drained before
+        # the controller aligns on the rig's next report (hil/loops.py)
+        bus = open_bus(cfg.bus)
+        rig = None
         try:
-            bus = open_bus(cfg.bus)
             if args.trace:
                 from hil.trace import Trace
-                trace = Trace(args.trace)
+                trace = Trace(args.trace, channel=str(cfg.bus.channel))
             node = ControllerNode(cfg, proto, bus, trace=trace)
             stop = StopFlag().install()
+            # the rig is stopped when the loop ends; its own duration is only a backstop
+            rig = None if args.external_rig else start_rig(path, work, duration + 60.0, extra)
             rt = _rt(cfg, cfg.runner.cpu)
             try:
                 show = _progress if duration > 3.0 and not args.quiet else None
@@ -145,10 +150,10 @@ def cmd_run(args) -> int:
                                        memory=mem)
             finally:
                 restore(rt)
-                bus.shutdown()
-                if trace is not None:
-                    trace.close()
         finally:
+            bus.shutdown()
+            if trace is not None:
+                trace.close()
             if rig is not None:
                 stop_rig(rig)
         rig_stats, rig_series = _read_rig(work) if rig is not None else ({}, None)

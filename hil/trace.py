@@ -27,6 +27,7 @@ class Trace:
 
     def __call__(self, msg: can.Message) -> None:
         """A received frame."""
+        msg.is_rx = True
         self._q.put(msg)
 
     def sent(self, frame_id: int, data: bytes) -> None:

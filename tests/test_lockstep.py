@@ -148,3 +148,47 @@ def test_rig_refuses_both_duties_and_bad_frames(pair):
                            is_extended_id=False), 10_001_000)
     assert rig.state == LATCHED_OFF and rig.fault == F_BOTH_DUTIES
     assert rig.duty_pos == rig.duty_neg == 0.0
+
+
+
+def _run_with_a_third_node(frames, duration_s=0.3):
+    """A lock-step run where a third node sends ``frames`` every rig period."""
+    ch = uuid.uuid4().hex
+    rb, cb, ob = (can.Bus(interface="virtual", channel=ch) for _ in range(3))
+    rig, ctl = RigNode(CFG, PROTO, rb), ControllerNode(CFG, PROTO, cb)
+    rig_tick = rig.tick
+
+    def tick(now_ns):
+        for m in frames:
+            ob.send(m)
+        rig_tick(now_ns)
+    rig.tick = tick
+    try:
+        run_lockstep(rig, ctl, rb, cb, duration_s)
+    finally:
+        for b in (rb, cb, ob):
+            b.shutdown()
+    return rig, ctl
+
+
+def test_unrelated_traffic_on_a_shared_bus_is_counted_but_faults_nothing():
+    """Another node's frames (IDs outside the protocol, 11- and 29-bit, one of each per
+    period) are rejected as unknown IDs by both nodes and never count as E2E errors."""
+    rig, ctl = _run_with_a_third_node([
+        can.Message(arbitration_id=0x0A5, data=b"\x01" * 8, is_extended_id=False),
+        can.Message(arbitration_id=0x120, data=b"\xff" * 8, is_extended_id=True)])
+    assert ctl.stats()["rx_counts"]["unknown_id"] >= 2 * (ctl.ticks - 1)
+    assert rig.rx.counts.unknown_id >= 2 * (rig.ticks - 1)
+    assert ctl.fault == sv.F_NONE and rig.state == ARMED and ctl.steps == rig.ticks
+    assert ctl.e2e_errors == 0 and rig.rejected_cmds == 0
+
+
+def test_corrupt_frames_on_the_protocols_ids_do_trip_e2e_errors():
+    """The live counterpart: the same third node sending an EncoderReport with a bad CRC
+    each period trips E2E_ERRORS within the supervisor's window."""
+    fid = PROTO.codec("EncoderReport").frame_id
+    good = PROTO.sender("EncoderReport").encode((0, 0.0, 0.0))
+    rig, ctl = _run_with_a_third_node([
+        can.Message(arbitration_id=fid, data=bytes([good[0] ^ 0x5A]) + good[1:],
+                    is_extended_id=False)])
+    assert ctl.fault == sv.F_E2E_ERRORS and ctl.e2e_errors > CFG.safety.e2e_error_tolerance

@@ -53,6 +53,9 @@ VM_BENCH = {
     "runner.cpu": -1,
     "runner.rig_cpu": -1,
     "runner.lock_memory": False,
+    "rig.max_command_age_s": 0.1,         # >= one 20 ms period plus the guest's latency
+    "rig.ctrl_status_timeout_s": 2.0,     # > command timeout: after the run that one latches first
+    "safety.rig_status_timeout_s": 1.0,
 }
 
 

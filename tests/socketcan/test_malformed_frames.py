@@ -96,8 +96,14 @@ class RigThread:
 @pytest.fixture(scope="module")
 def injected(vcan, tmp_path_factory):
     work = workdir(tmp_path_factory, "malformed")
-    # 10 s without a valid command before the rig latches off: the whole sequence fits
-    cfg = config.load(write_bench(work / "bench.toml", vcan, {"rig.command_timeout_s": 10.0}))
+    # 10 s without a valid command or a ControllerStatus (the test arms the rig once)
+    # before the rig latches off: the whole sequence fits.
+    # A heating command must answer a report at most max_command_age_s old; cansend
+    # starts as a new process in a TCG guest (~0.1-0.3 s), so the injected command gets
+    # the upper limit of 1 s (the loop itself uses the VM bench's 0.1 s)
+    cfg = config.load(write_bench(work / "bench.toml", vcan, {"rig.command_timeout_s": 10.0,
+                                                             "rig.ctrl_status_timeout_s": 10.0,
+                                                             "rig.max_command_age_s": 1.0}))
     steps = []
     with Candump(vcan, work / "candump.log") as dump:
         rig = RigThread(cfg)
@@ -120,7 +126,7 @@ def injected(vcan, tmp_path_factory):
             tx, rogue = PROTO.sender("HeaterCommand"), PROTO.sender("HeaterCommand", 9)
             for name, fid, ext, data, _ in _cases(rogue, tx):
                 inject(name, fid, ext, data)
-            good = tx.encode((0, CONTROL_DUTY, 0.0))
+            good = tx.encode((n.seq, CONTROL_DUTY, 0.0))    # answers the newest report
             inject("valid command", CMD.frame_id, False, good)
             inject("valid zero command", CMD.frame_id, False, tx.encode((0, 0.0, 0.0)))
             inject("replay of the valid command", CMD.frame_id, False, good)
