@@ -7,6 +7,17 @@ import dataclasses
 import sys
 
 from drivers.errors import ConfigError, SmaHilError
+from hil.endurance import DEFAULT_MAX_RSS_GROWTH_MB
+
+
+def _nonnegative(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not v >= 0.0:
+        raise argparse.ArgumentTypeError(f"{text!r}: a number >= 0 is allowed")
+    return v
 
 
 def _design_rows(b) -> dict:
@@ -22,9 +33,13 @@ def _design_rows(b) -> dict:
     }
 
 
+SET_HELP = ("override one bench value before validation, VALUE in TOML syntax "
+            "(e.g. --set rig.command_timeout_s=0.1); repeatable")
+
+
 def cmd_sim(args) -> int:
     from hil import config, plot, report, sim
-    cfg = config.load(args.config)
+    cfg = config.load(args.config, args.set or ())
     res = sim.simulate(cfg, duration_s=args.duration)
     m = dict(res.metrics)
     print(report.table(_design_rows(res.bench), f"design for {args.config}"))
@@ -72,6 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--csv", metavar="PATH", help="write the time series as CSV")
     s.add_argument("--duration", type=float, metavar="SECONDS",
                    help="override scenario.duration_s")
+    s.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help=SET_HELP)
     s.set_defaults(fn=cmd_sim)
 
     r = sub.add_parser(
@@ -94,7 +110,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="inject a fault into the virtual rig: kind@start+duration[:to_rig|"
                         "to_controller][=magnitude], times from the scenario's start; repeatable "
                         "(kinds: sma-hil faults --help, docs/safety.md)")
-    r.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    r.add_argument("--max-overrun-pct", type=_nonnegative, metavar="PCT",
+                   help="soak verdict: also check memory growth, trace completeness, no "
+                        "controller fault and overruns <= PCT %% of ticks; exit 1 if any fails "
+                        "(e.g. --duration 3600 --trace soak.blf --max-overrun-pct 10)")
+    r.add_argument("--max-rss-growth-MB", type=_nonnegative, metavar="MB",
+                   default=DEFAULT_MAX_RSS_GROWTH_MB,
+                   help="soak verdict: resident-set growth allowed after the first minute "
+                        "(default: %(default)s)")
+    r.add_argument("--quiet", action="store_true",
+                   help="print nothing but errors (and the soak verdict)")
+    r.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help=SET_HELP)
     r.set_defaults(fn=cmd_run)
 
     g = sub.add_parser(
@@ -111,6 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--fault", action="append", metavar="SPEC",
                    help="inject a fault: kind@start+duration[:to_rig|to_controller][=magnitude]")
     g.add_argument("--quiet", action="store_true")
+    g.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help=SET_HELP)
     g.set_defaults(fn=cmd_rig)
 
     lt = sub.add_parser(

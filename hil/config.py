@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -242,7 +243,9 @@ def _check_combinations(path: str, s: dict) -> None:
                           f"beyond N1 = controller.max_angle_deg ({c.max_angle_deg} deg)")
 
 
-def load(path: str | Path) -> BenchConfig:
+def load(path: str | Path, overrides: Iterable[str] = ()) -> BenchConfig:
+    """The bench file, with ``overrides`` ("section.key=value", value in TOML syntax,
+    e.g. from ``--set``) applied before validation: one check for file and command line."""
     p = Path(path)
     try:
         raw = tomllib.loads(p.read_text())
@@ -252,7 +255,28 @@ def load(path: str | Path) -> BenchConfig:
         raise ConfigError(str(p), "(file)", f"cannot read: {err}") from err
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(str(p), "(syntax)", f"not valid TOML: {err}") from err
-    return from_dict(raw, str(p))
+    overrides = list(overrides)
+    for text in overrides:
+        _override(raw, str(p), text)
+    return from_dict(raw, str(p) + "".join(f" --set {o}" for o in overrides))
+
+
+def _override(raw: dict, path: str, text: str) -> None:
+    key, eq, value = text.partition("=")
+    names = key.strip().split(".")
+    if not eq or not all(names):
+        raise ConfigError(path, f"--set {text}", "expected SECTION.KEY=VALUE, e.g. "
+                          "rig.command_timeout_s=0.1 (VALUE in TOML: 0.1, true, \"text\")")
+    try:
+        v = tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        v = value.strip()                  # a bare word: a string (bus.interface=socketcan)
+    table = raw
+    for name in names[:-1]:
+        table = table.setdefault(name, {})
+        if not isinstance(table, dict):
+            raise ConfigError(path, f"--set {text}", f"{name!r} is not a table")
+    table[names[-1]] = v
 
 
 def from_dict(raw: dict, path: str = "<config>") -> BenchConfig:

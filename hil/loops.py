@@ -75,7 +75,12 @@ def run_rig(node, bus, clock, stop: StopFlag, duration_s: float | None = None,
         now = clock.now_ns()
         if end is not None and now >= end:
             break
-        node.tick(now)
+        # frames that arrived while this process was not running are taken before the
+        # rig's safety checks: a stall of the rig's own process (an MCU's CAN interrupt
+        # would not stall) must not read as the controller's silence.  Nothing queued:
+        # one non-blocking recv.
+        take_queued(node, bus, clock, now + period)
+        node.tick(clock.now_ns())
         listen(node, bus, clock, sched.deadline_ns + period - MARGIN_NS)
     return sched
 

@@ -22,7 +22,7 @@ import numpy as np
 from drivers.bus import open_bus
 from drivers.errors import SmaHilError, TransportError
 from drivers.protocol import load_protocol
-from hil import config, report
+from hil import config, endurance, report
 from hil.bridge import ControllerNode
 from hil.clock import MonotonicClock
 from hil.loops import Memory, StopFlag, run_controller, run_rig
@@ -57,7 +57,7 @@ def _faults(cfg, specs) -> tuple:
 
 def cmd_rig(args) -> int:
     from hil.faults import BUS_KINDS, FaultyBus
-    cfg = config.load(args.config)
+    cfg = config.load(args.config, args.set or ())
     faults = _faults(cfg, args.fault)
     proto = load_protocol()
     bus = open_bus(cfg.bus)
@@ -122,13 +122,14 @@ def stop_rig(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
 
 def cmd_run(args) -> int:
     path = args.config or DEFAULT_CONFIG
-    cfg = config.load(path)
+    cfg = config.load(path, args.set or ())
     duration = args.duration if args.duration is not None else cfg.scenario.duration_s
     proto = load_protocol()
     trace = None
     with tempfile.TemporaryDirectory(prefix="sma-hil-") as work:
         _faults(cfg, args.fault)              # refuse bad specs before anything starts
-        extra = [a for f in args.fault or () for a in ("--fault", f)]
+        extra = [a for f in args.fault or () for a in ("--fault", f)] \
+            + [a for o in args.set or () for a in ("--set", o)]     # the rig sees the same bench
         # the controller is built (the slow part: design, numba load) before the rig starts,
         # so the rig's run covers the whole loop; frames queued meanwhile are drained before
         # the controller aligns on the rig's next report (hil/loops.py)
@@ -159,6 +160,8 @@ def cmd_run(args) -> int:
         rig_stats, rig_series = _read_rig(work) if rig is not None else ({}, None)
     out = merge(cfg, node, sched, rt.describe(), rig_stats, rig_series, trace)
     out["memory"] = mem.summary()
+    if args.max_overrun_pct is not None:
+        out["endurance"] = endurance.verdict(out, args.max_overrun_pct, args.max_rss_growth_MB)
     if not args.quiet:
         print(report.table(_flat(out), f"closed loop in real time ({path})"))
     if args.json:
@@ -167,9 +170,11 @@ def cmd_run(args) -> int:
         from hil.plot import plot_run
         plot_run(_plot_series(node, rig_series), args.plot, title=cfg.description or path,
                  latency_us=None if rig_series is None else rig_series["latency_ns"] / 1e3)
+    if "endurance" in out:
+        print(endurance.text(out["endurance"]))        # even with --quiet: it is the result
     if stop.signal is not None:
         return 130
-    return 0
+    return 0 if out.get("endurance", {}).get("ok", True) else 1
 
 
 def _progress(second: int, node) -> None:

@@ -57,6 +57,27 @@ def test_bad_real_time_settings_are_caught_at_load(tmp_path, capsys, old, new, k
     assert cli.main(["run", str(p)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and key in err and allowed in err, err
+
+
+def test_set_overrides_are_validated_like_the_file(capsys):
+    base = config.load(PRESET)
+    cfg = config.load(PRESET, ["rig.command_timeout_s=0.1", "controller.kp_W=3",
+                               "bus.interface=virtual", 'description="soak"'])
+    assert (cfg.rig.command_timeout_s, cfg.controller.kp_W) == (0.1, 3.0)
+    assert cfg.bus.interface == "virtual" and cfg.description == "soak"
+    assert cfg.sim == base.sim                            # nothing else changed
+    # the same checks as in a file, and the error names the override
+    assert cli.main(["sim", str(PRESET), "--set", "controller.lambda_per_s=-1"]) == 2
+    err = capsys.readouterr().err
+    assert "--set controller.lambda_per_s=-1" in err and "allowed (0" in err
+    assert cli.main(["sim", str(PRESET), "--set", "rig.max_command_age_s=0.0005"]) == 2
+    assert "shorter than one rig period" in capsys.readouterr().err
+    for bad in ("kp_W=3", "controller.kp_W", "controller..kp_W=3", "controller.nope=1"):
+        assert cli.main(["sim", str(PRESET), "--set", bad]) == 2, bad
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and ("SECTION.KEY=VALUE" in err or "allowed" in err), err
+
+
 def test_missing_file(capsys):
     assert cli.main(["sim", "no/such/bench.toml"]) == 2
     assert "no/such/bench.toml" in capsys.readouterr().err
