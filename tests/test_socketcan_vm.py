@@ -173,3 +173,15 @@ def test_a_vm_that_hangs_is_killed_at_the_boot_timeout(tmp_path):
         qemu, vmlinuz = str(fake), tmp_path / "vmlinuz"
     with pytest.raises(VMError, match="did not bring up vcan0 within 1 s"):
         machine.run(Kit, tmp_path / "initrd", tmp_path, "tcg", timeout_s=30, boot_timeout_s=1)
+
+
+def test_a_closed_loop_run_counts_as_starved_only_past_the_rig_command_timeout():
+    """The inner closed-loop tests repeat a run once when the guest did not run the
+    controller for longer than the rig's command timeout (1 s on the VM bench): 54 skipped
+    50 Hz ticks (seen in CI under host load) is starved, 10 (a normal flood run) is not."""
+    from tests.socketcan._vcan import ClosedLoop
+    loop = ClosedLoop.__new__(ClosedLoop)
+    loop.command_timeout_s = 1.0
+    for skipped, starved in ((54, True), (50, True), (49, False), (10, False), (0, False)):
+        loop.ctl = {"loop": {"skipped": skipped, "period_us": 20_000.0}}
+        assert loop.starved() is starved, skipped

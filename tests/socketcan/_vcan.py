@@ -258,16 +258,38 @@ class ClosedLoop:
     """The rig and the controller bridge as two processes, as in two terminals:
     ``sma-hil run BENCH --external-rig`` first, then, once its ControllerStatus is on the
     bus, ``sma-hil rig BENCH``; the controller's run starts at the rig's first report.
+    (This is the way a physical rig is used; ``sma-hil run BENCH`` starting the rig itself
+    is covered on the host.)
 
-    Why not ``sma-hil run BENCH`` (which starts the rig itself): it gives the rig
-    ``duration + 5 s`` of life from READY, and in the VM the controller needs longer than
-    that to build its node after READY, so the rig is gone before the loop starts.
+    A run in which the guest did not run the controller for longer than the rig's command
+    timeout (its loop skipped that much time) is starved by the host, not by the product:
+    it is run again (at most twice more) and the test judges the last run.  Every starved run is kept
+    (``starved_runs``, ``*.starved-N.json``) and counted in ``figures()``.
     """
+
+    RETRIES_WHEN_STARVED = 2
 
     def __init__(self, channel: str, work: Path, bench: Path, capture: bool = True):
         self.channel, self.work, self.bench, self.capture = channel, work, bench, capture
+        from hil import config
+        self.command_timeout_s = config.load(bench).rig.command_timeout_s
+        self.starved_runs: list[str] = []
+
+    def starved(self) -> bool:
+        loop = self.ctl["loop"]
+        return loop["skipped"] * loop["period_us"] * 1e-6 >= self.command_timeout_s
 
     def run(self, timeout: float = 600.0) -> "ClosedLoop":
+        self._run_once(timeout)
+        while self.starved() and len(self.starved_runs) < self.RETRIES_WHEN_STARVED:
+            self.starved_runs.append(self.health())
+            n = len(self.starved_runs)
+            for name in ("controller.json", "rig.json"):
+                (self.work / name).rename(self.work / name.replace(".json", f".starved-{n}.json"))
+            self._run_once(timeout)
+        return self
+
+    def _run_once(self, timeout: float) -> None:
         w = self.work
         py = [sys.executable, "-m", "hil.cli"]
         self.stats_before = vcan_stats(self.channel)
@@ -310,7 +332,6 @@ class ClosedLoop:
         self.rig = json.loads((w / "rig.json").read_text())
         self.frames = dump.frames() if dump else None
         self.markers_sent = dump.markers_sent if dump else 0
-        return self
 
     @property
     def vcan_frames(self) -> int:
@@ -325,7 +346,8 @@ class ClosedLoop:
                 "controller_skipped", "controller_lateness_p99_us", "rig_skipped",
                 "latency_p50_us", "latency_p99_us", "missed_reports", "controller_up_s",
                 "rig_up_s")
-        return "; ".join(f"{k}={f.get(k)}" for k in keys)
+        text = "; ".join(f"{k}={f.get(k)}" for k in keys)
+        return text + "".join(f"\n  repeated after a starved run: {h}" for h in self.starved_runs)
 
     def figures(self) -> dict:
         t, loop, c, r = self.ctl["tracking"], self.ctl["loop"], self.ctl["controller"], self.rig
@@ -353,7 +375,7 @@ class ClosedLoop:
             "controller_fault": c["controller_fault"], "rig_fault": r["rig_fault"],
             "vcan_frames": self.vcan_frames,
             "controller_up_s": self.controller_up_s, "rig_up_s": self.rig_up_s,
-            "wall_s": self.wall_s,
+            "wall_s": self.wall_s, "starved_runs_repeated": len(self.starved_runs),
         }
         if self.frames is not None:
             cap = capture_latency_us(self.frames)
