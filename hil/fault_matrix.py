@@ -196,24 +196,54 @@ def _cli(*args):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _wait_for_heating(cfg, timeout_s: float = 30.0) -> None:
-    """Listen on the bench's bus until the controller drives a heater: it is up."""
+def _settled(cfg, timeout_s: float = 30.0, settle_s: float = 0.5) -> bool:
+    """Listen on the bench's bus until the controller drives a heater, then ``settle_s``
+    more.  False if, by then, either side had latched a fault (ControllerStatus FAULT,
+    RigStatus not ARMED): a stall of this shared machine longer than the bench's
+    timeouts, before any fault was injected."""
     from drivers.bus import open_bus, recv
     proto = load_protocol()
-    hc = proto.codec("HeaterCommand")
+    hc, cs, rs = (proto.codec(n) for n in ("HeaterCommand", "ControllerStatus", "RigStatus"))
     i_p, i_n = hc.signals.index("duty_pos"), hc.signals.index("duty_neg")
-    end = time.monotonic() + timeout_s
+    i_cs, i_rs = cs.signals.index("state"), rs.signals.index("rig_state")
+    end, heating_since = time.monotonic() + timeout_s, None
     with open_bus(cfg.bus) as bus:
         while time.monotonic() < end:
+            if heating_since is not None and time.monotonic() - heating_since >= settle_s:
+                return True
             m = recv(bus, 0.1)
-            if m is not None and m.arbitration_id == hc.frame_id:
+            if m is None or m.is_extended_id:
+                continue
+            if m.arbitration_id == hc.frame_id and heating_since is None:
                 v = hc.decode(m.data)
                 if v[i_p] > 0 or v[i_n] > 0:
-                    return
+                    heating_since = time.monotonic()
+            elif heating_since is not None and (
+                    (m.arbitration_id == cs.frame_id and cs.decode(m.data)[i_cs] == sv.FAULT)
+                    or (m.arbitration_id == rs.frame_id and rs.decode(m.data)[i_rs] != 1)):
+                return False
     raise SmaHilError(f"the controller never drove a heater within {timeout_s:g} s")
 
 
+PROCESS_ATTEMPTS = 3
+
+
 def run_process_fault(path: str, fault: Fault, expected: str, who: str) -> Row:
+    """Kill one process of a settled loop; a loop that faulted on its own before the kill
+    (a machine stall) is started again, at most PROCESS_ATTEMPTS times in all."""
+    for attempt in range(1, PROCESS_ATTEMPTS + 1):
+        row = _process_attempt(path, fault, expected)
+        if row is not None:
+            if attempt > 1:
+                row.observed += (f" (attempt {attempt}: the loop of the {attempt - 1} before "
+                                 "faulted on its own before the kill)")
+            return row
+    return Row(fault.kind, "-", expected, f"the loop faulted before the kill in all "
+               f"{PROCESS_ATTEMPTS} attempts (machine stalls longer than the bench's timeouts)",
+               False, None, None, math.nan, False, None, 0, False)
+
+
+def _process_attempt(path: str, fault: Fault, expected: str) -> Row | None:
     with tempfile.TemporaryDirectory(prefix="sma-hil-faults-") as w:
         rig = _cli("rig", path, "--json", f"{w}/rig.json", "--series", f"{w}/rig.npz", "--quiet")
         if not rig.stdout.readline().startswith("READY"):
@@ -221,8 +251,13 @@ def run_process_fault(path: str, fault: Fault, expected: str, who: str) -> Row:
             raise SmaHilError("the rig did not start: " + rig.stderr.read()[-300:])
         ctl = _cli("run", path, "--external-rig", "--duration", "30", "--json", f"{w}/ctl.json",
                    "--trace", f"{w}/ctl.log", "--quiet")
-        _wait_for_heating(config.load(path))
-        time.sleep(0.5)                      # a settled loop
+        try:
+            settled = _settled(config.load(path))
+        except BaseException:
+            for p in (ctl, rig):
+                p.kill()
+                p.wait()
+            raise
         victim = ctl if fault.kind == "controller_killed" else rig
         victim.send_signal(signal.SIGKILL)
         victim.wait(10)
@@ -230,6 +265,8 @@ def run_process_fault(path: str, fault: Fault, expected: str, who: str) -> Row:
         other = rig if victim is ctl else ctl
         other.send_signal(signal.SIGTERM if other is rig else signal.SIGINT)
         other.wait(30)
+        if not settled:
+            return None
         if fault.kind == "controller_killed":
             r = json.loads(open(f"{w}/rig.json").read())
             lat = r["timeout_heaters_off_after_s"]
@@ -249,8 +286,8 @@ def run_process_fault(path: str, fault: Fault, expected: str, who: str) -> Row:
                 raise SmaHilError(f"the controller left no figures: {ctl.stderr.read()[-400:]}") from err
             lat = c["controller"]["watchdog_tripped_after_s"]
             detected = c["controller"]["controller_fault"] == sv.F_ENCODER_TIMEOUT
-            observed = (f"controller {c['controller']['fault_name']} "
-                        f"{lat * 1e3:.1f} ms after the last report" if lat else "no fault")
+            observed = (f"controller {c['controller']['fault_name']}"
+                        + (f" {lat * 1e3:.1f} ms after the last report" if lat else ""))
             peak = float(c["tracking"].get("max_wire_temp_K") or math.nan)
             recorded, counted = c["trace"]["frames_recorded"], c["trace"]["frames_counted"]
             ok = detected and recorded == counted

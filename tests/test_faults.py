@@ -59,3 +59,42 @@ def test_fault_specs_parse_and_reject_nonsense():
         with pytest.raises(Exception) as e:
             parse(bad)
         assert "kind@start+duration" in str(e.value)
+
+
+@pytest.mark.parametrize("status,settled", [(None, True), ("ControllerStatus", False),
+                                             ("RigStatus", False)])
+def test_a_process_row_starts_only_from_a_loop_that_has_not_faulted_on_its_own(status, settled):
+    """The process rows kill a process of a settled loop; a loop that latched a fault
+    before the kill (a stall of the machine) is reported as not settled and retried."""
+    import threading
+    import uuid
+
+    import can
+    from drivers.protocol import load_protocol
+    from firmware_model import supervisor as sv
+    ch = uuid.uuid4().hex
+    cfg = config.load(ROOT / "bench_configs" / "virtual_rig.toml",
+                      ["bus.interface=virtual", f'bus.channel="{ch}"', "bus.kwargs={}"])
+    proto = load_protocol()
+    frames = [("HeaterCommand", (0, 0.3, 0.0))]
+    if status == "ControllerStatus":
+        frames.append((status, (sv.FAULT, sv.F_ENCODER_TIMEOUT)))
+    elif status == "RigStatus":
+        frames.append((status, (0, 0, 2, 0, 0, 0.0, 0.0, 1, 0)))      # LATCHED_OFF
+    stop = threading.Event()
+
+    def talk():
+        with can.Bus(interface="virtual", channel=ch) as bus:
+            while not stop.is_set():
+                for name, values in frames:
+                    bus.send(can.Message(arbitration_id=proto.codec(name).frame_id,
+                                         data=proto.sender(name).encode(values),
+                                         is_extended_id=False))
+                stop.wait(0.01)
+    t = threading.Thread(target=talk, daemon=True)
+    t.start()
+    try:
+        assert fm._settled(cfg, timeout_s=5.0, settle_s=0.2) is settled
+    finally:
+        stop.set()
+        t.join(5)
