@@ -23,11 +23,12 @@ def verdict(out: dict, max_overrun_pct: float,
     loop, mem, c = out["loop"], out.get("memory") or {}, out["controller"]
     ticks = max(loop["ticks"], 1)
     growth = mem.get("rss_growth_after_first_minute_MB")
+    overruns_pct = 100.0 * loop["overruns"] / ticks
     checks = {
         "rss_growth_MB": {"value": growth, "bound": max_rss_growth_MB,
                           "ok": growth is not None and growth <= max_rss_growth_MB},
-        "overruns_pct": {"value": 100.0 * loop["overruns"] / ticks, "bound": max_overrun_pct,
-                         "ok": 100.0 * loop["overruns"] / ticks <= max_overrun_pct},
+        "overruns_pct": {"value": overruns_pct, "bound": max_overrun_pct,
+                         "ok": overruns_pct <= max_overrun_pct},
         "controller_fault": {"value": c["fault_name"], "bound": "NONE",
                              "ok": c["controller_fault"] == 0},
     }

@@ -192,3 +192,26 @@ def test_corrupt_frames_on_the_protocols_ids_do_trip_e2e_errors():
         can.Message(arbitration_id=fid, data=bytes([good[0] ^ 0x5A]) + good[1:],
                     is_extended_id=False)])
     assert ctl.fault == sv.F_E2E_ERRORS and ctl.e2e_errors > CFG.safety.e2e_error_tolerance
+
+
+def test_taking_queued_frames_stops_at_the_deadline_under_an_endless_flood():
+    """A bus that always has one more frame (a flood faster than the node): the drain
+    returns once the clock passes ``until_ns``; without a bound it would never return."""
+    from hil.clock import SimClock
+    from hil.loops import take_queued
+
+    class Flood:
+        def recv(self, timeout=None):
+            return can.Message(arbitration_id=0x0A5, data=b"\0" * 8, is_extended_id=False)
+
+    class Node:
+        handled = 0
+
+        def handle(self, msg, now_ns):
+            self.handled += 1
+            clock.advance(20_000)                  # 20 us per rejected frame
+
+    clock, node = SimClock(), Node()
+    take_queued(node, Flood(), clock, until_ns=1_000_000)
+    assert node.handled == 51                      # frames at t = 0, 20, ..., 1000 us
+    assert clock.now_ns() == 1_020_000
