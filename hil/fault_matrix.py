@@ -31,7 +31,7 @@ from hil import config, report
 from hil.bridge import FAULT, ControllerNode
 from hil.faults import Fault, FaultyBus
 from hil.loops import drain
-from hil.rig import FAULT as RIG_FAULT_STATE, LATCHED_OFF, RigNode
+from hil.rig import ARMED as RIG_ARMED, FAULT as RIG_FAULT_STATE, LATCHED_OFF, RigNode
 
 START, RUN_S, LAT_NS, MS = 0.2, 0.6, 100_000, 1_000_000
 # (fault, expected outcome, who must detect it: "controller", "rig", "counted" or None)
@@ -220,7 +220,7 @@ def _settled(cfg, timeout_s: float = 30.0, settle_s: float = 0.5) -> bool:
                     heating_since = time.monotonic()
             elif heating_since is not None and (
                     (m.arbitration_id == cs.frame_id and cs.decode(m.data)[i_cs] == sv.FAULT)
-                    or (m.arbitration_id == rs.frame_id and rs.decode(m.data)[i_rs] != 1)):
+                    or (m.arbitration_id == rs.frame_id and rs.decode(m.data)[i_rs] != RIG_ARMED)):
                 return False
     raise SmaHilError(f"the controller never drove a heater within {timeout_s:g} s")
 
@@ -235,8 +235,8 @@ def run_process_fault(path: str, fault: Fault, expected: str, who: str) -> Row:
         row = _process_attempt(path, fault, expected)
         if row is not None:
             if attempt > 1:
-                row.observed += (f" (attempt {attempt}: the loop of the {attempt - 1} before "
-                                 "faulted on its own before the kill)")
+                row.observed += (f" (attempt {attempt} of {PROCESS_ATTEMPTS}: the loop latched "
+                                 "on its own before the kill in the earlier ones)")
             return row
     return Row(fault.kind, "-", expected, f"the loop faulted before the kill in all "
                f"{PROCESS_ATTEMPTS} attempts (machine stalls longer than the bench's timeouts)",

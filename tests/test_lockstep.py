@@ -196,12 +196,19 @@ def test_corrupt_frames_on_the_protocols_ids_do_trip_e2e_errors():
 
 def test_taking_queued_frames_stops_at_the_deadline_under_an_endless_flood():
     """A bus that always has one more frame (a flood faster than the node): the drain
-    returns once the clock passes ``until_ns``; without a bound it would never return."""
+    returns once the clock passes ``until_ns``."""
     from hil.clock import SimClock
     from hil.loops import take_queued
 
     class Flood:
+        """10 000 frames, then quiet: an unbounded drain takes them all (and fails below)
+        instead of hanging the test."""
+        left = 10_000
+
         def recv(self, timeout=None):
+            if self.left == 0:
+                return None
+            self.left -= 1
             return can.Message(arbitration_id=0x0A5, data=b"\0" * 8, is_extended_id=False)
 
     class Node:
