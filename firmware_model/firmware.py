@@ -12,24 +12,80 @@ Per ``update`` (one fixed-dt tick):
 ``theta_d`` (and its derivatives) keep the reference value the law used this tick,
 for the run's series.  Faults detected outside the firmware (the rig latched, the loop
 overran) are latched with ``trip(code)``.  Like its parts: no clock, no I/O.
+
+Compiled: the tick is :func:`firmware_update`, one compiled call over the parts' arrays
+(``arrays()``) when the law is the paper's (``SlidingModeLaw``); any other law (a
+Python object with the ControlLaw protocol) steps in Python and the rest of the tick,
+:func:`firmware_supervise`, is compiled all the same.  ``NUMBA_DISABLE_JIT=1`` runs both
+as Python (firmware_model/jit.py).
 """
 from __future__ import annotations
 
 import math
 
+from firmware_model import layout, reference as rf, sliding_mode as sm, supervisor as sv
+from firmware_model.jit import njit, py
 from firmware_model.law import ControlLaw
 from firmware_model.reference import Reference
 from firmware_model.supervisor import ARMED, FAULT, F_NONE, RUNNING, Supervisor
 
+# the firmware's own array: the held requests, the reference the tick used, first fault
+REQ_POS, REQ_NEG, THETA_D, THETA_D_DOT, THETA_D_DDOT, FIRST_FAULT, RAN, SIZE = range(8)
+_NO_FAULT = float(F_NONE)      # compiled code compares a real field with a real
+
+
+@njit
+def note_fault(i, w, was):
+    """Keep the first fault latched since reset."""
+    if i[sv.STATE] == FAULT and was != FAULT and w[FIRST_FAULT] == _NO_FAULT:
+        w[FIRST_FAULT] = i[sv.FAULT_CODE]
+
+
+@njit
+def firmware_supervise(r, f, i, w, fresh, age, e2e, theta, omega, temp_pos, temp_neg):
+    """Steps 2 and 3 of the tick, on the requests held in ``w``."""
+    was = i[sv.STATE]
+    sv.supervisor_step(f, i, age, e2e, theta, omega, w[REQ_POS], w[REQ_NEG], temp_pos,
+                       temp_neg)
+    note_fault(i, w, was)
+    ran = fresh and i[sv.STATE] == RUNNING
+    w[RAN] = 1.0 if ran else 0.0
+    w[THETA_D], w[THETA_D_DOT], w[THETA_D_DDOT] = (r[rf.THETA_D], r[rf.THETA_D_DOT],
+                                                   r[rf.THETA_D_DDOT])
+    if ran:
+        rf.reference_step(r)
+
+
+@njit
+def firmware_update(s, r, f, i, w, fresh, age, e2e, theta, omega, temp_pos, temp_neg):
+    """The whole tick with the paper's law (state ``s``)."""
+    st = i[sv.STATE]
+    if fresh and (st == ARMED or st == RUNNING):
+        sm.law_step(s, theta, omega, r[rf.THETA_D], r[rf.THETA_D_DOT], r[rf.THETA_D_DDOT])
+        w[REQ_POS], w[REQ_NEG] = s[sm.DUTY_POS], s[sm.DUTY_NEG]
+    firmware_supervise(r, f, i, w, fresh, age, e2e, theta, omega, temp_pos, temp_neg)
+
 
 class Firmware:
-    __slots__ = ("law", "supervisor", "reference", "req_pos", "req_neg", "first_fault",
-                 "ran", "theta_d", "theta_d_dot", "theta_d_ddot", "_telemetry")
+    __slots__ = ("law", "supervisor", "reference", "w", "compiled", "_telemetry")
 
     def __init__(self, law: ControlLaw, supervisor: Supervisor, reference: Reference):
         self.law, self.supervisor, self.reference = law, supervisor, reference
         self._telemetry = tuple(law.TELEMETRY.items())
+        # exactly the paper's law: a subclass may override step() in Python
+        self.compiled = type(law) is sm.SlidingModeLaw
+        self.w = layout.array(SIZE)
         self.reset()
+        self._load()
+
+    def _load(self) -> None:
+        """Call the compiled tick once on copies of the state: the machine code (from
+        numba's cache, or compiled) is loaded now, not in a real-time loop's first tick."""
+        s, r, f, i, w = (None if a is None else a.copy() for a in self.arrays())
+        if self.compiled:
+            firmware_update(s, r, f, i, w, False, 0, 0, 0.0, 0.0, math.nan, math.nan)
+        else:
+            firmware_supervise(r, f, i, w, False, 0, 0, 0.0, 0.0, math.nan, math.nan)
 
     def reset(self) -> None:
         """Power-on: the parts reset, the supervisor booted into IDLE."""
@@ -37,14 +93,25 @@ class Firmware:
         self.supervisor.reset()
         self.reference.reset()
         self.supervisor.boot_done()
-        self.req_pos = self.req_neg = 0.0
-        self.first_fault = F_NONE          # the first fault latched since reset
-        self.ran = False                   # the last update ran the loop (fresh, RUNNING)
-        self._hold_reference()
+        w, r = self.w, self.reference.r
+        w[:] = 0.0                         # no requests, no fault, the loop has not run
+        w[FIRST_FAULT] = _NO_FAULT
+        w[THETA_D], w[THETA_D_DOT], w[THETA_D_DDOT] = (r[rf.THETA_D], r[rf.THETA_D_DOT],
+                                                       r[rf.THETA_D_DDOT])
 
-    def _hold_reference(self) -> None:
-        r = self.reference
-        self.theta_d, self.theta_d_dot, self.theta_d_ddot = r.theta_d, r.theta_d_dot, r.theta_d_ddot
+    def arrays(self) -> tuple:
+        """(law, reference, supervisor reals, supervisor integers, firmware): the state the
+        compiled tick works on (the law's only when ``compiled``)."""
+        s = self.law.s if self.compiled else None
+        return (s, self.reference.r, self.supervisor.f, self.supervisor.i, self.w)
+
+    req_pos = layout.real("w", REQ_POS)
+    req_neg = layout.real("w", REQ_NEG)
+    theta_d = layout.real("w", THETA_D)
+    theta_d_dot = layout.real("w", THETA_D_DOT)
+    theta_d_ddot = layout.real("w", THETA_D_DDOT)
+    first_fault = layout.member("w", FIRST_FAULT, tuple(sv.F))
+    ran = layout.flag("w", RAN, "the last update ran the loop (fresh, RUNNING)")
 
     # -- the supervisor's commands -------------------------------------------------------
     # the supervisor's outputs are the firmware's
@@ -63,31 +130,28 @@ class Firmware:
         return self.supervisor.clear_fault()
 
     def trip(self, code: int) -> None:
-        was = self.supervisor.state
+        was = self.supervisor.i[sv.STATE]
         self.supervisor.trip(code)
-        self._note_fault(was)
+        py(note_fault)(self.supervisor.i, self.w, was)
 
     # -- the tick ---------------------------------------------------------------------
     def update(self, fresh: bool, sample_age_ticks: int, e2e_errors_total: int,
                theta: float, omega: float, temp_pos_K: float = math.nan,
                temp_neg_K: float = math.nan) -> None:
-        sup, ref = self.supervisor, self.reference
-        if fresh and (sup.state == ARMED or sup.state == RUNNING):
+        fresh, age, e2e = bool(fresh), int(sample_age_ticks), int(e2e_errors_total)
+        theta, omega, tp, tn = float(theta), float(omega), float(temp_pos_K), float(temp_neg_K)
+        sup, r, w = self.supervisor, self.reference.r, self.w
+        if self.compiled:
+            firmware_update(self.law.s, r, sup.f, sup.i, w, fresh, age, e2e, theta, omega,
+                            tp, tn)
+            return
+        st = sup.i[sv.STATE]
+        if fresh and (st == ARMED or st == RUNNING):
             law = self.law
-            law.step(theta, omega, ref.theta_d, ref.theta_d_dot, ref.theta_d_ddot)
-            self.req_pos, self.req_neg = law.duty_pos, law.duty_neg
-        was = sup.state
-        sup.step(sample_age_ticks, e2e_errors_total, theta, omega, self.req_pos, self.req_neg,
-                 temp_pos_K, temp_neg_K)
-        self._note_fault(was)
-        self.ran = fresh and sup.state == RUNNING
-        self._hold_reference()
-        if self.ran:
-            ref.step()
-
-    def _note_fault(self, was: int) -> None:
-        if self.supervisor.state == FAULT and was != FAULT and self.first_fault == F_NONE:
-            self.first_fault = self.supervisor.fault
+            law.step(theta, omega, float(r[rf.THETA_D]), float(r[rf.THETA_D_DOT]),
+                     float(r[rf.THETA_D_DDOT]))
+            w[REQ_POS], w[REQ_NEG] = law.duty_pos, law.duty_neg
+        firmware_supervise(r, sup.f, sup.i, w, fresh, age, e2e, theta, omega, tp, tn)
 
     # -- for series and logs ------------------------------------------------------------
     def telemetry_columns(self) -> tuple[str, ...]:

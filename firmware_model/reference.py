@@ -4,18 +4,50 @@ Fixed step, no clock: ``step()`` advances one controller period and writes
 ``theta_d``, ``theta_d_dot``, ``theta_d_ddot`` (rad, rad/s, rad/s^2).  The set-point
 is a step at t = 0 (its derivatives are zero after it); the sinusoid is
 ``offset + amplitude * sin(2 pi f t)``.  C mapping: a struct with the three outputs and
-a tick counter; time is ``tick * dt`` so it never drifts.
+a tick counter; time is ``tick * dt`` so it never drifts.  Here the struct is the array
+``Reference.r`` (layout: the index constants below) and the step is
+:func:`reference_step`, compiled (firmware_model/jit.py).
 """
 from __future__ import annotations
 
 import math
 
+from firmware_model import layout
+from firmware_model.jit import njit, py
+
 SETPOINT, SINE = 0, 1
+# the array: constants, then state (the tick is a float: exact below 2**53)
+(KIND, DT, OFFSET, AMPLITUDE, OMEGA, TICK, THETA_D, THETA_D_DOT, THETA_D_DDOT, SIZE) = range(10)
+
+
+@njit
+def reference_eval(r, t):
+    """The outputs at time ``t`` [s]."""
+    if r[KIND] == SETPOINT:
+        r[THETA_D], r[THETA_D_DOT], r[THETA_D_DDOT] = r[OFFSET], 0.0, 0.0
+    else:
+        w, a = r[OMEGA], r[AMPLITUDE]
+        s, c = math.sin(w * t), math.cos(w * t)
+        r[THETA_D] = r[OFFSET] + a * s
+        r[THETA_D_DOT] = a * w * c
+        r[THETA_D_DDOT] = -a * w * w * s
+
+
+@njit
+def reference_reset(r):
+    r[TICK] = 0.0
+    reference_eval(r, 0.0)
+
+
+@njit
+def reference_step(r):
+    """Advance to the next controller tick."""
+    r[TICK] += 1.0
+    reference_eval(r, r[TICK] * r[DT])
 
 
 class Reference:
-    __slots__ = ("kind", "dt", "offset", "amplitude", "omega", "tick",
-                 "theta_d", "theta_d_dot", "theta_d_ddot")
+    __slots__ = ("kind", "dt", "offset", "amplitude", "omega", "r")
 
     def __init__(self, kind: int, dt: float, offset_rad: float, amplitude_rad: float = 0.0,
                  freq_Hz: float = 0.0):
@@ -26,27 +58,22 @@ class Reference:
         self.kind, self.dt = kind, float(dt)
         self.offset, self.amplitude = float(offset_rad), float(amplitude_rad)
         self.omega = 2.0 * math.pi * float(freq_Hz)
+        self.r = r = layout.array(SIZE)
+        r[KIND], r[DT], r[OFFSET], r[AMPLITUDE], r[OMEGA] = (kind, self.dt, self.offset,
+                                                             self.amplitude, self.omega)
         self.reset()
 
-    def reset(self) -> None:
-        self.tick = 0
-        self.theta_d = self.theta_d_dot = self.theta_d_ddot = 0.0
-        self._eval(0.0)
+    tick = layout.integer("r", TICK)
+    theta_d = layout.real("r", THETA_D)
+    theta_d_dot = layout.real("r", THETA_D_DOT)
+    theta_d_ddot = layout.real("r", THETA_D_DDOT)
 
-    def _eval(self, t: float) -> None:
-        if self.kind == SETPOINT:
-            self.theta_d, self.theta_d_dot, self.theta_d_ddot = self.offset, 0.0, 0.0
-        else:
-            s, c = math.sin(self.omega * t), math.cos(self.omega * t)
-            a, w = self.amplitude, self.omega
-            self.theta_d = self.offset + a * s
-            self.theta_d_dot = a * w * c
-            self.theta_d_ddot = -a * w * w * s
+    def reset(self) -> None:
+        py(reference_reset)(self.r)
 
     def step(self) -> None:
         """Advance to the next controller tick."""
-        self.tick += 1
-        self._eval(self.tick * self.dt)
+        py(reference_step)(self.r)
 
     def bounds(self) -> tuple[float, float, float]:
         """M1, M2, M3 of eq. (11) for this reference."""

@@ -15,15 +15,20 @@ towards negative angles, so it heats the *negative* wire with duty min(w/P_max, 
 w < 0 heats the positive wire with duty min(-w/P_max, 1).  Exactly one wire, or none,
 is driven.  A non-finite input or w drives none.
 
-Firmware form: constants are fixed at construction, ``step`` reads only its
-arguments and the object's own fields, writes its outputs into fields (no return
+Firmware form: constants are fixed at construction, the step reads only its
+arguments and the law's own fields, writes its outputs into fields (no return
 allocation), never reads a clock, never does I/O.  In C this is a struct holding the
-constants, the two filter states and the outputs, and a void step(struct*, 5 floats).
+constants, the two filter states and the outputs, and a void step(struct*, 5 floats);
+here the struct is the array ``SlidingModeLaw.s`` (layout: the index constants below)
+and the step is :func:`law_step`, compiled (firmware_model/jit.py).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+from firmware_model import layout
+from firmware_model.jit import njit
 
 
 @dataclass(frozen=True)
@@ -49,33 +54,87 @@ class ControllerGains:
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
 
 
+# the array: constants, then the filter state and the outputs
+(LAMBDA, UB1, INV_EPS, C1, C2, INV_PMAX, KP, KD,
+ OMEGA_PREV, PRIMED, ACCEL_F, Z, Z_DOT, U, U_DOT, W, W_P, W_D, DUTY_POS, DUTY_NEG,
+ INPUT_FAULT, SIZE) = range(22)
+STATE = OMEGA_PREV          # reset zeroes the array from here on
+
+
+@njit
+def law_step(s, theta, omega, theta_d, theta_d_dot, theta_d_ddot):
+    """One fixed-dt step; results in ``s[DUTY_POS]``, ``s[DUTY_NEG]`` and the terms."""
+    # any NaN or infinity among the inputs makes the sum non-finite: drive nothing
+    # and leave the filter state untouched
+    if not math.isfinite(theta + omega + theta_d + theta_d_dot + theta_d_ddot):
+        s[DUTY_POS] = 0.0
+        s[DUTY_NEG] = 0.0
+        s[INPUT_FAULT] = 1.0
+        return
+    s[INPUT_FAULT] = 0.0
+    # filtered derivative of the measured rate; the first sample only primes it
+    if s[PRIMED] != 0.0:
+        s[ACCEL_F] = s[C1] * s[ACCEL_F] + s[C2] * (omega - s[OMEGA_PREV])
+    else:
+        s[PRIMED] = 1.0
+    s[OMEGA_PREV] = omega
+
+    e1 = theta - theta_d
+    e2 = omega - theta_d_dot
+    lam = s[LAMBDA]
+    z = e2 + lam * e1
+    th = math.tanh(z * s[INV_EPS])
+    u = s[UB1] * th
+    z_dot = (s[ACCEL_F] - theta_d_ddot) + lam * e2
+    u_dot = s[UB1] * s[INV_EPS] * (1.0 - th * th) * z_dot   # sech^2 = 1 - tanh^2
+    w_p = s[KP] * u
+    w_d = s[KD] * u_dot
+    w = w_p + w_d
+    s[Z], s[Z_DOT], s[U], s[U_DOT] = z, z_dot, u, u_dot
+    s[W_P], s[W_D], s[W] = w_p, w_d, w
+
+    duty = abs(w) * s[INV_PMAX]
+    if not duty <= 1.0:          # also catches NaN: saturate, then decide below
+        duty = 1.0 if duty == duty else 0.0
+    if w > 0.0:
+        s[DUTY_POS], s[DUTY_NEG] = 0.0, duty
+    elif w < 0.0:
+        s[DUTY_POS], s[DUTY_NEG] = duty, 0.0
+    else:                        # zero or NaN: no wire
+        s[DUTY_POS] = 0.0
+        s[DUTY_NEG] = 0.0
+
+
 class SlidingModeLaw:
     """The paper's law, registered as ``controller.law = "paper"`` (a ControlLaw)."""
 
     # recorded per step (column -> attribute): sliding variable, C1 and C2 outputs
     TELEMETRY = {"z_rad_s": "z", "u": "u", "w_W": "w"}
-    __slots__ = ("g", "_ub1", "_inv_eps", "_c1", "_c2", "_inv_pmax",
-                 "_omega_prev", "_primed", "accel_f",
-                 "z", "z_dot", "u", "u_dot", "w", "w_p", "w_d", "duty_pos", "duty_neg", "input_fault")
+    __slots__ = ("g", "s")
 
     def __init__(self, gains: ControllerGains):
-        self.g = gains
-        self._ub1 = gains.U_over_b1
-        self._inv_eps = 1.0 / gains.epsilon_rad_s
-        tau = 1.0 / (2.0 * math.pi * gains.deriv_cutoff_Hz)
-        self._c1 = tau / (tau + gains.dt_s)
-        self._c2 = 1.0 / (tau + gains.dt_s)
-        self._inv_pmax = 1.0 / gains.p_max_W
+        self.g = g = gains
+        tau = 1.0 / (2.0 * math.pi * g.deriv_cutoff_Hz)
+        self.s = s = layout.array(SIZE)
+        s[LAMBDA], s[UB1], s[INV_EPS] = g.lambda_per_s, g.U_over_b1, 1.0 / g.epsilon_rad_s
+        s[C1], s[C2] = tau / (tau + g.dt_s), 1.0 / (tau + g.dt_s)
+        s[INV_PMAX], s[KP], s[KD] = 1.0 / g.p_max_W, g.kp_W, g.kd_W_s
         self.reset()
 
+    accel_f = layout.real("s", ACCEL_F)
+    z = layout.real("s", Z)
+    z_dot = layout.real("s", Z_DOT)
+    u = layout.real("s", U)
+    u_dot = layout.real("s", U_DOT)
+    w = layout.real("s", W)
+    w_p = layout.real("s", W_P)
+    w_d = layout.real("s", W_D)
+    duty_pos = layout.real("s", DUTY_POS)
+    duty_neg = layout.real("s", DUTY_NEG)
+    input_fault = layout.flag("s", INPUT_FAULT)
+
     def reset(self) -> None:
-        self._omega_prev = 0.0
-        self._primed = False
-        self.accel_f = 0.0
-        self.z = self.z_dot = self.u = self.u_dot = 0.0
-        self.w = self.w_p = self.w_d = 0.0
-        self.duty_pos = self.duty_neg = 0.0
-        self.input_fault = False
+        self.s[STATE:] = 0.0
 
     def telemetry(self) -> dict:
         """The internal terms (for logs and series; not called per tick)."""
@@ -85,40 +144,5 @@ class SlidingModeLaw:
     def step(self, theta: float, omega: float, theta_d: float, theta_d_dot: float,
              theta_d_ddot: float) -> None:
         """One fixed-dt step; results in ``duty_pos``, ``duty_neg`` and the terms."""
-        # any NaN or infinity among the inputs makes the sum non-finite: drive nothing
-        # and leave the filter state untouched
-        if not math.isfinite(theta + omega + theta_d + theta_d_dot + theta_d_ddot):
-            self.duty_pos = self.duty_neg = 0.0
-            self.input_fault = True
-            return
-        self.input_fault = False
-        # filtered derivative of the measured rate; the first sample only primes it
-        if self._primed:
-            self.accel_f = self._c1 * self.accel_f + self._c2 * (omega - self._omega_prev)
-        else:
-            self._primed = True
-        self._omega_prev = omega
-
-        e1 = theta - theta_d
-        e2 = omega - theta_d_dot
-        lam = self.g.lambda_per_s
-        z = e2 + lam * e1
-        th = math.tanh(z * self._inv_eps)
-        u = self._ub1 * th
-        z_dot = (self.accel_f - theta_d_ddot) + lam * e2
-        u_dot = self._ub1 * self._inv_eps * (1.0 - th * th) * z_dot   # sech^2 = 1 - tanh^2
-        w_p = self.g.kp_W * u
-        w_d = self.g.kd_W_s * u_dot
-        w = w_p + w_d
-        self.z, self.z_dot, self.u, self.u_dot = z, z_dot, u, u_dot
-        self.w_p, self.w_d, self.w = w_p, w_d, w
-
-        duty = abs(w) * self._inv_pmax
-        if not duty <= 1.0:          # also catches NaN: saturate, then decide below
-            duty = 1.0 if duty == duty else 0.0
-        if w > 0.0:
-            self.duty_pos, self.duty_neg = 0.0, duty
-        elif w < 0.0:
-            self.duty_pos, self.duty_neg = duty, 0.0
-        else:                        # zero or NaN: no wire
-            self.duty_pos = self.duty_neg = 0.0
+        law_step(self.s, float(theta), float(omega), float(theta_d), float(theta_d_dot),
+                 float(theta_d_ddot))

@@ -21,17 +21,24 @@ Per ``step`` (one firmware tick, fixed dt) the supervisor
   6. advances the observer, eq. (3) dT/dt = -a T + b P, exactly over the tick with the
      power actually commanded.
 
-Firmware form, like controller.py: constants at construction, no clock, no I/O, results
-in fields, no allocation per step beyond Python's floats.  In C: one struct (the fields
-below, the ring as ``uint32_t err_tick[TOL_MAX + 1]``) and ``void sup_step(sup_t *, ...)``;
-tick arithmetic is unsigned differences, so it is wrap-safe.
+Firmware form, like sliding_mode.py: constants at construction, no clock, no I/O, results
+in fields, no allocation per step.  In C: one struct (the fields below, the ring as
+``uint32_t err_tick[TOL_MAX + 1]``) and ``void sup_step(sup_t *, ...)``; tick arithmetic
+is unsigned differences, so it is wrap-safe.  Here the struct is two arrays,
+``Supervisor.f`` (reals) and ``Supervisor.i`` (integers, the ring at its end), laid out
+by the index constants below, and the step is :func:`supervisor_step`, compiled
+(firmware_model/jit.py); the class gives the fields back as attributes.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
+from firmware_model import layout
 from firmware_model.dbc_facts import ControllerFault, ControllerState
+from firmware_model.jit import njit, py
 
 # states and fault codes are ControllerStatus's, from the DBC's value tables
 BOOT, IDLE, ARMED, RUNNING, FAULT = ControllerState
@@ -50,10 +57,6 @@ SLEW_SNAP = 1e-9          # a ramp within this of its target has reached it (flo
 def _check(name, v, ok, allowed):
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not ok(v):
         raise ValueError(f"{name} must be {allowed}, got {v!r}")
-
-
-def _finite_at_least(v: float, bound: float) -> bool:
-    return math.isfinite(v) and v >= bound
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -111,63 +114,229 @@ class SupervisorLimits:
         return max(1, int(round(self.e2e_window_s / self.dt_s)))
 
 
-class Supervisor:
-    """State struct + step.  Outputs: ``duty_pos``, ``duty_neg``, ``state``, ``fault``."""
+# the real array: constants, then state
+(E, G, INV_BAND, SLEW_STEP, MAX_ANGLE, MAX_RATE, P_MAX, TEMP_LIMIT, DERATE_START, MAX_DUTY,
+ DUTY_POS, DUTY_NEG, TEMP_POS, TEMP_NEG, MEAS_POS, MEAS_NEG, DERATE, DERATE_POS, DERATE_NEG,
+ F_SIZE) = range(20)
+# the integer array: constants, then state, then the ring of error ticks (CAP entries)
+(STALE_TICKS, WIN, CAP, STATE, FAULT_CODE, FAULT_TICK, TICK, SAMPLE_OK, REQUEST_OK,
+ E2E_IN_WINDOW, ERR_HEAD, ERR_N, E2E_LAST, ARMED_TICKS, BAD_REQ_TICKS, RING) = range(16)
+_STATES, _FAULTS = tuple(ControllerState), tuple(ControllerFault)
 
-    __slots__ = ("lim", "_stale_ticks", "_win", "_cap", "_e", "_g", "_inv_band", "_slew_step",
-                 "state", "fault", "fault_tick", "tick", "duty_pos", "duty_neg",
-                 "temp_pos_K", "temp_neg_K", "meas_pos_K", "meas_neg_K",
-                 "derate", "derate_pos", "derate_neg",
-                 "sample_ok", "request_ok", "e2e_in_window",
-                 "_err_tick", "_err_head", "_err_n", "_e2e_last", "_armed_ticks", "_bad_req_ticks")
+
+# -- the step and its helpers (inline functions in C) --------------------------------------
+@njit
+def latch(f, i, code):
+    """First reason wins: a later fault never overwrites the root cause."""
+    if i[STATE] != FAULT:
+        i[STATE], i[FAULT_CODE], i[FAULT_TICK] = FAULT, code, i[TICK]
+    f[DUTY_POS] = 0.0
+    f[DUTY_NEG] = 0.0
+
+
+@njit
+def _saturate(f, r):
+    if not r > 0.0:                # negative, zero, NaN
+        return 0.0
+    return r if r < f[MAX_DUTY] else f[MAX_DUTY]     # +inf -> max_duty
+
+
+@njit
+def _derate(f, t):
+    x = (f[TEMP_LIMIT] - t) * f[INV_BAND]
+    return 1.0 if x >= 1.0 else (x if x > 0.0 else 0.0)
+
+
+@njit
+def _slew(f, target, prev):
+    up = prev + f[SLEW_STEP]
+    return target if target <= up or target - up < SLEW_SNAP else up
+
+
+@njit
+def _e2e_window(i, k):
+    """Errors within the window ending at tick k, newest first, counted up to CAP."""
+    cap, n = i[CAP], 0
+    while n < i[ERR_N] and k - i[RING + (i[ERR_HEAD] - 1 - n) % cap] < i[WIN]:
+        n += 1                     # stop at the first one out of the window
+    return n
+
+
+@njit
+def supervisor_step(f, i, sample_age_ticks, e2e_errors_total, theta, omega, duty_pos_req,
+                    duty_neg_req, temp_pos_meas_K, temp_neg_meas_K):
+    """One firmware tick (Supervisor.step says what the arguments are)."""
+    i[TICK] += 1
+    k = i[TICK]
+    # 1., 3. the encoder sample: too old (or a negative age) is never looked at
+    stale = not 0 <= sample_age_ticks <= i[STALE_TICKS]
+    in_range = abs(theta) <= f[MAX_ANGLE] and abs(omega) <= f[MAX_RATE]   # NaN: False
+    i[SAMPLE_OK] = not stale and in_range
+    # 2. E2E: push this tick's new errors (at most tolerance+1 matter) into the ring
+    cap = i[CAP]
+    new = e2e_errors_total - i[E2E_LAST]
+    i[E2E_LAST] = e2e_errors_total
+    if new > cap:
+        new = cap
+    while new > 0:                 # a counter that went backwards (reset) adds nothing
+        i[RING + i[ERR_HEAD]] = k
+        i[ERR_HEAD] = (i[ERR_HEAD] + 1) % cap
+        if i[ERR_N] < cap:
+            i[ERR_N] += 1
+        new -= 1
+    n_win = _e2e_window(i, k)
+    i[E2E_IN_WINDOW] = n_win
+    e2e_bad = n_win >= cap         # more than the tolerance
+    # 4. temperatures: a finite measurement raises the estimate (never lowers it)
+    tp, tn = f[TEMP_POS], f[TEMP_NEG]
+    f[MEAS_POS], f[MEAS_NEG] = temp_pos_meas_K, temp_neg_meas_K
+    if math.isfinite(temp_pos_meas_K) and temp_pos_meas_K > tp:
+        tp = temp_pos_meas_K
+    if math.isfinite(temp_neg_meas_K) and temp_neg_meas_K > tn:
+        tn = temp_neg_meas_K
+    dr_p, dr_n = _derate(f, tp), _derate(f, tn)
+    f[DERATE_POS], f[DERATE_NEG] = dr_p, dr_n
+    f[DERATE] = dr_p if dr_p < dr_n else dr_n
+    hot = tp >= f[TEMP_LIMIT] or tn >= f[TEMP_LIMIT]
+    # 5a. requests: saturate into [0, max_duty]; NaN and negative mean "off"
+    finite_req = math.isfinite(duty_pos_req) and math.isfinite(duty_neg_req)
+    rp = _saturate(f, duty_pos_req)
+    rn = _saturate(f, duty_neg_req)
+    both = rp > 0.0 and rn > 0.0
+    i[REQUEST_OK] = finite_req and not both
+    # state machine: measurement faults first, then the ARMED -> RUNNING edge, then the
+    # request faults (which only matter while the output could follow them)
+    st = i[STATE]
+    if st == ARMED or st == RUNNING:
+        cause = F_NONE
+        fresh = sample_age_ticks == 0    # received this tick: the only way into RUNNING
+        if st == RUNNING and stale:
+            cause = F_ENCODER_TIMEOUT
+        elif st == ARMED and not fresh:  # waiting for a first sample, not for ever
+            i[ARMED_TICKS] += 1
+            if i[ARMED_TICKS] > i[STALE_TICKS]:
+                cause = F_ENCODER_TIMEOUT
+        if cause == F_NONE and e2e_bad:
+            cause = F_E2E_ERRORS
+        if cause == F_NONE and not stale and not in_range:
+            cause = F_OUT_OF_RANGE
+        if cause == F_NONE and hot:
+            cause = F_OVERTEMP
+        if cause == F_NONE and st == ARMED and fresh:
+            i[STATE] = st = RUNNING
+        if cause == F_NONE and st == RUNNING:
+            i[BAD_REQ_TICKS] = 0 if finite_req else i[BAD_REQ_TICKS] + 1
+            if both:
+                cause = F_INTERLOCK
+            elif i[BAD_REQ_TICKS] > i[STALE_TICKS]:
+                cause = F_INVALID_REQUEST
+        if cause != F_NONE:
+            latch(f, i, cause)
+            st = FAULT
+    # 5b. output: derate, then limit the rise (falling is always allowed: cutting heat
+    # is safe, and an instant fall keeps the wires exclusive when the request swaps)
+    if st == RUNNING:
+        dp = _slew(f, rp * dr_p, f[DUTY_POS])
+        dn = _slew(f, rn * dr_n, f[DUTY_NEG])
+    else:
+        dp = dn = 0.0
+    f[DUTY_POS], f[DUTY_NEG] = dp, dn
+    # 6. observer: exact step of eq. (3) with the power held over the coming tick
+    p = f[P_MAX]
+    f[TEMP_POS] = tp * f[E] + f[G] * (dp * p)
+    f[TEMP_NEG] = tn * f[E] + f[G] * (dn * p)
+
+
+@njit
+def supervisor_reset(f, i):
+    """Power-on: BOOT, heaters off, wires assumed at ambient, no history."""
+    i[STATE], i[FAULT_CODE], i[FAULT_TICK], i[TICK] = BOOT, F_NONE, 0, 0
+    f[DUTY_POS] = f[DUTY_NEG] = 0.0
+    f[TEMP_POS] = f[TEMP_NEG] = 0.0
+    f[MEAS_POS] = f[MEAS_NEG] = math.nan
+    f[DERATE] = f[DERATE_POS] = f[DERATE_NEG] = 1.0
+    i[SAMPLE_OK] = 0               # last step: fresh, finite, within N1/N2
+    i[REQUEST_OK] = 1              # last step: finite requests, not both wires
+    i[E2E_IN_WINDOW] = 0           # errors in the window, counted up to tolerance+1
+    i[ERR_HEAD] = i[ERR_N] = i[E2E_LAST] = i[ARMED_TICKS] = i[BAD_REQ_TICKS] = 0
+    i[RING:] = 0
+
+
+@njit
+def supervisor_clear_fault(f, i, cool):
+    """Supervisor.clear_fault, on the arrays; ``cool`` = derate_start_K."""
+    if i[STATE] != FAULT:
+        return False
+    clean = i[ERR_N] == 0 or i[TICK] - i[RING + (i[ERR_HEAD] - 1) % i[CAP]] >= i[WIN]
+    if not (i[SAMPLE_OK] and i[REQUEST_OK] and clean
+            and f[TEMP_POS] < cool and f[TEMP_NEG] < cool
+            and not (math.isfinite(f[MEAS_POS]) and f[MEAS_POS] >= cool)
+            and not (math.isfinite(f[MEAS_NEG]) and f[MEAS_NEG] >= cool)):
+        return False
+    i[STATE], i[FAULT_CODE] = IDLE, F_NONE
+    return True
+
+
+class Supervisor:
+    """State arrays + step.  Outputs: ``duty_pos``, ``duty_neg``, ``state``, ``fault``."""
+    __slots__ = ("lim", "f", "i")
 
     def __init__(self, limits: SupervisorLimits):
         self.lim = L = limits
-        self._stale_ticks = L.stale_ticks
-        self._win = L.e2e_window_ticks
-        self._cap = L.e2e_error_tolerance + 1
         a, dt = L.cooling_rate_per_s, L.dt_s
-        self._e = math.exp(-a * dt)                                   # exact step of eq. (3)
-        self._g = L.heating_gain_K_per_J * -math.expm1(-a * dt) / a   # K per W held over dt
-        self._inv_band = 1.0 / (L.temp_limit_K - L.derate_start_K)
-        self._slew_step = L.max_duty_slew_per_s * dt
-        self._err_tick = [0] * self._cap          # fixed at construction (a C array)
+        self.f = f = layout.array(F_SIZE)
+        f[E] = math.exp(-a * dt)                                  # exact step of eq. (3)
+        f[G] = L.heating_gain_K_per_J * -math.expm1(-a * dt) / a  # K per W held over dt
+        f[INV_BAND] = 1.0 / (L.temp_limit_K - L.derate_start_K)
+        f[SLEW_STEP] = L.max_duty_slew_per_s * dt
+        f[MAX_ANGLE], f[MAX_RATE], f[P_MAX] = L.max_angle_rad, L.max_rate_rad_s, L.p_max_W
+        f[TEMP_LIMIT], f[DERATE_START], f[MAX_DUTY] = (L.temp_limit_K, L.derate_start_K,
+                                                       L.max_duty)
+        cap = L.e2e_error_tolerance + 1           # the ring: fixed at construction (a C array)
+        self.i = i = layout.array(RING + cap, np.int64)
+        i[STALE_TICKS], i[WIN], i[CAP] = L.stale_ticks, L.e2e_window_ticks, cap
         self.reset()
+
+    state = layout.member("i", STATE, _STATES)
+    fault = layout.member("i", FAULT_CODE, _FAULTS)
+    fault_tick = layout.integer("i", FAULT_TICK)
+    tick = layout.integer("i", TICK)
+    sample_ok = layout.flag("i", SAMPLE_OK, "last step: fresh, finite, within N1/N2")
+    request_ok = layout.flag("i", REQUEST_OK, "last step: finite requests, not both wires")
+    e2e_in_window = layout.integer("i", E2E_IN_WINDOW, "errors in the window, up to tolerance+1")
+    duty_pos = layout.real("f", DUTY_POS)
+    duty_neg = layout.real("f", DUTY_NEG)
+    temp_pos_K = layout.real("f", TEMP_POS, "the observer's estimate")
+    temp_neg_K = layout.real("f", TEMP_NEG)
+    meas_pos_K = layout.real("f", MEAS_POS, "the last measurement given (NaN: none)")
+    meas_neg_K = layout.real("f", MEAS_NEG)
+    derate = layout.real("f", DERATE)
+    derate_pos = layout.real("f", DERATE_POS)
+    derate_neg = layout.real("f", DERATE_NEG)
 
     def reset(self) -> None:
         """Power-on: BOOT, heaters off, wires assumed at ambient, no history."""
-        self.state, self.fault, self.fault_tick, self.tick = BOOT, F_NONE, 0, 0
-        self.duty_pos = self.duty_neg = 0.0
-        self.temp_pos_K = self.temp_neg_K = 0.0
-        self.meas_pos_K = self.meas_neg_K = math.nan
-        self.derate = self.derate_pos = self.derate_neg = 1.0
-        self.sample_ok = False          # last step: fresh, finite, within N1/N2
-        self.request_ok = True          # last step: finite requests, not both wires
-        self.e2e_in_window = 0          # errors in the window, counted up to tolerance+1
-        for i in range(self._cap):
-            self._err_tick[i] = 0
-        self._err_head = self._err_n = 0
-        self._e2e_last = 0
-        self._armed_ticks = self._bad_req_ticks = 0
+        py(supervisor_reset)(self.f, self.i)
 
     # -- commands (between steps) ----------------------------------------------------------
     def boot_done(self) -> None:
-        if self.state == BOOT:
-            self.state = IDLE
+        if self.i[STATE] == BOOT:
+            self.i[STATE] = IDLE
 
     def arm(self) -> bool:
         """IDLE -> ARMED.  False, and nothing changes, in any other state."""
-        if self.state != IDLE:
+        i = self.i
+        if i[STATE] != IDLE:
             return False
-        self.state = ARMED
-        self._armed_ticks = self._bad_req_ticks = 0
+        i[STATE] = ARMED
+        i[ARMED_TICKS] = i[BAD_REQ_TICKS] = 0
         return True
 
     def disarm(self) -> None:
         """ARMED/RUNNING -> IDLE, heaters off.  A latched FAULT stays latched, BOOT stays."""
-        if self.state in (ARMED, RUNNING):
-            self.state = IDLE
-        self.duty_pos = self.duty_neg = 0.0
+        if self.i[STATE] in (ARMED, RUNNING):
+            self.i[STATE] = IDLE
+        self.f[DUTY_POS] = self.f[DUTY_NEG] = 0.0
 
     def trip(self, code: int) -> None:
         """Latch a fault detected outside the supervisor (RIG_FAULT, OVERRUN, ...)."""
@@ -175,147 +344,26 @@ class Supervisor:
                                           and code != F_NONE):
             raise ValueError(f"fault code must be one of {', '.join(f'{f.value} {f.name}' for f in F if f)}, "
                              f"got {code!r}")
-        code = F(code)
-        self._latch(code)
+        py(latch)(self.f, self.i, int(code))
 
     def clear_fault(self) -> bool:
         """FAULT -> IDLE only if every cause is gone, as seen by the last step: a fresh,
         in-range sample; finite, exclusive requests; no E2E error within the window; both
         wires (estimate and any measurement) below derate_start_K.  False otherwise."""
-        if self.state != FAULT:
-            return False
-        cool = self.lim.derate_start_K
-        if not (self.sample_ok and self.request_ok and self._e2e_clean()
-                and self.temp_pos_K < cool and self.temp_neg_K < cool
-                and not _finite_at_least(self.meas_pos_K, cool)
-                and not _finite_at_least(self.meas_neg_K, cool)):
-            return False
-        self.state, self.fault = IDLE, F_NONE
-        return True
+        return bool(py(supervisor_clear_fault)(self.f, self.i, self.lim.derate_start_K))
 
     # -- the tick -------------------------------------------------------------------------
     def step(self, sample_age_ticks: int, e2e_errors_total: int, theta: float, omega: float,
              duty_pos_req: float, duty_neg_req: float,
              temp_pos_meas_K: float = math.nan, temp_neg_meas_K: float = math.nan) -> None:
         """One firmware tick; writes ``duty_pos``, ``duty_neg`` and the status fields.
-
         sample_age_ticks: ticks since the encoder sample the control law used this tick was
         received (0: this tick).  e2e_errors_total: cumulative rejected frames (E2E, length,
         range).  duty_*_req: the control law's output.  temp_*_meas_K: the rig's measurement
         above ambient, NaN (or any non-finite value) when it has none."""
-        L = self.lim
-        self.tick = k = self.tick + 1
-
-        # 1., 3. the encoder sample: too old (or a negative age) is never looked at
-        stale = not 0 <= sample_age_ticks <= self._stale_ticks
-        in_range = abs(theta) <= L.max_angle_rad and abs(omega) <= L.max_rate_rad_s  # NaN: False
-        self.sample_ok = not stale and in_range
-
-        # 2. E2E: push this tick's new errors (at most tolerance+1 matter) into the ring
-        new = e2e_errors_total - self._e2e_last
-        self._e2e_last = e2e_errors_total
-        if new > self._cap:
-            new = self._cap
-        while new > 0:                 # a counter that went backwards (reset) adds nothing
-            self._err_tick[self._err_head] = k
-            self._err_head = (self._err_head + 1) % self._cap
-            if self._err_n < self._cap:
-                self._err_n += 1
-            new -= 1
-        n_win = 0
-        while n_win < self._err_n and \
-                k - self._err_tick[(self._err_head - 1 - n_win) % self._cap] < self._win:
-            n_win += 1                 # newest first: stop at the first one out of the window
-        self.e2e_in_window = n_win
-        e2e_bad = n_win >= self._cap   # more than the tolerance
-
-        # 4. temperatures: a finite measurement raises the estimate (never lowers it)
-        tp, tn = self.temp_pos_K, self.temp_neg_K
-        self.meas_pos_K, self.meas_neg_K = temp_pos_meas_K, temp_neg_meas_K
-        if math.isfinite(temp_pos_meas_K) and temp_pos_meas_K > tp:
-            tp = temp_pos_meas_K
-        if math.isfinite(temp_neg_meas_K) and temp_neg_meas_K > tn:
-            tn = temp_neg_meas_K
-        self.derate_pos = dr_p = self._derate(tp)
-        self.derate_neg = dr_n = self._derate(tn)
-        self.derate = dr_p if dr_p < dr_n else dr_n
-        hot = tp >= L.temp_limit_K or tn >= L.temp_limit_K
-
-        # 5a. requests: saturate into [0, max_duty]; NaN and negative mean "off"
-        finite_req = math.isfinite(duty_pos_req) and math.isfinite(duty_neg_req)
-        rp = self._saturate(duty_pos_req)
-        rn = self._saturate(duty_neg_req)
-        both = rp > 0.0 and rn > 0.0
-        self.request_ok = finite_req and not both
-
-        # state machine: measurement faults first, then the ARMED -> RUNNING edge, then the
-        # request faults (which only matter while the output could follow them)
-        st = self.state
-        if st == ARMED or st == RUNNING:
-            cause = F_NONE
-            fresh = sample_age_ticks == 0    # received this tick: the only way into RUNNING
-            if st == RUNNING and stale:
-                cause = F_ENCODER_TIMEOUT
-            elif st == ARMED and not fresh:  # waiting for a first sample, not for ever
-                self._armed_ticks += 1
-                if self._armed_ticks > self._stale_ticks:
-                    cause = F_ENCODER_TIMEOUT
-            if cause == F_NONE and e2e_bad:
-                cause = F_E2E_ERRORS
-            if cause == F_NONE and not stale and not in_range:
-                cause = F_OUT_OF_RANGE
-            if cause == F_NONE and hot:
-                cause = F_OVERTEMP
-            if cause == F_NONE and st == ARMED and fresh:
-                self.state = st = RUNNING
-            if cause == F_NONE and st == RUNNING:
-                self._bad_req_ticks = 0 if finite_req else self._bad_req_ticks + 1
-                if both:
-                    cause = F_INTERLOCK
-                elif self._bad_req_ticks > self._stale_ticks:
-                    cause = F_INVALID_REQUEST
-            if cause != F_NONE:
-                self._latch(cause)
-                st = FAULT
-
-        # 5b. output: derate, then limit the rise (falling is always allowed: cutting heat
-        # is safe, and an instant fall keeps the wires exclusive when the request swaps)
-        if st == RUNNING:
-            dp = self._slew(rp * dr_p, self.duty_pos)
-            dn = self._slew(rn * dr_n, self.duty_neg)
-        else:
-            dp = dn = 0.0
-        self.duty_pos, self.duty_neg = dp, dn
-
-        # 6. observer: exact step of eq. (3) with the power held over the coming tick
-        p = L.p_max_W
-        self.temp_pos_K = tp * self._e + self._g * (dp * p)
-        self.temp_neg_K = tn * self._e + self._g * (dn * p)
-
-    # -- helpers (inline functions in C) -----------------------------------------------------
-    def _latch(self, code: int) -> None:
-        """First reason wins: a later fault never overwrites the root cause."""
-        if self.state != FAULT:
-            self.state, self.fault, self.fault_tick = FAULT, code, self.tick
-        self.duty_pos = self.duty_neg = 0.0
-
-    def _saturate(self, r: float) -> float:
-        if not r > 0.0:                # negative, zero, NaN
-            return 0.0
-        return r if r < self.lim.max_duty else self.lim.max_duty     # +inf -> max_duty
-
-    def _derate(self, t: float) -> float:
-        f = (self.lim.temp_limit_K - t) * self._inv_band
-        return 1.0 if f >= 1.0 else (f if f > 0.0 else 0.0)
-
-    def _slew(self, target: float, prev: float) -> float:
-        up = prev + self._slew_step
-        return target if target <= up or target - up < SLEW_SNAP else up
-
-    def _e2e_clean(self) -> bool:
-        """No E2E error counted within the window ending at the last step."""
-        return self._err_n == 0 or \
-            self.tick - self._err_tick[(self._err_head - 1) % self._cap] >= self._win
+        supervisor_step(self.f, self.i, int(sample_age_ticks), int(e2e_errors_total),
+                        float(theta), float(omega), float(duty_pos_req), float(duty_neg_req),
+                        float(temp_pos_meas_K), float(temp_neg_meas_K))
 
     # -- for tests and logs ------------------------------------------------------------------
     def is_safe_output(self) -> bool:

@@ -1,0 +1,102 @@
+"""One switch for compiling the firmware's step functions (and the plant's, which imports
+this): numba's ``njit`` with its on-disk cache, or the plain function.
+
+The firmware is written as functions over fixed-layout numpy arrays (named index
+constants, no objects), which is the subset of Python numba compiles and the shape it
+would have in C (a struct of doubles and ints).  ``NUMBA_DISABLE_JIT=1`` (numba's own
+switch) makes ``njit`` return the function unchanged, so the very same source runs as
+Python: that is the readable reference, and tests compare the two forms.
+
+Not jitclass: a jitclass cannot be cached, so every process would recompile it (seconds).
+Callers coerce arguments to float/int/bool before a call: a compiled function called
+with new argument types compiles a new specialisation, which must never happen inside a
+real-time loop.
+
+Cache staleness: numba keys a cached function on its own file's time stamp only, so a
+compiled caller would keep running an old copy of a callee edited in another file.
+``njit`` therefore keeps, beside each function's cache index, a stamp of the files of
+every compiled function it calls (found by name in its globals, recursively) and
+flushes its cache when that stamp changed.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import types
+
+try:
+    import numba
+except ImportError:  # pragma: no cover - numba is a declared dependency
+    numba = None
+
+
+def _enabled() -> bool:
+    return numba is not None and not numba.config.DISABLE_JIT
+
+
+def _deps(fn) -> frozenset[str]:
+    """Source files of ``fn`` and of the compiled functions it calls, recursively: the
+    names its code (and its nested code) uses that resolve, in its globals or in a module
+    there, to something ``njit`` made."""
+    out, codes = {fn.__code__.co_filename}, [fn.__code__]
+    names: set[str] = set()
+    while codes:
+        code = codes.pop()
+        names.update(code.co_names)
+        codes.extend(c for c in code.co_consts if hasattr(c, "co_names"))
+    for name in names:
+        obj = fn.__globals__.get(name)
+        if isinstance(obj, types.ModuleType):
+            for attr in names:
+                out |= getattr(getattr(obj, attr, None), "_jit_deps", frozenset())
+        else:
+            out |= getattr(obj, "_jit_deps", frozenset())
+    return frozenset(out)
+
+
+def _stamp(files) -> str:
+    h = hashlib.sha1()
+    for path in sorted(files):
+        try:
+            st = os.stat(path)
+            h.update(f"{path}:{st.st_mtime_ns}:{st.st_size};".encode())
+        except OSError:
+            h.update(f"{path}:?;".encode())
+    return h.hexdigest()
+
+
+def _flush_if_stale(dispatcher, deps) -> None:
+    cache = getattr(dispatcher, "_cache", None)
+    path = getattr(cache, "_index_path", None)
+    if path is None or len(deps) < 2:   # no callee elsewhere (or numba's internals moved)
+        return
+    stamp, side = _stamp(deps), path + ".deps"
+    try:
+        with open(side) as f:
+            if f.read() == stamp:
+                return
+    except OSError:
+        pass
+    try:
+        cache.flush()
+        with open(side, "w") as f:
+            f.write(stamp)
+    except OSError:               # a read-only cache: numba itself does not write either
+        pass
+
+
+def njit(fn):
+    """``numba.njit(cache=True, nogil=True)`` or, without the compiler, ``fn`` itself."""
+    if not _enabled():
+        return fn
+    deps = _deps(fn)
+    dispatcher = numba.njit(cache=True, nogil=True)(fn)
+    dispatcher._jit_deps = deps
+    _flush_if_stale(dispatcher, deps)
+    return dispatcher
+
+
+def py(fn):
+    """The Python form of a compiled function: for a caller in Python that runs it so
+    often, on so little work, that a compiled call's dispatch (~0.3 us) costs more."""
+    return getattr(fn, "py_func", fn)
