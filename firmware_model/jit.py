@@ -37,8 +37,8 @@ def _enabled() -> bool:
 def _deps(fn) -> frozenset[str]:
     """Source files of ``fn`` and of the compiled functions it calls, recursively: the
     names its code (and its nested code) uses that resolve, in its globals or in a module
-    there, to something ``njit`` made."""
-    out, codes = {fn.__code__.co_filename}, [fn.__code__]
+    there, to something ``njit`` made; and this file (the compiler's options)."""
+    out, codes = {fn.__code__.co_filename, __file__}, [fn.__code__]
     names: set[str] = set()
     while codes:
         code = codes.pop()
@@ -67,8 +67,8 @@ def _stamp(files) -> str:
 
 def _flush_if_stale(dispatcher, deps) -> None:
     cache = getattr(dispatcher, "_cache", None)
-    path = getattr(cache, "_index_path", None)
-    if path is None or len(deps) < 2:   # no callee elsewhere (or numba's internals moved)
+    path = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
+    if path is None:              # numba's internals moved: no check (and no harm)
         return
     stamp, side = _stamp(deps), path + ".deps"
     try:
@@ -86,11 +86,19 @@ def _flush_if_stale(dispatcher, deps) -> None:
 
 
 def njit(fn):
-    """``numba.njit(cache=True, nogil=True)`` or, without the compiler, ``fn`` itself."""
+    """``numba.njit(cache=True, nogil=True, _nrt=False)`` or, without the compiler, ``fn``
+    itself.
+
+    ``_nrt=False``: compiled firmware and physics allocate nothing (their memory is fixed
+    at construction, as on a microcontroller), so they need no reference counting of
+    arrays either.  With it, numba increments and decrements an array's count (atomic,
+    a few ns each) around calls and branches it cannot prove safe, per array and per
+    call: measured, that was most of the cost of a KP commit (50-100 ns of 60-110).
+    A function that does allocate fails to compile, saying so."""
     if not _enabled():
         return fn
     deps = _deps(fn)
-    dispatcher = numba.njit(cache=True, nogil=True)(fn)
+    dispatcher = numba.njit(cache=True, nogil=True, _nrt=False)(fn)
     dispatcher._jit_deps = deps
     _flush_if_stale(dispatcher, deps)
     return dispatcher

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from hil.physics.hysteresis import KPHysteresis, kp_update
+from hil.physics.hysteresis import KPHysteresis
 
 
 def make(levels=12):

@@ -14,23 +14,48 @@ Output ``h = sum(theta * k) + m*T``, theta >= 0, 0 < m << 1.
 Temperatures are wire temperatures above ambient (K).  The operator is
 rate-independent: only the sequence of committed temperatures matters, so the plant
 commits once per accepted step (never inside a solver's trial stages).
+
+Two forms of the same update.  :func:`kp_update_full` is the rule above over all
+K(K+1)/2 kernels, the reference.  :func:`kp_commit` gives the very same kernels in O(K)
+per step.  The ridge of column j (s_hi = s_j) is x_j(T) = min(r'(T - s_j), 1), the same
+for all its kernels, and of row i (s_lo = s_i) y_i(T) = max(r'(T - s_i), -1), with
+r'(x) = 2x/a_K - 1 as the update computes it.  After any commit at T every kernel lies
+between them, x_j(T) <= k_ij <= y_i(T) (the update keeps this, in floating point too:
+every operation is monotone in T), so heating from T_prev to T changes only columns
+with x_j(T) > x_j(T_prev) and x_j(T) > -1, i.e. s_j in (T_prev - a_K, T); cooling only
+rows with s_i in (T - a_K, T_prev).  A step smaller than a grid spacing crosses one or
+two of them: K kernels each, found by index arithmetic (with a slack of a grid index
+each side) and checked exactly before any kernel is touched.  The output's sum
+``sum(theta k)`` is kept incrementally and recomputed exactly every ``RESYNC_CHANGES``
+kernel changes, so rounding cannot drift: between two recomputations at most 1024
+additions of |sum| <= 2 each round by <= 2.2e-16, plus the error of each difference, a
+few 1e-13 in all, under the 1e-12 the tests allow against :func:`kp_output`.  The
+order bound holds only from a state that satisfies it: a memory not reached by commits
+(a reset inside the grid, kernels set by hand) is updated in full until it does again
+(``aux[CONSISTENT]``, checked exactly).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from hil.physics.jit import njit
+from hil.physics.jit import njit, py
 
 
 WEIGHT_SUM_MAX = 2.0
+# the incremental state beside each wire's kernels: the weighted sum, the kernel changes
+# since it was last recomputed exactly, whether the memory satisfies the order bound
+ACC, CHANGES, CONSISTENT, AUX_SIZE = range(4)
+RESYNC_CHANGES = 1024
 
 
 @njit
-def kp_update(kernels, s_lo, s_hi, two_over_a, t, t_prev):
-    """Commit temperature ``t`` (previous committed ``t_prev``) into ``kernels``."""
+def kp_update_full(kernels, s_lo, s_hi, two_over_a, t, t_prev):
+    """Commit temperature ``t`` (previous committed ``t_prev``) into ``kernels``: the rule
+    of the module docstring over every kernel (the reference of :func:`kp_commit`)."""
     n = kernels.shape[0]
     if t == t_prev:
         return  # every kernel already lies between r(t - s_hi) and r(t - s_lo)
@@ -56,6 +81,94 @@ def kp_output(kernels, weights, m, t):
     for i in range(kernels.shape[0]):
         acc += weights[i] * kernels[i]
     return acc + m * t
+
+
+@njit
+def kp_consistent(kernels, s_lo, s_hi, two_over_a, t):
+    """Every kernel between its column's and its row's ridge at ``t`` (exactly)."""
+    for i in range(kernels.shape[0]):
+        x = (t - s_hi[i]) * two_over_a - 1.0
+        y = (t - s_lo[i]) * two_over_a - 1.0
+        if (x if x < 1.0 else 1.0) > kernels[i] or kernels[i] > (y if y > -1.0 else -1.0):
+            return False
+    return True
+
+
+@njit
+def kp_resync(kernels, weights, aux):
+    aux[ACC] = kp_output(kernels, weights, 0.0, 0.0)
+    aux[CHANGES] = 0.0
+
+
+@njit
+def _index_span(lo_t, hi_t, t0, inv_a, levels):
+    """Grid indices that may hold a ridge crossed between lo_t < hi_t (with slack)."""
+    lo = math.floor((lo_t - t0) * inv_a) - 2.0
+    hi = math.ceil((hi_t - t0) * inv_a) + 1.0
+    return int(max(lo, 0.0)), int(min(hi, levels - 1.0))
+
+
+@njit
+def kp_commit(kernels, aux, s_lo, s_hi, weights, two_over_a, levels, t, t_prev):
+    """The kernels of :func:`kp_update_full`, in O(K) per small step, and the weighted sum
+    ``aux[ACC]`` kept with them (the output is ``aux[ACC] + m t``)."""
+    if t == t_prev:
+        return
+    if aux[CONSISTENT] == 0.0 or not (math.isfinite(t) and math.isfinite(t_prev)):
+        kp_update_full(kernels, s_lo, s_hi, two_over_a, t, t_prev)
+        kp_resync(kernels, weights, aux)
+        aux[CONSISTENT] = 1.0 if kp_consistent(kernels, s_lo, s_hi, two_over_a, t) else 0.0
+        return
+    t0, inv_a, acc, changes = s_hi[0], 0.5 * two_over_a, aux[ACC], 0
+    if t > t_prev:
+        # columns: kernel (i, j) sits at row i's start + (j - i); row i + 1 starts K - i
+        # further on; s_hi[j] (row 0) is the grid's s_j
+        j0, j1 = _index_span(t_prev, t, t0, inv_a, levels)
+        for j in range(j0, j1 + 1):
+            x = (t - s_hi[j]) * two_over_a - 1.0
+            xp = (t_prev - s_hi[j]) * two_over_a - 1.0
+            if x > 1.0:
+                x = 1.0
+            if x <= -1.0 or (xp if xp < 1.0 else 1.0) >= x:
+                continue               # every kernel of the column already >= x
+            idx = j
+            for i in range(j + 1):
+                k = kernels[idx]
+                if x > k:
+                    acc += weights[idx] * (x - k)
+                    kernels[idx] = x
+                    changes += 1
+                idx += levels - 1 - i
+    else:
+        i0, i1 = _index_span(t, t_prev, t0, inv_a, levels)
+        for i in range(i0, i1 + 1):
+            y = (t - s_hi[i]) * two_over_a - 1.0
+            yp = (t_prev - s_hi[i]) * two_over_a - 1.0
+            if y < -1.0:
+                y = -1.0
+            if y >= 1.0 or (yp if yp > -1.0 else -1.0) <= y:
+                continue               # every kernel of the row already <= y
+            start = i * levels - (i * (i - 1)) // 2
+            for idx in range(start, start + levels - i):
+                k = kernels[idx]
+                if y < k:
+                    acc += weights[idx] * (y - k)
+                    kernels[idx] = y
+                    changes += 1
+    aux[CHANGES] += changes
+    if aux[CHANGES] >= RESYNC_CHANGES:
+        kp_resync(kernels, weights, aux)
+    else:
+        aux[ACC] = acc
+
+
+def kp_reset(kernels, aux, weights) -> None:
+    """A cold memory (every kernel -1, for one wire or a row per wire); the first commit
+    checks the order bound."""
+    kernels.fill(-1.0)
+    aux[..., ACC] = py(kp_output)(kernels.reshape(-1, kernels.shape[-1])[0], weights, 0.0, 0.0)
+    aux[..., CHANGES] = 0.0
+    aux[..., CONSISTENT] = 0.0
 
 
 @dataclass(frozen=True)
@@ -110,6 +223,7 @@ class KPHysteresis:
         self.m = float(linear_per_K)
         self.two_over_a = 2.0 / self.a_K
         self.kernels = np.empty_like(self.weights)
+        self.aux = np.zeros(AUX_SIZE)
         self.reset()
 
     # -- construction -------------------------------------------------------------
@@ -141,13 +255,15 @@ class KPHysteresis:
     # -- state --------------------------------------------------------------------
     def reset(self, t_K: float = 0.0) -> None:
         """Cold, fully martensitic wire at ``t_K`` (below the grid)."""
-        self.kernels.fill(-1.0)
+        kp_reset(self.kernels, self.aux, self.weights)
         self.t_prev = float(t_K)
 
     def update(self, t_K: float) -> float:
-        """Commit a temperature and return the output h."""
-        kp_update(self.kernels, self.s_lo, self.s_hi, self.two_over_a, t_K, self.t_prev)
-        self.t_prev = float(t_K)
+        """Commit a temperature and return the output h (summed exactly)."""
+        t_K = float(t_K)
+        kp_commit(self.kernels, self.aux, self.s_lo, self.s_hi, self.weights, self.two_over_a,
+                  self.levels, t_K, self.t_prev)
+        self.t_prev = t_K
         return kp_output(self.kernels, self.weights, self.m, t_K)
 
     def output(self) -> float:
@@ -156,7 +272,7 @@ class KPHysteresis:
     def trial(self, t_K: float) -> float:
         """Output at ``t_K`` from the committed state, without committing."""
         k = self.kernels.copy()
-        kp_update(k, self.s_lo, self.s_hi, self.two_over_a, t_K, self.t_prev)
+        kp_update_full(k, self.s_lo, self.s_hi, self.two_over_a, float(t_K), self.t_prev)
         return kp_output(k, self.weights, self.m, t_K)
 
     def slope(self, heating: bool) -> float:
@@ -176,7 +292,7 @@ class KPHysteresis:
     # -- bounds of eqs. (8)-(10) --------------------------------------------------
     def affine_bounds(self, points: int = 400) -> AffineBounds:
         """Sweep the major loop and first-order reversal curves; the state is restored."""
-        saved_k, saved_t = self.kernels.copy(), self.t_prev
+        saved_k, saved_a, saved_t = self.kernels.copy(), self.aux.copy(), self.t_prev
         lo_T, hi_T = self.t_min_K - self.a_K, self.t_max_K + self.a_K
         temps = np.linspace(lo_T, hi_T, points)
         ks, xis, asc = [], [], []
@@ -192,7 +308,7 @@ class KPHysteresis:
                 h = self.update(t)
                 k = self.slope(False)
                 ks.append((t, k)); xis.append(h - k * t)
-        self.kernels[:], self.t_prev = saved_k, saved_t
+        self.kernels[:], self.aux[:], self.t_prev = saved_k, saved_a, saved_t
         t_arr = np.array([p[0] for p in ks]); k_arr = np.array([p[1] for p in ks])
         asc = np.array(asc)
         h_lo, h_hi = asc[0, 1], asc[-1, 1]

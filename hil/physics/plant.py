@@ -18,6 +18,11 @@ the linear mechanics advanced by its exact zero-order-hold discretisation with t
 wire, resistance and disturbance torque held over the step.  So a linear response
 (constant torque) is exact to rounding, and the only splitting error is the torque
 hold, O(dt).
+
+The KP memory is committed by :func:`~hil.physics.hysteresis.kp_commit` (O(K) per
+step, the output summed incrementally); ``full_kp = True`` commits with the reference
+update over every kernel and sums the output in full instead (``sma-hil bench-plant``
+times both; the tests hold them equal).
 """
 from __future__ import annotations
 
@@ -26,13 +31,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.physics.hysteresis import KPHysteresis, kp_output, kp_update
+from hil.physics.hysteresis import (ACC, AUX_SIZE, KPHysteresis, kp_commit, kp_output,
+                                    kp_reset, kp_update_full)
 from hil.physics.jit import njit
 
 # state vector layout
 TH, OM, T_POS, T_NEG, H_POS, H_NEG = range(6)
-# params vector layout
-(AD00, AD01, AD10, AD11, BD0, BD1, E_A, G_T, R, HALF_KC, F_D, STROKE) = range(12)
+# params vector layout (the last three: the KP grid's 2/a_K, its m, its K)
+(AD00, AD01, AD10, AD11, BD0, BD1, E_A, G_T, R, HALF_KC, F_D, STROKE, TWO_OVER_A, M_LIN,
+ LEVELS, PRM_SIZE) = range(16)
 
 
 @dataclass(frozen=True)
@@ -90,23 +97,31 @@ def zoh_mechanics(p: PlantParams, dt: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 @njit
-def advance(state, kernels, s_lo, s_hi, two_over_a, weights, m, prm, p_pos, p_neg, f_a, n_sub):
+def _commit(k, aux, s_lo, s_hi, weights, prm, t_new, t_old, full):
+    """Commit one wire's temperature; its KP output h."""
+    if full:
+        kp_update_full(k, s_lo, s_hi, prm[TWO_OVER_A], t_new, t_old)
+        return kp_output(k, weights, prm[M_LIN], t_new)
+    kp_commit(k, aux, s_lo, s_hi, weights, prm[TWO_OVER_A], int(prm[LEVELS]), t_new, t_old)
+    return aux[ACC] + prm[M_LIN] * t_new
+
+
+@njit
+def advance(state, kernels, aux, s_lo, s_hi, weights, prm, p_pos, p_neg, f_a, n_sub, full):
     """n_sub fixed steps with wire powers p_pos, p_neg [W] and aerodynamic force f_a [N]."""
     e_a, g_t = prm[E_A], prm[G_T]
     r, half_kc, f_dmax, stroke = prm[R], prm[HALF_KC], prm[F_D], prm[STROKE]
     th, om = state[TH], state[OM]
     t_pos, t_neg = state[T_POS], state[T_NEG]
-    k_pos, k_neg = kernels[0], kernels[1]
+    k_pos, k_neg, a_pos, a_neg = kernels[0], kernels[1], aux[0], aux[1]
     h_pos, h_neg = state[H_POS], state[H_NEG]
     for _ in range(n_sub):
         t_new = t_pos * e_a + g_t * p_pos
-        kp_update(k_pos, s_lo, s_hi, two_over_a, t_new, t_pos)
+        h_pos = _commit(k_pos, a_pos, s_lo, s_hi, weights, prm, t_new, t_pos, full)
         t_pos = t_new
         t_new = t_neg * e_a + g_t * p_neg
-        kp_update(k_neg, s_lo, s_hi, two_over_a, t_new, t_neg)
+        h_neg = _commit(k_neg, a_neg, s_lo, s_hi, weights, prm, t_new, t_neg, full)
         t_neg = t_new
-        h_pos = kp_output(k_pos, weights, m, t_pos)
-        h_neg = kp_output(k_neg, weights, m, t_neg)
         # cold-wire resistance: the wire being stretched resists in proportion to its
         # martensite fraction and its stretch, never more than F_d
         if th >= 0.0:
@@ -134,27 +149,37 @@ class Plant:
         ad, bd = zoh_mechanics(params, self.dt_s)
         a = params.cooling_rate_per_s
         e_a = math.exp(-a * self.dt_s)
+        h = hysteresis
         self.prm = np.array([ad[0, 0], ad[0, 1], ad[1, 0], ad[1, 1], bd[0], bd[1], e_a,
                              params.heating_gain_K_per_J * (1.0 - e_a) / a,
                              params.pulley_radius_m, params.contraction_force_N / 2,
-                             params.cold_resistance_force_N, params.stroke_rad])
+                             params.cold_resistance_force_N, params.stroke_rad,
+                             h.two_over_a, h.m, h.levels])
         self.state = np.zeros(6)
-        self.kernels = np.empty((2, len(hysteresis.weights)))
+        self.kernels = np.empty((2, len(h.weights)))
+        self.aux = np.zeros((2, AUX_SIZE))
+        self.full_kp = False
         self.reset()
 
     def reset(self) -> None:
         """The paper's t = 0: both wires cold at ambient, prestrained, flap at rest at 0."""
         self.state[:] = 0.0
-        self.kernels.fill(-1.0)
+        kp_reset(self.kernels, self.aux, self.hyst.weights)
         self.state[H_POS] = self.state[H_NEG] = -1.0
         self.time_s = 0.0
+
+    def arrays(self) -> tuple:
+        """What :func:`advance` works on (state, memory, grid, parameters), for a compiled
+        caller that runs the plant without this object."""
+        h = self.hyst
+        return (self.state, self.kernels, self.aux, h.s_lo, h.s_hi, h.weights, self.prm)
 
     def advance(self, p_pos_W: float, p_neg_W: float, f_a_N: float, n_steps: int) -> None:
         if p_pos_W < 0 or p_neg_W < 0:
             raise ValueError(f"wire power only heats: got {p_pos_W} W, {p_neg_W} W")
         h = self.hyst
-        advance(self.state, self.kernels, h.s_lo, h.s_hi, h.two_over_a, h.weights, h.m,
-                self.prm, float(p_pos_W), float(p_neg_W), float(f_a_N), int(n_steps))
+        advance(self.state, self.kernels, self.aux, h.s_lo, h.s_hi, h.weights, self.prm,
+                float(p_pos_W), float(p_neg_W), float(f_a_N), int(n_steps), bool(self.full_kp))
         self.time_s += n_steps * self.dt_s
 
     @property
