@@ -104,6 +104,20 @@ def njit(fn):
     return dispatcher
 
 
+def overload(stub):
+    """``@overload(stub)`` on a factory ``(argument types) -> implementation``: compiled
+    callers of the Python function ``stub`` run that implementation instead (numba's
+    ``overload``), e.g. on a tuple of state arrays where Python passes an object.  Under
+    ``NUMBA_DISABLE_JIT=1`` nothing is registered: Python callers always run ``stub``."""
+    def register(factory):
+        if _enabled():
+            from numba.extending import overload as numba_overload
+            numba_overload(stub, jit_options={"_nrt": False})(factory)
+            stub._jit_deps = _deps(factory)
+        return factory
+    return register
+
+
 def py(fn):
     """The Python form of a compiled function: for a caller in Python that runs it so
     often, on so little work, that a compiled call's dispatch (~0.3 us) costs more."""

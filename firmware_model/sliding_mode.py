@@ -59,6 +59,9 @@ class ControllerGains:
  OMEGA_PREV, PRIMED, ACCEL_F, Z, Z_DOT, U, U_DOT, W, W_P, W_D, DUTY_POS, DUTY_NEG,
  INPUT_FAULT, SIZE) = range(22)
 STATE = OMEGA_PREV          # reset zeroes the array from here on
+# the attributes that read a field, by name (TELEMETRY's attributes among them)
+FIELD = {"accel_f": ACCEL_F, "z": Z, "z_dot": Z_DOT, "u": U, "u_dot": U_DOT, "w": W,
+         "w_p": W_P, "w_d": W_D, "duty_pos": DUTY_POS, "duty_neg": DUTY_NEG}
 
 
 @njit

@@ -166,10 +166,3 @@ def firmware(cfg: BenchConfig, b: Bench | None = None) -> Firmware:
     """The firmware of this bench: its law, its reference, the supervisor; booted (IDLE)."""
     return Firmware(law(cfg, b), supervisor(cfg), reference(cfg))
 
-
-def disturbance_force_N(rows, t_s: float) -> float:
-    """The scenario's aerodynamic force at ``t_s`` ([start_s, end_s, force_N] rows)."""
-    for start, end, force in rows:
-        if start <= t_s < end:
-            return force
-    return 0.0

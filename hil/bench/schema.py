@@ -111,6 +111,10 @@ class ScenarioSection:
 @dataclass(frozen=True, kw_only=True)
 class SimSection:
     plant_dt_s: float = spec(1e-5, lo=0, lo_open=True, hi=0.01)
+    actuation_delay_s: float = spec(0.0, lo=0, hi=0.01, doc=(
+        "offline: the previous duties stay on this long into each tick before the new ones "
+        "apply (a rig applies a command when it arrives); a whole number of plant steps, at "
+        "most one controller period; 0: at once"))
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -15,6 +15,7 @@ from drivers.errors import ConfigError
 from hil.bench import build
 from hil.bench.config import BenchConfig
 from hil.nodes.faults import RigFaults
+from hil.physics import aero
 
 
 class SimulatedRig:
@@ -27,7 +28,7 @@ class SimulatedRig:
         self.period_ns = period_ns
         self.enc = build.encoder(cfg, period_ns * 1e-9)
         self.p_max = cfg.heater.max_power_W
-        self.dist = cfg.scenario.disturbance
+        self.dist = aero.table(cfg.scenario.disturbance)
         th = cfg.thermal
         self.heat_per_K_W = th.cooling_rate_per_s / th.heating_gain_K_per_J
         self.faults = RigFaults(faults)
@@ -35,7 +36,8 @@ class SimulatedRig:
         self.start_ns = None          # scenario time zero
         self.last_sample_ns = None
         self.f_a = self.p_pos = self.p_neg = 0.0
-        self.plant.advance(0.0, 0.0, 0.0, 0)      # load the compiled step before the loop
+        self.plant.advance(0.0, 0.0, 0.0, 0)      # load the compiled steps before the loop
+        aero.force_N(self.dist, 0.0)
 
     @property
     def state(self):
@@ -57,7 +59,7 @@ class SimulatedRig:
         if n <= 0:
             return
         t = self.t_s(self.plant_ns)
-        f_a = build.disturbance_force_N(self.dist, t) if self.start_ns is not None else 0.0
+        f_a = aero.force_N(self.dist, t) if self.start_ns is not None else 0.0
         p_pos, p_neg = duty_pos * self.p_max, duty_neg * self.p_max
         rf = self.faults
         if rf.faults:

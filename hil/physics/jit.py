@@ -11,6 +11,6 @@ Python.
 """
 from __future__ import annotations
 
-from firmware_model.jit import njit, py
+from firmware_model.jit import njit, overload, py
 
-__all__ = ["njit", "py"]
+__all__ = ["njit", "overload", "py"]

@@ -3,10 +3,16 @@
 Each controller tick: the encoder samples the plant, the firmware updates (the law on
 the sample, then the supervisor that alone sets the duties), and the plant runs its fixed
 sub-steps with the duties held (a zero-order hold at the controller's rate, as on a
-bench) and the disturbance held over the tick.  Series live in fixed memory
-(``hil.measure.series``: any duration; long runs are decimated by the stated rule);
-nothing is logged per tick.  The rig's temperature sensors are read every tick, so the
-supervisor always has a measurement; the sample is always fresh (no bus).
+bench) and the disturbance held over the tick; with ``sim.actuation_delay_s`` > 0 the
+previous tick's duties stay on that long first, as a rig applies a command when it
+arrives.  Series live in fixed memory (``hil.measure.series``: any duration; long runs
+are decimated by the stated rule); nothing is logged per tick.  The rig's temperature
+sensors are read every tick, so the supervisor always has a measurement; the sample is
+always fresh (no bus).
+
+The ticks are ``hil.runtime.closed_loop.run_ticks``: compiled, in blocks of
+``BLOCK_TICKS``, for the paper's law on the KP pulley plant; the same function as Python
+for any other law or plant (``SimResult.metrics["compiled_loop"]`` says which ran).
 """
 from __future__ import annotations
 
@@ -16,10 +22,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drivers.errors import ConfigError
 from hil.bench import build
 from hil.bench.config import BenchConfig
 from hil.measure.metrics import tracking_metrics
 from hil.measure.series import SeriesBuffer
+from hil.physics import aero
+from hil.physics.jit import py
+from hil.physics.plant import Plant
+from hil.runtime import closed_loop as cl
+
+BLOCK_TICKS = 1 << 14        # ticks per compiled call (the encoder's noise drawn per block)
 
 COLUMNS = ("t_s", "theta_rad", "theta_d_rad", "omega_meas_rad_s", "duty_pos", "duty_neg",
            "power_pos_W", "power_neg_W", "temp_pos_K", "temp_neg_K", "h_pos", "h_neg",
@@ -33,6 +46,17 @@ class SimResult:
     bench: build.Bench
 
 
+def delay_substeps(cfg: BenchConfig, n_sub: int) -> int:
+    """``sim.actuation_delay_s`` as a whole number of plant steps, at most one period."""
+    d = cfg.sim.actuation_delay_s / cfg.sim.plant_dt_s
+    if abs(d - round(d)) > 1e-6 * max(d, 1.0) or round(d) > n_sub:
+        raise ConfigError(cfg.path, "sim.actuation_delay_s",
+                          f"must be a whole number of plant steps (sim.plant_dt_s = "
+                          f"{cfg.sim.plant_dt_s:g} s) from 0 to the controller period "
+                          f"{build.controller_dt(cfg):g} s (got {d:.4g} steps)")
+    return int(round(d))
+
+
 def simulate(cfg: BenchConfig, duration_s: float | None = None) -> SimResult:
     b = build.bench(cfg)
     plant = build.plant(cfg)
@@ -41,28 +65,31 @@ def simulate(cfg: BenchConfig, duration_s: float | None = None) -> SimResult:
     dt = build.controller_dt(cfg)
     enc = build.encoder(cfg, dt)
     n_sub = build.plant_substeps(cfg)
-    p_max = cfg.heater.max_power_W
+    n_delay = delay_substeps(cfg, n_sub)
     duration = cfg.scenario.duration_s if duration_s is None else duration_s
     n = int(round(duration / dt)) + 1
     buf = SeriesBuffer(COLUMNS + fw.telemetry_columns())
-    dist, force = cfg.scenario.disturbance, build.disturbance_force_N
-    st = plant.state
-    plant.advance(0.0, 0.0, 0.0, 0)      # a compiled plant loads before the timed loop
+    compiled = fw.compiled and type(plant) is Plant and cl.run_ticks is not py(cl.run_ticks)
+    tele = np.array([cl.sm.FIELD[a] for _, a in fw._telemetry] if fw.compiled else [],
+                    dtype=np.int64)
+    run, fw_arg, plant_arg = ((cl.run_ticks, fw.arrays(), plant.arrays()) if compiled
+                              else (py(cl.run_ticks), fw, plant))
+    out = np.zeros(cl.OUT_TELEMETRY + len(fw.telemetry_columns()))
+    held, meta, windows = np.zeros(2), buf.counters(), aero.table(cfg.scenario.disturbance)
+    args = (dt, n_sub, n_delay, cfg.heater.max_power_W)
+    tail = (enc.e, fw_arg, plant_arg, out, tele, held, buf.rows, meta)
+    plant.advance(0.0, 0.0, 0.0, 0)      # compiled code loads before the timed loop
+    run(0, 0, *args, enc.draw(0), windows, *tail)
     wall0 = time.perf_counter()
-    for k in range(n):
-        t = k * dt
-        enc.sample(st[0])
-        fw.update(True, 0, 0, enc.angle, enc.rate, st[2], st[3])
-        f_a = force(dist, t)
-        dp, dn = fw.duty_pos, fw.duty_neg
-        p_pos, p_neg = dp * p_max, dn * p_max
-        buf.append((t, st[0], fw.theta_d, enc.rate, dp, dn, p_pos, p_neg, st[2], st[3], st[4],
-                    st[5], f_a) + fw.telemetry_values())
-        plant.advance(p_pos, p_neg, f_a, n_sub)
+    for k0 in range(0, n, BLOCK_TICKS):
+        m = min(BLOCK_TICKS, n - k0)
+        run(k0, m, *args, enc.draw(m), windows, *tail)
     wall = time.perf_counter() - wall0
+    buf.set_counters(meta)
     s = buf.as_dict()
     metrics = figures(cfg, b, s, n * dt, buf.stride * dt, wall)
     metrics["series_stride"] = buf.stride
+    metrics["compiled_loop"] = compiled
     metrics["supervisor_state"] = fw.state
     metrics["supervisor_fault"] = fw.fault
     metrics["supervisor_first_fault"] = fw.first_fault

@@ -1,0 +1,110 @@
+"""The offline closed loop's ticks, one source for both forms.
+
+:func:`run_ticks` is compiled (numba, firmware_model/jit.py) when the law and the plant
+are the built-in ones (``paper``, ``kp_pulley``): the firmware is then its state arrays
+(``Firmware.arrays()``), the plant its arrays (``Plant.arrays()``), and a whole block of
+ticks runs without Python.  Any other law or plant runs the very same function as Python
+(``py(run_ticks)``) on the objects themselves.  The three places where the two differ,
+the firmware's tick and the plant's step and state, are the functions below: Python
+bodies for the objects, compiled ``overload`` bodies for the arrays.  Everything else
+(encoder, disturbance, series, the actuation delay) is one compiled function of arrays
+called from both.
+
+Per tick ``k`` (t = k dt): the encoder samples the plant, the firmware updates (the
+sample is always fresh, the rig's temperatures always measured), the series offers the
+row (hil.measure.series' rule), and the plant runs ``n_sub`` steps with the disturbance
+held over the tick; the duties computed at the tick apply after ``n_delay`` of them (the
+previous tick's before), as a rig applies a command when it arrives.
+"""
+from __future__ import annotations
+
+from firmware_model import firmware as fwm, sliding_mode as sm, supervisor as sv
+from hil.measure.series import series_offer
+from hil.physics import aero, plant as pl, sensor
+from hil.physics.jit import njit, overload
+
+# the firmware's outputs per tick, in ``out``: duties, the reference used, telemetry
+OUT_DUTY_POS, OUT_DUTY_NEG, OUT_THETA_D, OUT_TELEMETRY = range(4)
+# the row's columns before the law's telemetry (hil/runtime/offline.py names them)
+ROW_FIXED = 13
+
+
+def fw_tick(fw, theta, omega, temp_pos, temp_neg, out, tele):
+    """Python form: ``fw`` is a Firmware (any law)."""
+    fw.update(True, 0, 0, theta, omega, temp_pos, temp_neg)
+    out[OUT_DUTY_POS], out[OUT_DUTY_NEG], out[OUT_THETA_D] = fw.duty_pos, fw.duty_neg, fw.theta_d
+    out[OUT_TELEMETRY:] = fw.telemetry_values()
+
+
+@overload(fw_tick)
+def _fw_tick_arrays(fw, theta, omega, temp_pos, temp_neg, out, tele):
+    """Compiled form: ``fw`` is ``Firmware.arrays()`` of the paper's law, ``tele`` the
+    indices of its telemetry fields."""
+    def impl(fw, theta, omega, temp_pos, temp_neg, out, tele):
+        s, r, f, i, w = fw
+        fwm.firmware_update(s, r, f, i, w, True, 0, 0, theta, omega, temp_pos, temp_neg)
+        out[OUT_DUTY_POS], out[OUT_DUTY_NEG] = f[sv.DUTY_POS], f[sv.DUTY_NEG]
+        out[OUT_THETA_D] = w[fwm.THETA_D]
+        for c in range(tele.shape[0]):
+            out[OUT_TELEMETRY + c] = s[tele[c]]
+    return impl
+
+
+def plant_values(plant):
+    """(theta, omega, T_pos, T_neg, h_pos, h_neg) of a plant object."""
+    th, om, tp, tn, hp, hn = plant.state
+    return th, om, tp, tn, hp, hn
+
+
+@overload(plant_values)
+def _plant_values_arrays(plant):
+    def impl(plant):
+        st = plant[0]
+        return st[pl.TH], st[pl.OM], st[pl.T_POS], st[pl.T_NEG], st[pl.H_POS], st[pl.H_NEG]
+    return impl
+
+
+def plant_advance(plant, p_pos, p_neg, f_a, n):
+    plant.advance(p_pos, p_neg, f_a, n)
+
+
+@overload(plant_advance)
+def _plant_advance_arrays(plant, p_pos, p_neg, f_a, n):
+    def impl(plant, p_pos, p_neg, f_a, n):
+        state, kernels, aux, s_lo, s_hi, weights, prm = plant
+        pl.advance(state, kernels, aux, s_lo, s_hi, weights, prm, p_pos, p_neg, f_a, n, False)
+    return impl
+
+
+@njit
+def run_ticks(k0, n, dt, n_sub, n_delay, p_max, noise, windows, enc, fw, plant, out, tele,
+              held, rows, meta):
+    """Ticks k0 .. k0 + n - 1.  ``noise``: the encoder's draws for them; ``held``: the
+    powers applied before this block; ``rows``, ``meta``: the series (rows of ROW_FIXED
+    columns, then the telemetry)."""
+    capacity = rows.shape[0]
+    n_tele = out.shape[0] - OUT_TELEMETRY
+    for k in range(k0, k0 + n):
+        t = k * dt
+        th, _om, temp_pos, temp_neg, h_pos, h_neg = plant_values(plant)
+        sensor.encoder_sample(enc, th, noise[k - k0], enc[sensor.DT])
+        fw_tick(fw, enc[sensor.ANGLE], enc[sensor.RATE], temp_pos, temp_neg, out, tele)
+        f_a = aero.force_N(windows, t)
+        dp, dn = out[OUT_DUTY_POS], out[OUT_DUTY_NEG]
+        p_pos, p_neg = dp * p_max, dn * p_max
+        row, full = series_offer(meta, capacity)
+        if full:                                   # every other row dropped: 2r -> r
+            for r in range(capacity // 2):
+                for c in range(rows.shape[1]):
+                    rows[r, c] = rows[2 * r, c]
+        if row >= 0:
+            x = rows[row]
+            x[0], x[1], x[2], x[3] = t, th, out[OUT_THETA_D], enc[sensor.RATE]
+            x[4], x[5], x[6], x[7] = dp, dn, p_pos, p_neg
+            x[8], x[9], x[10], x[11], x[12] = temp_pos, temp_neg, h_pos, h_neg, f_a
+            for c in range(n_tele):
+                x[ROW_FIXED + c] = out[OUT_TELEMETRY + c]
+        if n_delay > 0:
+            plant_advance(plant, held[0], held[1], f_a, n_delay)
+        plant_advance(plant, p_pos, p_neg, f_a, n_sub - n_delay)
+        held[0], held[1] = p_pos, p_neg
