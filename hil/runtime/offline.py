@@ -26,7 +26,7 @@ from drivers.errors import ConfigError
 from hil.bench import build
 from hil.bench.config import BenchConfig
 from hil.measure.metrics import tracking_metrics
-from hil.measure.series import SeriesBuffer
+from hil.measure.series import DEFAULT_CAPACITY, SeriesBuffer
 from hil.physics import aero
 from hil.physics.jit import py
 from hil.physics.plant import Plant
@@ -57,7 +57,8 @@ def delay_substeps(cfg: BenchConfig, n_sub: int) -> int:
     return int(round(d))
 
 
-def simulate(cfg: BenchConfig, duration_s: float | None = None) -> SimResult:
+def simulate(cfg: BenchConfig, duration_s: float | None = None,
+             series_capacity: int = DEFAULT_CAPACITY) -> SimResult:
     b = build.bench(cfg)
     plant = build.plant(cfg)
     fw = build.firmware(cfg, b)
@@ -68,7 +69,7 @@ def simulate(cfg: BenchConfig, duration_s: float | None = None) -> SimResult:
     n_delay = delay_substeps(cfg, n_sub)
     duration = cfg.scenario.duration_s if duration_s is None else duration_s
     n = int(round(duration / dt)) + 1
-    buf = SeriesBuffer(COLUMNS + fw.telemetry_columns())
+    buf = SeriesBuffer(COLUMNS + fw.telemetry_columns(), series_capacity)
     compiled = fw.compiled and type(plant) is Plant and cl.run_ticks is not py(cl.run_ticks)
     tele = np.array([cl.sm.FIELD[a] for _, a in fw._telemetry] if fw.compiled else [],
                     dtype=np.int64)

@@ -1,0 +1,87 @@
+"""The compiled offline loop's own parts, against oracles that do not use it: the
+series' decimation rule (which ticks a fixed-size buffer keeps), the actuation delay
+(replayed on a bare plant), and the delay's validation."""
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil.bench import build, config
+from hil.measure.series import SeriesBuffer
+from hil.physics import aero
+from hil.runtime import offline
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "bench_configs" / "paper_setpoint.toml"
+
+
+def kept_ticks(n: int, capacity: int) -> np.ndarray:
+    """The rule of hil/measure/series.py, stated directly: the smallest power-of-two
+    stride s with ceil(n / s) <= capacity, and ticks 0, s, 2s, ... kept."""
+    s = 1
+    while math.ceil(n / s) > capacity:
+        s *= 2
+    return np.arange(0, n, s)
+
+
+@pytest.mark.parametrize("n, capacity", [(1, 2), (7, 8), (8, 8), (9, 8), (17, 8), (1000, 64),
+                                         (1024, 64), (1025, 64), (5000, 10)])
+def test_series_buffer_keeps_the_ticks_of_the_rule(n, capacity):
+    buf = SeriesBuffer(("tick",), capacity)
+    for k in range(n):
+        buf.append((float(k),))
+    want = kept_ticks(n, capacity)
+    assert np.array_equal(buf.column("tick"), want) and buf.stride == (want[1] if len(want) > 1 else 1)
+    assert buf.ticks == n
+
+
+@pytest.mark.parametrize("capacity", [8, 64, 300])
+def test_the_compiled_loop_decimates_by_the_same_rule(capacity):
+    cfg = config.load(BENCH)
+    full = offline.simulate(cfg)
+    small = offline.simulate(cfg, series_capacity=capacity)
+    n = len(full.series["t_s"])
+    idx = kept_ticks(n, capacity)
+    assert small.metrics["series_stride"] == (idx[1] if len(idx) > 1 else 1)
+    for col, values in small.series.items():
+        assert np.array_equal(values, full.series[col][idx]), col
+
+
+def _replay(cfg, series, n_delay: int) -> np.ndarray:
+    """The angle at each tick, from a bare plant fed each tick's commanded powers after
+    ``n_delay`` steps of the previous tick's: what the loop claims to do."""
+    plant, n_sub = build.plant(cfg), build.plant_substeps(cfg)
+    windows = aero.table(cfg.scenario.disturbance)
+    prev, theta = (0.0, 0.0), []
+    for t, pp, pn in zip(series["t_s"], series["power_pos_W"], series["power_neg_W"]):
+        theta.append(plant.theta_rad)
+        f_a = aero.force_N(windows, float(t))
+        plant.advance(*prev, f_a, n_delay)
+        plant.advance(pp, pn, f_a, n_sub - n_delay)
+        prev = (pp, pn)
+    return np.array(theta)
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 2e-4, 1e-3])
+def test_actuation_delay_holds_the_previous_duties_that_long(delay_s):
+    cfg = config.load(BENCH, [f"sim.actuation_delay_s={delay_s!r}"])
+    res = offline.simulate(cfg)
+    assert np.array_equal(_replay(cfg, res.series, round(delay_s / cfg.sim.plant_dt_s)),
+                          res.series["theta_rad"])
+    if delay_s:      # and it is not the undelayed loop
+        undelayed = offline.simulate(config.load(BENCH)).series["theta_rad"]
+        assert np.abs(undelayed - res.series["theta_rad"]).max() > 1e-4
+
+
+@pytest.mark.parametrize("value, why", [("3e-5", "whole number of plant steps"),
+                                        ("2e-3", "whole number of plant steps"),
+                                        ("-1e-4", "sim.actuation_delay_s")])
+def test_a_bad_actuation_delay_is_one_line_and_exit_2(value, why):
+    r = subprocess.run([sys.executable, "-m", "hil", "sim", str(BENCH), "--set",
+                        f"sim.actuation_delay_s={value}"], capture_output=True, text=True,
+                       cwd=ROOT, timeout=120)
+    assert r.returncode == 2 and why in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
