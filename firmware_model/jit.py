@@ -21,13 +21,31 @@ flushes its cache when that stamp changed.
 from __future__ import annotations
 
 import hashlib
+import importlib
 import os
+import sys
 import types
 
 try:
     import numba
 except ImportError:  # pragma: no cover - numba is a declared dependency
     numba = None
+
+
+def _load_numba_without_scipy_blas() -> None:
+    """Import numba's array library (which its first compile or cache load does anyway)
+    with scipy's BLAS hidden.  At import, numba.np.arraymath probes for
+    ``scipy.linalg.cython_blas``, which imports scipy.linalg and numpy.f2py: ~200 ms of
+    every command's start-up, for a flag that only picks how a compiled np.correlate /
+    np.convolve is computed (none here).  np.dot and np.linalg still find the BLAS when
+    they compile: the probe is hidden only for this import."""
+    if numba is None or "numba.np.arraymath" in sys.modules or "scipy.linalg" in sys.modules:
+        return
+    sys.modules["scipy.linalg.cython_blas"] = None       # import raises ImportError
+    try:
+        importlib.import_module("numba.np.arraymath")
+    finally:
+        del sys.modules["scipy.linalg.cython_blas"]
 
 
 def _enabled() -> bool:
@@ -97,6 +115,7 @@ def njit(fn):
     A function that does allocate fails to compile, saying so."""
     if not _enabled():
         return fn
+    _load_numba_without_scipy_blas()
     deps = _deps(fn)
     dispatcher = numba.njit(cache=True, nogil=True, _nrt=False)(fn)
     dispatcher._jit_deps = deps

@@ -1,24 +1,29 @@
-"""Benchmark (not a test): cost of one plant step and the offline real-time factor.
+"""``sma-hil bench-plant``: what one plant step costs, and the whole offline loop.
 
-Prints, measured in the same run: the compiled plant step (both wires, K levels),
-a baseline of the same KP update done with numpy one call per step (the usual Python
-way), their ratio, and simulated seconds per wall second of the full offline loop
-for a bench file.
+Measured in one run, in alternating rounds (so a machine that slows down mid-run slows
+every figure alike), on the duties of the bench's own closed loop replayed over and
+over (so the wires' temperatures sweep the KP grid as in use):
+  1. the plant step as the loop runs it: the O(K) KP commit (both wires);
+  2. the same step with the full KP update over every kernel, compiled (the reference);
+  3. a baseline: the KP update done with numpy, one call per step (the usual Python way);
+and then the whole offline loop's real-time factor (``sma-hil sim``'s figure), the median
+of several runs.  Held when the two compiled steps end in the same state (the same
+kernels bit for bit, the state within 1e-12) and the loop latched no fault; the
+figures are printed after the verdict.
 """
 from __future__ import annotations
 
+import statistics
 import time
 
 import numpy as np
 
-DEFAULT_CONFIG = "bench_configs/paper_setpoint.toml"
+from firmware_model.dbc_facts import ControllerFault
+from hil.app import report, summary, verdict as vd
+from hil.physics.jit import njit
+from hil.physics.plant import advance
 
-
-def add_arguments(p) -> None:
-    p.add_argument("config", nargs="?", default=DEFAULT_CONFIG, help="bench file for the real-time factor")
-    p.add_argument("--levels", type=int, default=20, help="KP grid size K (default 20)")
-    p.add_argument("--steps", type=int, default=200_000, help="plant steps to time")
-    p.add_argument("--json", metavar="PATH")
+ROUNDS, LOOP_RUNS = 5, 11
 
 
 def _numpy_baseline(kp, n: int) -> float:
@@ -42,42 +47,70 @@ def _numpy_baseline(kp, n: int) -> float:
     return (time.perf_counter() - t0) / n * 1e6
 
 
-def run(args) -> int:
-    from hil.bench import build, config
-    from hil.app import report
-    from hil.runtime import offline as sim
-    cfg = config.load(args.config)
-    cfg = config.from_dict({**_raw(args.config), "hysteresis": {**_raw(args.config).get("hysteresis", {}),
-                                                                "levels": args.levels}}, args.config)
-    plant = build.plant(cfg)
-    plant.advance(1.0, 0.0, 0.0, 10)   # compile outside the timing
-    p_max = cfg.heater.max_power_W
-    n = args.steps
-    chunk = 100
+@njit
+def _ticks(state, kernels, aux, s_lo, s_hi, weights, prm, powers, f_a, n_sub, ticks, full):
+    """``ticks`` controller ticks of the recorded powers and forces, cyclically: the plant
+    as the compiled loop drives it, without the loop."""
+    for k in range(ticks):
+        j = k % f_a.shape[0]
+        advance(state, kernels, aux, s_lo, s_hi, weights, prm, powers[j, 0], powers[j, 1],
+                f_a[j], n_sub, full)
+
+
+def _replay(plant, powers, f_a, n_sub: int, steps: int) -> float:
+    """us per plant step over ``steps`` steps of the recorded ticks."""
+    ticks = max(1, steps // n_sub)
     t0 = time.perf_counter()
-    for i in range(n // chunk):
-        plant.advance(p_max * ((i // 50) % 2), p_max * (((i // 50) + 1) % 2), 0.0, chunk)
-    step_us = (time.perf_counter() - t0) / (n // chunk * chunk) * 1e6
-    base_us = _numpy_baseline(build.hysteresis(cfg), min(n, 20_000))
-    sim.simulate(cfg, duration_s=0.01)
-    res = sim.simulate(cfg)
+    _ticks(*plant.arrays(), powers, f_a, n_sub, ticks, plant.full_kp)
+    return (time.perf_counter() - t0) / (ticks * n_sub) * 1e6
+
+
+def run(args, cfg, bench: str) -> int:
+    from hil.bench import build
+    from hil.runtime import offline
+    first = offline.simulate(cfg)                 # its duties drive the plant below
+    s = first.series
+    powers = np.column_stack([s["power_pos_W"], s["power_neg_W"]]).astype(float)
+    f_a = s["force_a_N"].astype(float)
+    n_sub = build.plant_substeps(cfg)
+    fast, full = build.plant(cfg), build.plant(cfg)
+    full.full_kp = True
+    for p in (fast, full):                        # compiled code loads outside the timing
+        _ticks(*p.arrays(), powers, f_a, n_sub, 0, p.full_kp)
+    per_round = max(n_sub, args.steps // ROUNDS)
+    t_fast, t_full, t_np = [], [], []
+    kp = build.hysteresis(cfg)
+    for _ in range(ROUNDS):
+        t_fast.append(_replay(fast, powers, f_a, n_sub, per_round))
+        t_full.append(_replay(full, powers, f_a, n_sub, per_round))
+        t_np.append(_numpy_baseline(kp, max(200, per_round // 10)))
+    same = bool(np.array_equal(fast.kernels, full.kernels)
+                and np.allclose(fast.state, full.state, rtol=0.0, atol=1e-12))
+    loops = [first.metrics] + [offline.simulate(cfg).metrics for _ in range(LOOP_RUNS - 1)]
+    rtf = sorted(m["real_time_factor"] for m in loops)
+    step, step_full, base = (statistics.median(x) for x in (t_fast, t_full, t_np))
+    v = vd.Verdict("plant benchmark")
+    v.add("same_state", same, "equal" if same else "differ", "O(K) = full update",
+          "the O(K) and the full KP step ended in different states")
+    vd.check_faults(v, ControllerFault(loops[-1]["supervisor_first_fault"]).name, None, None)
     rows = {
-        "K levels": args.levels,
-        "plant step, compiled, both wires [us]": step_us,
-        "KP update, numpy per call, both wires [us] (baseline)": base_us,
-        "speed-up vs baseline": base_us / step_us,
-        "plant dt [s]": cfg.sim.plant_dt_s,
-        "plant alone, simulated s per wall s": cfg.sim.plant_dt_s / (step_us * 1e-6),
+        "K levels": cfg.hysteresis.levels, "plant dt [s]": cfg.sim.plant_dt_s,
+        "plant steps timed per form": ROUNDS * per_round,
+        "plant step, O(K) KP commit, both wires [us]": step,
+        "plant step, full KP update compiled, both wires [us]": step_full,
+        "KP update, numpy per call, both wires [us] (baseline)": base,
+        "speed-up O(K) vs full compiled": step_full / step,
+        "speed-up O(K) vs numpy baseline": base / step,
+        "plant alone (O(K)), simulated s per wall s": cfg.sim.plant_dt_s / (step * 1e-6),
         "controller rate [Hz]": cfg.controller.rate_Hz,
-        "full offline loop, simulated s per wall s": res.metrics["real_time_factor"],
+        "whole offline loop compiled": bool(loops[-1]["compiled_loop"]),
+        f"whole offline loop, real-time factor (median of {LOOP_RUNS})": statistics.median(rtf),
+        "whole offline loop, real-time factor min / max": f"{rtf[0]:.4g} / {rtf[-1]:.4g}",
+        "whole offline loop per tick [us] (median)":
+            1e6 / (cfg.controller.rate_Hz * statistics.median(rtf)),
     }
-    print(report.table(rows, f"plant benchmark ({args.config})"))
+    print("\n".join(summary.verdict_lines(v.as_dict())))
+    print(report.table(rows, f"plant benchmark ({bench})"))
     if args.json:
-        report.write_json(args.json, rows)
-    return 0
-
-
-def _raw(path):
-    import tomllib
-    with open(path, "rb") as f:
-        return tomllib.load(f)
+        report.write_json(args.json, dict(rows, bench=bench, verdict=v.as_dict()))
+    return vd.exit_status(None, v)

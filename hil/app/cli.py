@@ -116,6 +116,7 @@ def cmd_bench_plant(args) -> int:
     _outputs(args, json="json")
     args.steps = _number(args.steps, "--steps", 1000, 1e8, False, integer=True)
     args.levels = _number(args.levels, "--levels", 2, 200, False, integer=True)
+    args.set = [*(args.set or ()), f"hysteresis.levels={args.levels}"]
     bench, cfg = _load(args)
     from hil.app import bench_plant
     return bench_plant.run(args, cfg, bench)
@@ -260,7 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
         add_args(_command(sub, name, run_fn, bench=None, help=help_, description=desc))
 
     b = _command(sub, "bench-plant", cmd_bench_plant, ("json", "set"), bench="paper_setpoint",
-                 help="benchmark: plant step cost and offline real-time factor")
+                 help="benchmark: plant step cost (O(K), full, numpy) and offline real-time factor")
     b.add_argument("--levels", default="20", help="KP grid size K (default %(default)s)")
     b.add_argument("--steps", default="200000", help="plant steps to time (default %(default)s)")
 

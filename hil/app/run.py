@@ -21,7 +21,6 @@ import numpy as np
 from drivers.bus import claim, open_bus
 from drivers.errors import ConfigError, SmaHilError
 from drivers.protocol import load_protocol
-from firmware_model.dbc_facts import ControllerFault, RigFault
 from hil.app import summary, verdict as vd
 from hil.app.report import write_json
 from hil.measure import endurance
@@ -51,18 +50,11 @@ def loop_clock(cfg) -> MonotonicClock:
     return MonotonicClock(spin_margin_ns=int(cfg.runner.spin_us * 1000))
 
 
-def expected_fault(text: str | None) -> vd.ExpectedFault | None:
-    if text is None:
-        return None
-    return vd.parse_expected_fault(text, [f.name for f in ControllerFault],
-                                   [f.name for f in RigFault])
-
-
 def cmd_run(args, cfg, bench: str) -> int:
     """``cfg``, the outputs and every option were validated by the CLI (exit 2 there)."""
     from hil.nodes.controller import ControllerNode
     from hil.nodes.faults import check_injectable
-    expect = expected_fault(args.expect_fault)
+    expect = vd.expected_fault(args.expect_fault)
     check_injectable(cfg, args.fault)
     proto = load_protocol()
     duration = cfg.scenario.duration_s

@@ -40,8 +40,7 @@ def sim_verdict(cfg, m: dict, expect) -> vd.Verdict:
 
 def cmd_sim(args, cfg, bench: str) -> int:
     from hil.runtime import offline as sim
-    from hil.app.run import expected_fault
-    expect = expected_fault(args.expect_fault)
+    expect = vd.expected_fault(args.expect_fault)
     res = sim.simulate(cfg)
     m = dict(res.metrics)
     v = sim_verdict(cfg, m, expect)

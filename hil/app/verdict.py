@@ -111,6 +111,14 @@ def parse_expected_fault(text: str, controller_names, rig_names) -> ExpectedFaul
                       f"rig faults: {', '.join(rig)} (prefix rig: for the rig's)")
 
 
+
+def expected_fault(text: str | None) -> ExpectedFault | None:
+    """``--expect-fault``'s value against the DBC's fault tables (None: none expected)."""
+    if text is None:
+        return None
+    from firmware_model.dbc_facts import ControllerFault, RigFault
+    return parse_expected_fault(text, [f.name for f in ControllerFault], [f.name for f in RigFault])
+
 def root_fault(controller_fault: str, rig_fault: str | None) -> tuple[str | None, str]:
     """(root, why): the one fault the two sides' latched faults amount to, or None if
     they are two independent faults.  ``rig_fault`` None: the rig's state is unknown."""

@@ -162,6 +162,19 @@ def kp_commit(kernels, aux, s_lo, s_hi, weights, two_over_a, levels, t, t_prev):
         aux[ACC] = acc
 
 
+@njit
+def kp_slope(kernels, s, weights, two_over_a, a_K, m, t, heating):
+    """KPHysteresis.slope: ``s`` is s_hi for heating, s_lo for cooling."""
+    acc = 0.0
+    for i in range(kernels.shape[0]):
+        x = t - s[i]
+        ridge = x * two_over_a - 1.0
+        on = kernels[i] <= ridge + 1e-12 if heating else kernels[i] >= ridge - 1e-12
+        if 0.0 <= x < a_K and on:
+            acc += weights[i]
+    return m + two_over_a * acc
+
+
 def kp_reset(kernels, aux, weights) -> None:
     """A cold memory (every kernel -1, for one wire or a row per wire); the first commit
     checks the order bound."""
@@ -281,13 +294,8 @@ class KPHysteresis:
         A kernel contributes 2/a_K when its ridge is inside [0, a_K) and it sits on the
         ridge (not held by its memory); the result is m plus those contributions.
         """
-        t = self.t_prev
-        s = self.s_hi if heating else self.s_lo
-        x = t - s
-        ridge = x * self.two_over_a - 1.0
-        inside = (x >= 0.0) & (x < self.a_K)
-        on = (self.kernels <= ridge + 1e-12) if heating else (self.kernels >= ridge - 1e-12)
-        return self.m + self.two_over_a * float(self.weights[inside & on].sum())
+        return kp_slope(self.kernels, self.s_hi if heating else self.s_lo, self.weights,
+                        self.two_over_a, self.a_K, self.m, self.t_prev, bool(heating))
 
     # -- bounds of eqs. (8)-(10) --------------------------------------------------
     def affine_bounds(self, points: int = 400) -> AffineBounds:
