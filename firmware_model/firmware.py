@@ -138,14 +138,20 @@ class Firmware:
     def update(self, fresh: bool, sample_age_ticks: int, e2e_errors_total: int,
                theta: float, omega: float, temp_pos_K: float = math.nan,
                temp_neg_K: float = math.nan) -> None:
-        fresh, age, e2e = bool(fresh), int(sample_age_ticks), int(e2e_errors_total)
-        theta, omega, tp, tn = float(theta), float(omega), float(temp_pos_K), float(temp_neg_K)
+        self.step(bool(fresh), int(sample_age_ticks), int(e2e_errors_total), float(theta),
+                  float(omega), float(temp_pos_K), float(temp_neg_K))
+
+    def step(self, fresh: bool, age: int, e2e: int, theta: float, omega: float, tp: float,
+             tn: float) -> None:
+        """``update`` for a caller whose arguments already are bool, int, int and four
+        floats (the bridge, per report): no conversion.  Other types are not wrong, but
+        the compiled tick would compile a new version for them, once, taking seconds."""
         sup, r, w = self.supervisor, self.reference.r, self.w
         if self.compiled:
             firmware_update(self.law.s, r, sup.f, sup.i, w, fresh, age, e2e, theta, omega,
                             tp, tn)
             return
-        st = sup.i[sv.STATE]
+        st = int(sup.i[sv.STATE])         # an int: numpy compares with an IntEnum slowly
         if fresh and (st == ARMED or st == RUNNING):
             law = self.law
             law.step(theta, omega, float(r[rf.THETA_D]), float(r[rf.THETA_D_DOT]),

@@ -60,6 +60,7 @@ class ControllerNode(NodeBase):
         self.ticks = self.steps = self.missed_reports = 0
         self.missed_in_a_row = self.max_missed_in_a_row = 0
         self.watchdog_detect_ns = None
+        self._handshake = False
 
     state = property(lambda self: self.fw.state)
     fault = property(lambda self: self.fw.fault)
@@ -97,14 +98,23 @@ class ControllerNode(NodeBase):
 
     # -- the controller's period ------------------------------------------------------
     def tick(self, now_ns: int) -> None:
+        self.command(now_ns)
+        self.finish(now_ns)
+
+    def command(self, now_ns: int) -> None:
+        """The part of the tick a report waits for, ending with the HeaterCommand sent:
+        the loop times the bridge's own cost to here.  ``finish`` does the rest."""
         k = self.ticks
         fw = self.fw
+        # the state as a plain int: comparing a numpy integer with an IntEnum takes
+        # microseconds (numpy converts the enum), an int with an IntEnum nanoseconds
+        st = int(fw.supervisor.i[sv.STATE])
         fresh, self.fresh = self.fresh, False
-        if fw.state == sv.ARMED and self.rig_state != RigState.ARMED:
+        self._handshake = st == sv.ARMED and self.rig_state != RigState.ARMED
+        if self._handshake:
             self.send_status()                 # until the rig says it is armed; answer each
             if fresh:                          # report with 0/0 so its command timeout is fed
                 self.send("HeaterCommand", (self.seq, 0.0, 0.0))
-            self.ticks = k + 1
             return
         if fresh:
             self.missed_in_a_row = 0
@@ -113,18 +123,27 @@ class ControllerNode(NodeBase):
             self.missed_in_a_row += 1
             if self.missed_in_a_row > self.max_missed_in_a_row:
                 self.max_missed_in_a_row = self.missed_in_a_row
-        if fw.state == sv.RUNNING:
+        if st == sv.RUNNING:
             if self.rig_state != RigState.ARMED:
                 fw.trip(ControllerFault.RIG_FAULT)
             elif self.rig_status_tick is not None and k - self.rig_status_tick > self.rig_timeout_ticks:
                 fw.trip(ControllerFault.RIG_STATUS_TIMEOUT)
-        was = fw.state
-        fw.update(fresh, k - self.report_tick, self.e2e_errors, self.angle, self.rate,
-                  self.temp_meas[0], self.temp_meas[1])
-        if fw.state == sv.FAULT and was != sv.FAULT and fw.fault == sv.F_ENCODER_TIMEOUT \
+            st = int(fw.supervisor.i[sv.STATE])
+        # the decoded values are floats and the counters ints already: step, not update
+        fw.step(fresh, k - self.report_tick, self.e2e_errors, self.angle, self.rate,
+                self.temp_meas[0], self.temp_meas[1])
+        out = fw.supervisor.f
+        self.send("HeaterCommand", (self.seq, float(out[sv.DUTY_POS]), float(out[sv.DUTY_NEG])))
+        if st != sv.FAULT and fw.state == sv.FAULT and fw.fault == sv.F_ENCODER_TIMEOUT \
                 and self.last_report_ns is not None:
             self.watchdog_detect_ns = now_ns - self.last_report_ns
-        self.send("HeaterCommand", (self.seq, fw.duty_pos, fw.duty_neg))
+
+    def finish(self, now_ns: int) -> None:
+        """The rest of the tick: ControllerStatus every status period, the series row."""
+        k, fw = self.ticks, self.fw
+        self.ticks = k + 1
+        if self._handshake:
+            return
         if k % self.status_every == 0:
             self.send_status()
         if fw.ran:
@@ -134,7 +153,6 @@ class ControllerNode(NodeBase):
                                 fw.theta_d, fw.duty_pos, fw.duty_neg, fw.state)
                                + fw.telemetry_values())
             self.steps += 1
-        self.ticks = k + 1
 
     def shutdown(self) -> None:
         """Heaters off, as the very last frame this node sends."""

@@ -5,7 +5,8 @@ and the latest valid HeaterCommand applied the moment it arrives (the plant is a
 to that instant with the previous duties, then switched), as a PWM peripheral would.
 
 The rig measures the end-to-end latency: report sent -> the command echoing its ``seq``
-received.  Rejected frames are counted and never change the duties.  Injected faults
+received (in real time from the instant the report goes out, after the tick's plant
+step and sample: ``measure`` then ``publish``).  Rejected frames are counted and never change the duties.  Injected faults
 act in the hardware (sensor, heater, heat) and in the bus wrapper (``FaultyBus``, whose
 time this node sets each period through its ``FaultClock``).
 """
@@ -52,6 +53,7 @@ class RigNode(NodeBase):
         self.series = SeriesBuffer(SERIES, series_capacity)
         self.seq = 0
         self.ticks = 0
+        self._sample, self._sample_ns = (0.0, 0.0, False), 0      # the last measure()
         self._heater_id = protocol.codec("HeaterCommand").frame_id
 
     # the MCU's state, read by the loops, the fault matrix and the tests
@@ -98,22 +100,33 @@ class RigNode(NodeBase):
 
     # -- the rig's period -------------------------------------------------------------
     def tick(self, now_ns: int) -> None:
-        """Advance the plant to now, apply the rig's safety, publish the encoder report."""
+        self.measure(now_ns)
+        self.publish(now_ns)
+
+    def measure(self, now_ns: int) -> None:
+        """Advance the plant to now, apply the rig's safety, take the encoder's sample."""
         self._advance(now_ns)
         st = self.hw.state
         if self.fault_clock is not None:
             self.fault_clock.set(now_ns, self.hw.t_s(now_ns))
         self.mcu.check(now_ns, st[2], st[3])
-        angle, rate, report = self.hw.sample(now_ns)
+        self._sample = self.hw.sample(now_ns)
+        self._sample_ns = now_ns
+
+    def publish(self, sent_ns: int) -> None:
+        """Send the sample's report, timed from ``sent_ns`` (a real-time loop passes the
+        instant it goes out, after ``measure``: the latency is the report's round trip, as
+        a raw echo's is), the status every status period, the series row."""
+        angle, rate, report = self._sample
         k = self.ticks
         if report:
             self.seq = (self.seq + 1) & 0xFF
-            self.sent_at_ns[self.seq] = now_ns
+            self.sent_at_ns[self.seq] = sent_ns
             self.send("EncoderReport", (self.seq, min(max(angle, ANGLE_LO), ANGLE_HI),
                                         min(max(rate, RATE_LO), RATE_HI)))
         if k % self.status_every == 0:
             self._send_status()
-        self.series.append(self.hw.series_row(now_ns))
+        self.series.append(self.hw.series_row(self._sample_ns))
         self.ticks = k + 1
 
     def _send_status(self) -> None:

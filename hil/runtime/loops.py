@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import select
 import signal
 
 from drivers.bus import recv
@@ -51,9 +52,25 @@ def listen(node, bus, clock, until_ns: int, until_fresh: bool = False) -> None:
         node.handle(msg, clock.now_ns())
 
 
-def take_queued(node, bus, clock, until_ns: int | None = None) -> None:
+def queued_probe(bus):
+    """A cheap "is anything queued?" for ``take_queued``, or None (then it asks recv).
+    On sma_local (frames only in the kernel's queues, never buffered in the process) one
+    poll(0) of its epoll descriptor answers it: a few microseconds less than a recv(0)
+    through python-can, on every tick, where nothing is queued almost always.  Readable
+    is a superset (a peer joining, a hello): the recv that follows sorts those out."""
+    from drivers.local_bus import LocalBus
+    if type(bus) is not LocalBus or bus.fileno() < 0:
+        return None
+    p = select.poll()
+    p.register(bus.fileno(), select.POLLIN)
+    return p.poll
+
+
+def take_queued(node, bus, clock, until_ns: int | None = None, probe=None) -> None:
     """Whatever is already queued, without waiting; never past ``until_ns`` (a flood the
-    node cannot keep up with must not stop the loop)."""
+    node cannot keep up with must not stop the loop).  ``probe``: ``queued_probe(bus)``."""
+    if probe is not None and not probe(0):
+        return
     msg = recv(bus, 0.0)
     while msg is not None:
         now = clock.now_ns()
@@ -74,6 +91,7 @@ def run_rig(node, bus, clock, stop: StopFlag, duration_s: float | None = None,
         on_start()
     period = node.period_ns
     every = max(1, int(round(1e9 / period)))
+    measure = getattr(node, "measure", None)     # a tick split in sample, then report
     while not stop.set:
         k = sched.wait_next()
         now = clock.now_ns()
@@ -90,7 +108,11 @@ def run_rig(node, bus, clock, stop: StopFlag, duration_s: float | None = None,
         # would not stall) must not read as the controller's silence.  Nothing queued:
         # one non-blocking recv.
         take_queued(node, bus, clock, now + period)
-        node.tick(clock.now_ns())
+        if measure is None:
+            node.tick(clock.now_ns())
+        else:                    # the report's latency runs from when it goes out
+            measure(clock.now_ns())
+            node.publish(clock.now_ns())
         listen(node, bus, clock, sched.deadline_ns + period - MARGIN_NS)
     if sched.ended is None:
         sched.ended = _signal_reason(stop) or "stopped"
@@ -179,6 +201,7 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float,
                            or f"no encoder report within {first_report_s:g} s")
             return sched
         end = first + int(duration_s * 1e9)
+        probe = queued_probe(bus)
         deadline = _tick(node, sched, clock, first, period, missed=False)
         next_progress = first + 1_000_000_000
         while not stop.set:
@@ -190,7 +213,7 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float,
             if node.fresh:
                 due = node.last_report_ns
                 # a backlog (after a stall of either side): the newest report wins
-                take_queued(node, bus, clock, now + period // 4)
+                take_queued(node, bus, clock, now + period // 4, probe)
                 deadline = _tick(node, sched, clock, due, period, missed=False)
             else:
                 _tick(node, sched, clock, deadline, period, missed=True)
@@ -215,10 +238,19 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float,
 
 def _tick(node, sched, clock, due_ns: int, period: int, missed: bool) -> int:
     """One controller tick, timed; returns the staleness deadline after a fresh report.
+    A node that splits its tick into ``command`` (what the report waits for: the command
+    sent) and ``finish`` (status, series) has its response timed to the end of the first.
     A loop that has not kept its period for ``OVERRUN_TRIP_TICKS`` ticks trips OVERRUN."""
     start = clock.now_ns()
-    node.tick(start)
-    sched.record(due_ns, start, clock.now_ns(), missed)
+    command = getattr(node, "command", None)
+    if command is None:
+        node.tick(start)
+        sent = None
+    else:
+        command(start)
+        sent = clock.now_ns()
+        node.finish(start)
+    sched.record(due_ns, start, clock.now_ns(), missed, sent)
     if sched.overruns_in_a_row == OVERRUN_TRIP_TICKS:
         node.trip(ControllerFault.OVERRUN)
     return due_ns + period + period // 2

@@ -151,7 +151,8 @@ class ReportPaced:
 
     A tick is *due* when its report arrives (or, without one, at the staleness deadline);
     ``lateness`` is tick start minus due, ``work`` the tick's duration, ``response`` due
-    to tick end (for a report: received -> command sent, the bridge's own cost);
+    to the command sent (``sent_ns``; tick end if not given): for a report, received ->
+    command sent, the bridge's own cost;
     ``skipped`` counts ticks without a report, ``overruns`` ticks whose work exceeded a
     period."""
 
@@ -162,7 +163,8 @@ class ReportPaced:
         self.overruns_in_a_row = 0
         self.ended = None
 
-    def record(self, due_ns: int, start_ns: int, end_ns: int, missed: bool) -> None:
+    def record(self, due_ns: int, start_ns: int, end_ns: int, missed: bool,
+               sent_ns: int | None = None) -> None:
         self.ticks += 1
         self.lateness.record(start_ns - due_ns)
         work = end_ns - start_ns
@@ -170,7 +172,7 @@ class ReportPaced:
         if missed:
             self.skipped += 1
         else:
-            self.response.record(end_ns - due_ns)
+            self.response.record((end_ns if sent_ns is None else sent_ns) - due_ns)
         if work > self.period_ns:
             self.overruns += 1
             self.overruns_in_a_row += 1
