@@ -184,9 +184,13 @@ def send_frame(bus: can.BusABC, frame_id: int, data: bytes | bytearray,
     if not 0 <= frame_id <= 0x7FF or len(data) > 8:
         raise ValueError(f"frame 0x{frame_id:x} with {len(data)} bytes: classic CAN allows "
                          "11-bit IDs and at most 8 data bytes")
-    msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, check=False)
+    fast = getattr(bus, "send_data", None)        # sma_local: no Message to build
     try:
-        bus.send(msg, timeout)
+        if fast is not None:
+            fast(frame_id, data)
+        else:
+            bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False,
+                                 check=False), timeout)
     except _WIRE_ERRORS as err:
         raise _translate(err, bus, "send") from err
 

@@ -50,7 +50,7 @@ import can
 
 from .local_dir import MEMBER, ChannelDir, list_channels
 from .local_wire import (BAD, FRAME, HELLO, KIND_HELLO, MAGIC, RECORD, RECORD_SIZE, VERSION,
-                         encode_frame, parse_record)
+                         encode_data, encode_frame, parse_record)
 
 SNDBUF_REQUEST = 106_496
 MAX_PEERS = 64
@@ -218,7 +218,16 @@ class LocalBus(can.BusABC):
         """Queue ``msg`` at every peer without waiting (``timeout`` is never needed)."""
         if self._closed:
             raise can.CanOperationError(f"{self._where}: the bus is shut down")
-        record = encode_frame(msg)
+        self._send_record(encode_frame(msg))
+
+    def send_data(self, frame_id: int, data: bytes) -> None:
+        """``send`` of a classic 11-bit data frame given as its ID and payload, without a
+        ``can.Message`` (a node's hot path: ``drivers.bus.send_frame`` uses it)."""
+        if self._closed:
+            raise can.CanOperationError(f"{self._where}: the bus is shut down")
+        self._send_record(encode_data(frame_id, data))
+
+    def _send_record(self, record: bytes) -> None:
         with self._lock:    # a peer joined: link it before this frame goes out; the lock
             if self._lpoll.poll(0):     # also waits for an accept under way in a reader
                 self._accept_locked()

@@ -50,6 +50,15 @@ def encode_frame(msg: can.Message) -> bytes:
                        msg.arbitration_id, bytes(data))
 
 
+def encode_data(frame_id: int, data: bytes) -> bytes:
+    """The record of a classic 11-bit data frame from its ID and payload (no Message):
+    the same bytes :func:`encode_frame` makes of it."""
+    if len(data) > 8 or not 0 <= frame_id <= 0x7FF:
+        raise ValueError(f"sma_local: ID 0x{frame_id:x} with {len(data)} bytes: allowed "
+                         "11-bit IDs 0..0x7ff and 0..8 data bytes")
+    return RECORD.pack(MAGIC, VERSION << 4 | KIND_FRAME, 0, len(data), frame_id, bytes(data))
+
+
 def parse_record(buf: bytes) -> tuple[int, Any]:
     """``(FRAME, (id, extended, data))``, ``(HELLO, (pid, n))`` or ``(BAD, reason)``."""
     if len(buf) != RECORD_SIZE:

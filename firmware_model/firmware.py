@@ -43,7 +43,8 @@ def note_fault(i, w, was):
 
 @njit
 def firmware_supervise(r, f, i, w, fresh, age, e2e, theta, omega, temp_pos, temp_neg):
-    """Steps 2 and 3 of the tick, on the requests held in ``w``."""
+    """Steps 2 and 3 of the tick, on the requests held in ``w``; returns the outputs
+    (state, duty_pos, duty_neg), which a caller in Python then need not read back."""
     was = i[sv.STATE]
     sv.supervisor_step(f, i, age, e2e, theta, omega, w[REQ_POS], w[REQ_NEG], temp_pos,
                        temp_neg)
@@ -54,6 +55,7 @@ def firmware_supervise(r, f, i, w, fresh, age, e2e, theta, omega, temp_pos, temp
                                                    r[rf.THETA_D_DDOT])
     if ran:
         rf.reference_step(r)
+    return i[sv.STATE], f[sv.DUTY_POS], f[sv.DUTY_NEG]
 
 
 @njit
@@ -63,7 +65,7 @@ def firmware_update(s, r, f, i, w, fresh, age, e2e, theta, omega, temp_pos, temp
     if fresh and (st == ARMED or st == RUNNING):
         sm.law_step(s, theta, omega, r[rf.THETA_D], r[rf.THETA_D_DOT], r[rf.THETA_D_DDOT])
         w[REQ_POS], w[REQ_NEG] = s[sm.DUTY_POS], s[sm.DUTY_NEG]
-    firmware_supervise(r, f, i, w, fresh, age, e2e, theta, omega, temp_pos, temp_neg)
+    return firmware_supervise(r, f, i, w, fresh, age, e2e, theta, omega, temp_pos, temp_neg)
 
 
 class Firmware:
@@ -142,22 +144,22 @@ class Firmware:
                   float(omega), float(temp_pos_K), float(temp_neg_K))
 
     def step(self, fresh: bool, age: int, e2e: int, theta: float, omega: float, tp: float,
-             tn: float) -> None:
+             tn: float) -> tuple:
         """``update`` for a caller whose arguments already are bool, int, int and four
         floats (the bridge, per report): no conversion.  Other types are not wrong, but
-        the compiled tick would compile a new version for them, once, taking seconds."""
+        the compiled tick would compile a new version for them, once, taking seconds.
+        Returns (state, duty_pos, duty_neg) as the tick left them."""
         sup, r, w = self.supervisor, self.reference.r, self.w
         if self.compiled:
-            firmware_update(self.law.s, r, sup.f, sup.i, w, fresh, age, e2e, theta, omega,
-                            tp, tn)
-            return
+            return firmware_update(self.law.s, r, sup.f, sup.i, w, fresh, age, e2e, theta,
+                                   omega, tp, tn)
         st = int(sup.i[sv.STATE])         # an int: numpy compares with an IntEnum slowly
         if fresh and (st == ARMED or st == RUNNING):
             law = self.law
             law.step(theta, omega, float(r[rf.THETA_D]), float(r[rf.THETA_D_DOT]),
                      float(r[rf.THETA_D_DDOT]))
             w[REQ_POS], w[REQ_NEG] = law.duty_pos, law.duty_neg
-        firmware_supervise(r, sup.f, sup.i, w, fresh, age, e2e, theta, omega, tp, tn)
+        return firmware_supervise(r, sup.f, sup.i, w, fresh, age, e2e, theta, omega, tp, tn)
 
     # -- for series and logs ------------------------------------------------------------
     def telemetry_columns(self) -> tuple[str, ...]:

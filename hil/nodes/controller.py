@@ -43,6 +43,7 @@ class ControllerNode(NodeBase):
         self.cfg = cfg
         self.bench = build.bench(cfg)
         self.fw = build.firmware(cfg, self.bench)
+        self._sup_i = self.fw.supervisor.i     # the supervisor's integers (its state)
         rate = cfg.controller.rate_Hz
         self.period_ns = int(round(1e9 / rate))
         self.rig_timeout_ticks = max(1, int(round(cfg.safety.rig_status_timeout_s * rate)))
@@ -103,12 +104,13 @@ class ControllerNode(NodeBase):
 
     def command(self, now_ns: int) -> None:
         """The part of the tick a report waits for, ending with the HeaterCommand sent:
-        the loop times the bridge's own cost to here.  ``finish`` does the rest."""
-        k = self.ticks
-        fw = self.fw
+        the loop times the bridge's own cost to here.  ``finish`` does the rest.  Written
+        for few Python operations: on a shared machine each one costs a microsecond or
+        more on a tick's first run after a millisecond of other processes' work."""
+        k, fw = self.ticks, self.fw
         # the state as a plain int: comparing a numpy integer with an IntEnum takes
         # microseconds (numpy converts the enum), an int with an IntEnum nanoseconds
-        st = int(fw.supervisor.i[sv.STATE])
+        st = int(self._sup_i[sv.STATE])
         fresh, self.fresh = self.fresh, False
         self._handshake = st == sv.ARMED and self.rig_state != RigState.ARMED
         if self._handshake:
@@ -128,13 +130,12 @@ class ControllerNode(NodeBase):
                 fw.trip(ControllerFault.RIG_FAULT)
             elif self.rig_status_tick is not None and k - self.rig_status_tick > self.rig_timeout_ticks:
                 fw.trip(ControllerFault.RIG_STATUS_TIMEOUT)
-            st = int(fw.supervisor.i[sv.STATE])
+            st = int(self._sup_i[sv.STATE])
         # the decoded values are floats and the counters ints already: step, not update
-        fw.step(fresh, k - self.report_tick, self.e2e_errors, self.angle, self.rate,
-                self.temp_meas[0], self.temp_meas[1])
-        out = fw.supervisor.f
-        self.send("HeaterCommand", (self.seq, float(out[sv.DUTY_POS]), float(out[sv.DUTY_NEG])))
-        if st != sv.FAULT and fw.state == sv.FAULT and fw.fault == sv.F_ENCODER_TIMEOUT \
+        after, duty_pos, duty_neg = fw.step(fresh, k - self.report_tick, self.e2e_errors,
+                                            self.angle, self.rate, *self.temp_meas)
+        self.send("HeaterCommand", (self.seq, duty_pos, duty_neg))
+        if st != sv.FAULT and after == sv.FAULT and fw.fault == sv.F_ENCODER_TIMEOUT \
                 and self.last_report_ns is not None:
             self.watchdog_detect_ns = now_ns - self.last_report_ns
 
