@@ -6,9 +6,10 @@ to that instant with the previous duties, then switched), as a PWM peripheral wo
 
 The rig measures the end-to-end latency: report sent -> the command echoing its ``seq``
 received (in real time from the instant the report goes out, after the tick's plant
-step and sample: ``measure`` then ``publish``).  Rejected frames are counted and never change the duties.  Injected faults
-act in the hardware (sensor, heater, heat) and in the bus wrapper (``FaultyBus``, whose
-time this node sets each period through its ``FaultClock``).
+step and sample: ``measure`` then ``publish``).  Rejected frames are counted and never
+change the duties.  Injected faults act in the hardware (sensor, heater, heat) and in
+the bus wrapper (``FaultyBus``, whose time this node sets each period through its
+``FaultClock``).
 """
 from __future__ import annotations
 
@@ -67,6 +68,8 @@ class RigNode(NodeBase):
     last_cmd_ns = property(lambda self: self.mcu.last_cmd_ns)
     stale_commands = property(lambda self: self.mcu.stale_commands)
     heater_on_after_timeout = property(lambda self: self.mcu.heater_on_while_not_armed)
+    commands_applied = property(lambda self: self.mcu.commands_applied)
+    rejected_cmds = property(lambda self: self.mcu.rejected_cmds)
 
     def _t_s(self, now_ns: int) -> float:
         return self.hw.t_s(now_ns)

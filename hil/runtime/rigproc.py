@@ -26,7 +26,6 @@ import sys
 import tempfile
 from pathlib import Path
 
-from drivers.errors import TransportError
 from drivers.local_dir import pid_alive
 from hil.runtime.libc import libc
 
@@ -93,14 +92,24 @@ class RigProcess:
                "--exit-when-silent", repr(silence_exit_s), *extra]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      text=True)
+        self.died: str | None = None                # set once, when seen dead before stop()
         line = self.proc.stdout.readline()          # the rig prints READY once its loop runs
         if not line.startswith("READY"):
-            self.proc.kill()
-            self.proc.wait()
+            # killed or failed while starting: a death like any other, for the loop's watch
+            # to end the run with (the verdict and --json say why), not an exception
+            try:            # end of output: it is ending, let it say how
+                self.proc.wait(10 if not line else 0)
+                ran = False
+            except subprocess.TimeoutExpired:
+                ran = True
+                self.proc.kill()
+                self.proc.wait()
+            rc = self.proc.returncode
+            how = (f"printed {line.strip()[:80]!r} instead of READY" if ran else
+                   f"killed by {signal.Signals(-rc).name}" if rc < 0 else f"exit status {rc}")
             err = self.proc.stderr.read().strip().splitlines()
-            raise TransportError(f"the virtual rig did not start: {err[-1] if err else line!r}")
-        self.ready_line = line.strip()
-        self.died: str | None = None                # set once, when seen dead before stop()
+            self.died = (f"the virtual rig died while starting ({how})"
+                         + (f": {err[-1]}" if err else ""))
 
     def exit_reason(self) -> str | None:
         """None while the child runs; else why it ended (checked by the parent's loop)."""
