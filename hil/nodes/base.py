@@ -83,7 +83,16 @@ class NodeBase:
         """Encode (counter and CRC filled in) and send; False if the wire failed (counted:
         the peer's timeouts are the backstop)."""
         fid, encode = self._tx[name]
-        data = encode(values)
+        return self.transmit(fid, encode(values))
+
+    def encode(self, name: str, values: tuple) -> tuple[int, bytes]:
+        """``send``'s first half: the frame's ID and its bytes, counter and CRC filled in
+        (the counter advances now); ``transmit`` sends them."""
+        fid, encode = self._tx[name]
+        return fid, encode(values)
+
+    def transmit(self, fid: int, data: bytes) -> bool:
+        """``send``'s second half: put encoded bytes on the bus."""
         try:
             send_frame(self.bus, fid, data, SEND_TIMEOUT_S)
         except TransportError:

@@ -54,7 +54,7 @@ class RigNode(NodeBase):
         self.series = SeriesBuffer(SERIES, series_capacity)
         self.seq = 0
         self.ticks = 0
-        self._sample, self._sample_ns = (0.0, 0.0, False), 0      # the last measure()
+        self._report, self._sample_ns = None, 0     # the last measure(): report, time
         self._heater_id = protocol.codec("HeaterCommand").frame_id
 
     # the MCU's state, read by the loops, the fault matrix and the tests
@@ -107,26 +107,28 @@ class RigNode(NodeBase):
         self.publish(now_ns)
 
     def measure(self, now_ns: int) -> None:
-        """Advance the plant to now, apply the rig's safety, take the encoder's sample."""
+        """Advance the plant to now, apply the rig's safety, take the encoder's sample and
+        encode its report (``publish`` sends it)."""
         self._advance(now_ns)
         st = self.hw.state
         if self.fault_clock is not None:
             self.fault_clock.set(now_ns, self.hw.t_s(now_ns))
         self.mcu.check(now_ns, st[2], st[3])
-        self._sample = self.hw.sample(now_ns)
-        self._sample_ns = now_ns
-
-    def publish(self, sent_ns: int) -> None:
-        """Send the sample's report, timed from ``sent_ns`` (a real-time loop passes the
-        instant it goes out, after ``measure``: the latency is the report's round trip, as
-        a raw echo's is), the status every status period, the series row."""
-        angle, rate, report = self._sample
-        k = self.ticks
+        angle, rate, report = self.hw.sample(now_ns)
+        self._sample_ns, self._report = now_ns, None
         if report:
             self.seq = (self.seq + 1) & 0xFF
+            self._report = self.encode("EncoderReport", (
+                self.seq, min(max(angle, ANGLE_LO), ANGLE_HI), min(max(rate, RATE_LO), RATE_HI)))
+
+    def publish(self, sent_ns: int) -> None:
+        """Send the report, timed from ``sent_ns`` (a real-time loop passes the instant
+        it goes out, after ``measure``: the latency is the report's round trip, as a raw
+        echo's is), the status every status period, the series row."""
+        k = self.ticks
+        if self._report is not None:
             self.sent_at_ns[self.seq] = sent_ns
-            self.send("EncoderReport", (self.seq, min(max(angle, ANGLE_LO), ANGLE_HI),
-                                        min(max(rate, RATE_LO), RATE_HI)))
+            self.transmit(*self._report)
         if k % self.status_every == 0:
             self._send_status()
         self.series.append(self.hw.series_row(self._sample_ns))
