@@ -55,7 +55,8 @@ def cmd_sim(args, cfg, bench: str) -> int:
     lines.append(summary.tracking_line(m))
     lines.append(f"firmware  {cfg.controller.law} law, supervisor {S(m['supervisor_state']).name}, "
                  f"first fault {F(m['supervisor_first_fault']).name}; {m['sim_time_s']:.4g} s simulated "
-                 f"at {m['real_time_factor']:.3g}x real time"
+                 f"at {m['real_time_factor']:.3g}x real time ({m['cpu_time_factor']:.3g}x per CPU "
+                 f"second, {'compiled' if m['compiled_loop'] else 'Python'} loop)"
                  + (f"; series every {m['series_stride']} ticks" if m["series_stride"] > 1 else ""))
     print("\n".join(lines))
     if args.verbose and d is not None:

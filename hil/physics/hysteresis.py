@@ -102,9 +102,12 @@ def kp_resync(kernels, weights, aux):
 
 @njit
 def _index_span(lo_t, hi_t, t0, inv_a, levels):
-    """Grid indices that may hold a ridge crossed between lo_t < hi_t (with slack)."""
-    lo = math.floor((lo_t - t0) * inv_a) - 2.0
-    hi = math.ceil((hi_t - t0) * inv_a) + 1.0
+    """Grid indices j that may hold a ridge crossed between lo_t < hi_t: those with
+    f(lo_t) - 1 < j < f(hi_t), f(T) = (T - t0)/a_K, widened to floor(f(lo_t)) - 1 and
+    ceil(f(hi_t)), which hold them while f is computed within one index (it is, to a few
+    ulp, for any temperature whose index fits a float); each is then checked exactly."""
+    lo = math.floor((lo_t - t0) * inv_a) - 1.0
+    hi = math.ceil((hi_t - t0) * inv_a)
     return int(max(lo, 0.0)), int(min(hi, levels - 1.0))
 
 

@@ -81,14 +81,17 @@ def simulate(cfg: BenchConfig, duration_s: float | None = None,
     tail = (enc.e, fw_arg, plant_arg, out, tele, held, buf.rows, meta)
     plant.advance(0.0, 0.0, 0.0, 0)      # compiled code loads before the timed loop
     run(0, 0, *args, enc.draw(0), windows, *tail)
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.thread_time()
     for k0 in range(0, n, BLOCK_TICKS):
         m = min(BLOCK_TICKS, n - k0)
         run(k0, m, *args, enc.draw(m), windows, *tail)
-    wall = time.perf_counter() - wall0
+    wall, cpu = time.perf_counter() - wall0, time.thread_time() - cpu0
     buf.set_counters(meta)
     s = buf.as_dict()
     metrics = figures(cfg, b, s, n * dt, buf.stride * dt, wall)
+    # the same per CPU second of this thread: what the loop costs, whatever else ran
+    # meanwhile (a 0.3 s run takes ~0.4 ms: one preemption on a loaded machine is more)
+    metrics["cpu_time_factor"] = n * dt / cpu if cpu > 0 else None
     metrics["series_stride"] = buf.stride
     metrics["compiled_loop"] = compiled
     metrics["supervisor_state"] = fw.state
