@@ -16,6 +16,8 @@ parameter, which becomes the one-line configuration error naming that table.
 """
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import Any, Callable
@@ -41,9 +43,16 @@ class PlantContext:
     params: dict = field(default_factory=dict)   # [plant.params]
 
 
+@functools.lru_cache(maxsize=None)
+def _entry_points(group: str) -> tuple:
+    # read once per process: entry_points() reads the metadata of every installed
+    # distribution (~2 ms each call), which was most of an offline run's set-up
+    return tuple(entry_points(group=group))
+
+
 def available(group: str) -> dict[str, Any]:
     """Entry points of ``group`` by name (imported only when used)."""
-    return {ep.name: ep for ep in entry_points(group=group)}
+    return {ep.name: ep for ep in _entry_points(group)}
 
 
 def factory(group: str, name: str, where: str, key: str) -> Callable:
