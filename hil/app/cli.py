@@ -206,6 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--max-rss-growth-MB", metavar="MB", default=str(DEFAULT_MAX_RSS_GROWTH_MB),
                    help="soak verdict: resident-set growth allowed after the first minute "
                         "(default: %(default)s)")
+    r.add_argument("--parent-pid", type=int, help=argparse.SUPPRESS)   # the pytest plugin's bench
 
     g = _command(
         sub, "rig", cmd_rig, (("duration", {"help": "stop after this long (default: never)"}),
@@ -220,6 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--no-rt", action="store_true", help="do not try SCHED_FIFO/affinity/mlock")
     g.add_argument("--parent-pid", type=int, help=argparse.SUPPRESS)      # set by sma-hil run
     g.add_argument("--workdir", help=argparse.SUPPRESS)
+    # the pytest plugin's bench (hil.testing): faults injected while the rig runs
+    g.add_argument("--control-stdin", action="store_true", help=argparse.SUPPRESS)
     g.add_argument("--exit-when-silent", metavar="SECONDS",
                    help="exit when no controller frame arrives this long")
 

@@ -34,11 +34,16 @@ def cmd_rig(args, cfg, bench: str) -> int:
     bus_cfg, _ = claim(cfg.bus, join=args.join)
     cfg = dataclasses.replace(cfg, bus=bus_cfg)
     bus, fault_clock = open_bus(cfg.bus), None
-    if any(f.kind in BUS_KINDS for f in faults):
+    # faults injected while it runs (--control-stdin) need the bus wrapper from the start
+    if args.control_stdin or any(f.kind in BUS_KINDS for f in faults):
         fault_clock = FaultClock()
         bus = FaultyBus(bus, faults, fault_clock, proto)        # the rig's side of the wire
     stop = StopFlag().install(*(() if args.parent_pid is None else (PARENT_DIED,)))
     node = RigNode(cfg, proto, bus, faults=faults, fault_clock=fault_clock)
+    control = None
+    if args.control_stdin:
+        from hil.nodes.rig_control import LiveFaults, StdinControl
+        control = StdinControl(LiveFaults(node, bus)).poll
     clock = loop_clock(cfg)
     if cfg.rig.clock_skew_ppm:
         from hil.runtime.clock_skew import SkewedClock
@@ -62,7 +67,8 @@ def cmd_rig(args, cfg, bench: str) -> int:
         def ready():
             print(f"READY rig on {cfg.bus.describe()} at {cfg.rig.rate_Hz:g} Hz"
                   f"{'; ' + rt.describe() if rt else ''}", flush=True)
-        sched = run_rig(node, bus, clock, stop, args.duration, on_start=ready, watch=watch)
+        sched = run_rig(node, bus, clock, stop, args.duration, on_start=ready, watch=watch,
+                        control=control)
     finally:
         if rt:
             restore(rt)

@@ -28,7 +28,7 @@ from hil.measure import endurance
 from hil.measure.metrics import tracking_metrics
 from hil.runtime.clock import MonotonicClock
 from hil.runtime.loops import Memory, StopFlag, run_controller
-from hil.runtime.rigproc import RigProcess, RunDir
+from hil.runtime.rigproc import PARENT_DIED, RigProcess, RunDir, die_with_parent, orphaned
 from hil.runtime.rtsetup import apply_realtime, restore
 
 RIG_BACKSTOP_S = 60.0        # the child rig's own duration beyond the run's (a backstop)
@@ -64,6 +64,9 @@ def cmd_run(args, cfg, bench: str) -> int:
     from hil.nodes.faults import check_injectable
     expect = expected_fault(args.expect_fault)
     check_injectable(cfg, args.fault)
+    parent = getattr(args, "parent_pid", None)      # a child of the pytest plugin's bench
+    if parent is not None and not die_with_parent(parent):
+        return vd.EXIT_NOT_HELD
     proto = load_protocol()
     duration = cfg.scenario.duration_s
     trace = rig = None
@@ -83,7 +86,7 @@ def cmd_run(args, cfg, bench: str) -> int:
             # the controller is built (the slow part: design, numba load) before the rig
             # starts, so the rig's run covers the whole loop
             node = ControllerNode(cfg, proto, bus, trace=trace)
-            stop = StopFlag().install()
+            stop = StopFlag().install(*(() if parent is None else (PARENT_DIED,)))
             if not args.external_rig:
                 rig = RigProcess(bench, work, duration + RIG_BACKSTOP_S, extra)
             rt = rt_settings(cfg, cfg.runner.cpu)
@@ -92,7 +95,7 @@ def cmd_run(args, cfg, bench: str) -> int:
                 sched = run_controller(
                     node, bus, loop_clock(cfg), stop, duration, memory=mem,
                     progress=_progress if duration > 3.0 and not args.quiet else None,
-                    watch=None if rig is None else rig.exit_reason,
+                    watch=_watch(rig, parent),
                     first_report_s=args.rig_wait_s,
                     on_wait=None if rig is not None or args.quiet else
                     (lambda s: print(f"waiting up to {s:g} s for the rig's first report on "
@@ -163,6 +166,18 @@ def run_verdict(cfg, out, node, sched, expect, args, died, signum) -> vd.Verdict
             v.add(f"soak.{name}", chk["ok"], chk["value"], chk["bound"],
                   f"soak: {name} {chk['value']} (bound {chk['bound']})")
     return v
+
+
+def _watch(rig, parent_pid):
+    """What ends the loop early: a dead rig child, or (``--parent-pid``) a dead parent."""
+    if parent_pid is None:
+        return None if rig is None else rig.exit_reason
+
+    def watch():
+        if orphaned(parent_pid):
+            return "orphaned: the parent process died"
+        return None if rig is None else rig.exit_reason()
+    return watch
 
 
 def _progress(second: int, node) -> None:

@@ -125,6 +125,19 @@ class LatencyRecorder:
         out["mean_us"] = self._sum / self.count / 1e3
         return out
 
+    def histogram_summary(self) -> dict:
+        """count, percentiles, max and mean in µs from the whole-run histogram alone
+        (nearest rank, within ``HIST_REL_ERROR``): cheap enough to answer a query from
+        inside a running loop, where :meth:`summary` would sort the ring."""
+        out: dict = {"count": self.count, "percentiles": None, "max_us": None, "mean_us": None,
+                     **{f"{k}_us": None for k, _ in PERCENTILES}}
+        if self.count:
+            qs = hist_percentiles(self._hist, [q for _, q in PERCENTILES])
+            out.update({f"{k}_us": float(v) / 1e3 for (k, _), v in zip(PERCENTILES, qs)})
+            out.update(percentiles=f"histogram (within {HIST_REL_ERROR:.1%})",
+                       max_us=self._max / 1e3, mean_us=self._sum / self.count / 1e3)
+        return out
+
     def histogram(self, bins: int | np.ndarray = 100) -> tuple[np.ndarray, np.ndarray]:
         """``(counts, edges_us)`` of the retained values, as ``numpy.histogram`` gives them."""
         return np.histogram(self.values_ns() / 1e3, bins=bins)

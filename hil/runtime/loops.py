@@ -21,6 +21,7 @@ from hil.runtime.clock import SimClock
 from hil.runtime.scheduler import PeriodicScheduler, ReportPaced
 
 MARGIN_NS = 100_000          # stop listening this long before the next deadline
+CONTROL_PERIOD_S = 0.01      # a rig's control channel is read at most this often
 
 
 class StopFlag:
@@ -64,9 +65,10 @@ def take_queued(node, bus, clock, until_ns: int | None = None) -> None:
 
 
 def run_rig(node, bus, clock, stop: StopFlag, duration_s: float | None = None,
-            on_start=None, watch=None) -> PeriodicScheduler:
-    """The rig's loop until ``duration_s``, a signal, or ``watch()`` (called once a
-    second) returns a reason; why it ended is ``sched.ended``."""
+            on_start=None, watch=None, control=None) -> PeriodicScheduler:
+    """The rig's loop until ``duration_s``, a signal, or ``watch(now)`` (called once a
+    second) or ``control(now)`` (called every ``CONTROL_PERIOD_S``: a control channel,
+    kept off the other ticks) returns a reason; why it ended is ``sched.ended``."""
     sched = PeriodicScheduler(node.period_ns, clock)
     sched.start()
     end = None if duration_s is None else sched.t0_ns + int(duration_s * 1e9)
@@ -74,17 +76,19 @@ def run_rig(node, bus, clock, stop: StopFlag, duration_s: float | None = None,
         on_start()
     period = node.period_ns
     every = max(1, int(round(1e9 / period)))
+    control_every = max(1, int(round(CONTROL_PERIOD_S * 1e9 / period)))
     while not stop.set:
         k = sched.wait_next()
         now = clock.now_ns()
         if end is not None and now >= end:
             sched.ended = "duration"
             break
-        if watch is not None and k % every == 0:
-            why = watch(now)
-            if why is not None:
-                sched.ended = why
-                break
+        why = watch(now) if watch is not None and k % every == 0 else None
+        if why is None and control is not None and k % control_every == 0:
+            why = control(now)
+        if why is not None:
+            sched.ended = why
+            break
         # frames that arrived while this process was not running are taken before the
         # rig's safety checks: a stall of the rig's own process (an MCU's CAN interrupt
         # would not stall) must not read as the controller's silence.  Nothing queued:

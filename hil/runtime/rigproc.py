@@ -19,6 +19,7 @@ Lifecycle rules:
 from __future__ import annotations
 
 import os
+import select
 import shutil
 import signal
 import subprocess
@@ -26,7 +27,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from drivers.errors import TransportError
+from drivers.errors import TransportError, TransportTimeout
 from drivers.local_dir import pid_alive
 from hil.runtime.libc import libc
 
@@ -81,18 +82,21 @@ class RunDir:
 
 
 class RigProcess:
-    """``sma-hil rig`` as a child, tied to this process; results in ``workdir``."""
+    """``sma-hil rig`` as a child, tied to this process; results in ``workdir``.
+    ``control``: with the control channel on its stdin (:meth:`command`,
+    ``hil.nodes.rig_control``)."""
 
     def __init__(self, bench: str, workdir: str, duration_s: float, extra=(),
-                 silence_exit_s: float = 5.0):
+                 silence_exit_s: float = 5.0, control: bool = False):
         self.workdir = workdir
         cmd = [sys.executable, "-m", "hil", "rig", bench, "--quiet",
                "--json", os.path.join(workdir, "rig.json"),
                "--series", os.path.join(workdir, "rig.npz"), "--duration", repr(duration_s),
                "--parent-pid", str(os.getpid()), "--workdir", workdir,
-               "--exit-when-silent", repr(silence_exit_s), *extra]
+               "--exit-when-silent", repr(silence_exit_s), *extra,
+               *(("--control-stdin",) if control else ())]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True)
+                                     stdin=subprocess.PIPE if control else None, text=True)
         line = self.proc.stdout.readline()          # the rig prints READY once its loop runs
         if not line.startswith("READY"):
             self.proc.kill()
@@ -111,6 +115,23 @@ class RigProcess:
             self.died = f"the virtual rig died ({how})" + (f": {tail[-1]}" if tail else "")
         return self.died
 
+    def command(self, line: str, timeout_s: float = 10.0) -> str:
+        """One command on the control channel, its one-line answer (``OK ...``/``ERR ...``).
+        The rig answers within its control period; it writes nothing else on stdout."""
+        gone = "the virtual rig's control channel is closed"
+        try:
+            self.proc.stdin.write(line + "\n")
+            self.proc.stdin.flush()
+        except (AttributeError, OSError, ValueError) as err:
+            raise TransportError(f"{gone} ({self.exit_reason() or err})") from err
+        ready, _, _ = select.select([self.proc.stdout], [], [], timeout_s)
+        if not ready:
+            raise TransportTimeout(f"the virtual rig did not answer {line!r} within {timeout_s:g} s")
+        answer = self.proc.stdout.readline()
+        if not answer:
+            raise TransportError(f"{gone} ({self.exit_reason() or 'end of file'})")
+        return answer.strip()
+
     def stop(self, timeout_s: float = 10.0) -> None:
         self.exit_reason()
         if self.proc.poll() is None:
@@ -120,5 +141,9 @@ class RigProcess:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
-        for f in (self.proc.stdout, self.proc.stderr):
-            f.close()
+        for f in (self.proc.stdin, self.proc.stdout, self.proc.stderr):
+            if f is not None:
+                try:
+                    f.close()
+                except OSError:
+                    pass            # stdin: the rig is gone, the pipe broken
