@@ -8,6 +8,7 @@ import can
 import pytest
 
 SOCKETCAN_CHANNEL = os.environ.get("SMA_HIL_SOCKETCAN_CHANNEL", "vcan0")
+pytest_plugins = ["pytester"]        # the sma_bench plugin's tests run users' test files
 
 
 @pytest.fixture

@@ -106,12 +106,23 @@ def _test_of(predicate):
 
 
 def _describe(predicate) -> str:
+    """``== value``, a lambda's own text (cut from its line), or a function's name."""
     if not callable(predicate):
         return f"== {predicate!r}"
+    name = getattr(predicate, "__qualname__", repr(predicate))
     try:
         src = " ".join(inspect.getsource(predicate).split())
     except (OSError, TypeError):
-        src = getattr(predicate, "__qualname__", repr(predicate))
+        return name
+    if "<lambda>" not in name or "lambda" not in src:
+        return name
+    src, depth = src[src.index("lambda"):], 0
+    for i, ch in enumerate(src):            # the lambda ends at a ',' or ')' of its caller
+        depth += ch in "([{"
+        depth -= ch in ")]}"
+        if depth < 0 or (depth == 0 and ch == ","):
+            src = src[:i]
+            break
     return src if len(src) <= 120 else src[:117] + "..."
 
 

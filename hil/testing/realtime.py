@@ -62,7 +62,11 @@ class RealtimeBench(Bench):
             raise ConfigError(cfg.path, "bus.interface", "sma_serial is a point-to-point link: "
                               "a bench cannot monitor it beside the rig or the controller; "
                               "use sma_local or SocketCAN")
-        bus_cfg, child_sets = claim(cfg.bus)
+        if not self.virtual_rig and cfg.bus.interface == "sma_local" and cfg.bus.channel is None:
+            raise ConfigError(cfg.path, "bus.channel", "an external rig on sma_local is on a "
+                              "channel of its own: name it (bus.channel, or --sma-set)")
+        # an external rig is on the channel already: join it
+        bus_cfg, child_sets = claim(cfg.bus, join=not self.virtual_rig)
         self.bus_config = python_can_args(bus_cfg)
         self.rig_proc: RigProcess | None = None
         self.ctl_proc: subprocess.Popen | None = None

@@ -27,8 +27,10 @@ def text(bench, i: int) -> str:
         lines.append(f"  injected {f.spec}: from {start}{end}")
     counts = st.frame_counts()
     bad = {k: v for k, v in counts["rejected"].items() if v}
-    if bad or counts["unknown_id"]:
-        lines.append(f"  frames the monitor rejected: {bad}, unknown IDs {counts['unknown_id']}")
+    odd = {k: v for k, v in counts["counter_anomalies"].items() if v}
+    if bad or odd or counts["unknown_id"]:
+        lines.append(f"  frames the monitor rejected (CRC, length, range): {bad}; alive-counter "
+                     f"repeats or jumps: {odd}; unknown IDs: {counts['unknown_id']}")
     for kind, path in (("trace", bench.trace_path), ("plot", bench.plot_made)):
         if path:
             lines.append(f"  {kind}: {path}")

@@ -7,10 +7,11 @@ units (the DBC's: rad, rad/s, K, duty 0..1).  A signal with a value table
 :class:`NamedValue`: an ``int`` that also equals its name, so ``v == "ARMED"`` and
 ``v == 1`` both hold; its history is numeric.
 
-Frames are checked as a receiver would (length, CRC, range; the counter with the widest
-tolerance E2E allows, since injected faults drop frames on purpose): a frame that fails
-is counted in ``rejected`` and never becomes a value.  The bench's own frames
-(``Bench.send``) are recorded as sent.
+Frames are checked as a receiver would (length, CRC, range): a frame that fails is
+counted in ``rejected`` and never becomes a value.  The alive counter is watched, not
+enforced: a monitor shows what is on the bus, so a repeated counter or a jump beyond
+what E2E tolerates (a frame replayed, a long dropout) is counted in ``counter_anomalies``
+and the frame recorded.  The bench's own frames (``Bench.send``) are recorded as sent.
 
 Memory is fixed: each message keeps its last ``capacity`` frames (a ring of numpy rows:
 ``HISTORY_FRAMES`` by default, 10 s of 1 kHz EncoderReports, 100 s of the 10 ms statuses);
@@ -24,12 +25,12 @@ import threading
 
 import numpy as np
 
-from drivers.errors import ProtocolError, UnknownIdError
+from drivers.errors import CounterError, ProtocolError, UnknownIdError
 from firmware_model.dbc_facts import ControllerState
 from hil.measure.series import SeriesBuffer
 
 HISTORY_FRAMES = 10_000
-MONITOR_COUNTER_TOLERANCE = 14       # E2E's widest: a monitor must not drop a stream's values
+MONITOR_COUNTER_TOLERANCE = 14       # E2E's widest: frames lost by a drop are no anomaly
 SHOWN_VALUES, SHOWN_CHANGES = 10, 8  # how much of a signal's history a failure shows
 
 
@@ -89,6 +90,7 @@ class SignalStore:
         self._name_of = {c.frame_id: n for n, c in protocol.messages.items()}
         self.lock = threading.Lock()
         self.rejected = dict.fromkeys(protocol.messages, 0)
+        self.counter_anomalies = dict.fromkeys(protocol.messages, 0)
         self.unknown = 0
         self.sent = dict.fromkeys(protocol.messages, 0)
         self.used: dict[str, None] = {}       # the signals a test touched, in order
@@ -112,6 +114,16 @@ class SignalStore:
             with self.lock:
                 self.unknown += 1
             return
+        except CounterError:                  # length and CRC held: the values are real
+            name = self._name_of[msg.arbitration_id]
+            with self.lock:
+                self.counter_anomalies[name] += 1
+            try:
+                r = name, self.protocol.codec(name).decode_checked(msg.data)
+            except ProtocolError:
+                with self.lock:
+                    self.rejected[name] += 1
+                return
         except ProtocolError:
             with self.lock:
                 self.rejected[self._name_of[msg.arbitration_id]] += 1
@@ -230,6 +242,7 @@ class SignalStore:
         with self.lock:
             return {"received": {n: r.count - self.sent[n] for n, r in self.rings.items()},
                     "sent_by_bench": dict(self.sent), "rejected": dict(self.rejected),
+                    "counter_anomalies": dict(self.counter_anomalies),
                     "unknown_id": self.unknown}
 
     # -- failure text -----------------------------------------------------------------
@@ -247,7 +260,7 @@ class SignalStore:
         held = f"{len(t)} of {total} values held, t = {t[0]:.4f} .. {t[-1]:.4f} s"
         if lay.choices:
             return f"{signal}: {held}; changes: {self._changes(signal, t, col)}"
-        last = " | ".join(f"{tt:.4f} s: {self.typed(signal, x)!r}"
+        last = " | ".join(f"{tt:.4f} s: {self.typed(signal, x):.6g}"
                           for tt, x in zip(t[-SHOWN_VALUES:], col[-SHOWN_VALUES:]))
         return (f"{signal}{unit}: {held}, min {col.min():.6g}, max {col.max():.6g}; "
                 f"last {min(len(t), SHOWN_VALUES)}: {last}")
