@@ -180,7 +180,6 @@ def test_the_rig_child_takes_faults_on_its_control_channel():
         rig = RigProcess(BENCH, work, 60.0, [a for o in sets for a in ("--set", o)],
                          silence_exit_s=60.0, control=True)
         try:
-            before = time.monotonic_ns()
             ok, n, start = rig.command("fault burst_drop@0.2+0.1:to_rig").split()
             after = time.monotonic_ns()
             assert ok == "OK" and n == "1" and start == "-1"   # no controller: pending

@@ -1,9 +1,8 @@
 """The plugin as a user meets it: a test file in a directory outside the repository,
 run by pytest in a process of its own, with only the installed package (pytester).
 Oracles: pytest's own outcomes, its JUnit XML, and the files it names."""
-import math
-import sys
 import subprocess
+import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 

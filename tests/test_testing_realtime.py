@@ -15,7 +15,7 @@ import pytest
 from drivers.local_dir import runtime_dir, unique_channel
 from hil.app.fault_process import DRIFT_SETTINGS
 from hil.runtime.rigproc import RigProcess, RunDir
-from hil.testing.bench import BenchError
+from hil.testing.spec import BenchError
 
 ROOT = Path(__file__).resolve().parent.parent
 BENCH = ROOT / "bench_configs" / "virtual_rig.toml"
@@ -78,7 +78,7 @@ def test_a_child_that_dies_fails_the_test_with_its_reason(sma_bench_factory):
 
 KILLED_PARENT = """
 import sys, time
-from hil.testing.bench import BenchSpec
+from hil.testing.spec import BenchSpec
 from hil.testing.realtime import RealtimeBench
 b = RealtimeBench(BenchSpec(overrides=tuple(sys.argv[1:])))
 print(b.rig_proc.proc.pid, b.ctl_proc.pid, b._work.path, flush=True)

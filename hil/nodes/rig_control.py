@@ -11,7 +11,8 @@ applied yet), it is counted from the scenario's start.
 :class:`StdinControl` is the channel of ``sma-hil rig --control-stdin`` (the pytest
 plugin's realtime bench, ``hil.testing``): one command per line on stdin, one answer
 per line on stdout.  The rig's loop calls :meth:`StdinControl.poll` at most once per
-``CONTROL_PERIOD_S``; it costs one non-blocking ``read`` when nothing was sent.
+``hil.runtime.loops.CONTROL_PERIOD_S`` (10 ms); it costs one non-blocking ``read``
+when nothing was sent.
 
     fault KIND@START+DURATION[:DIR][=MAG]   ->  OK <id> <start_ns>   (start_ns -1: pending,
                                                 the scenario has not started)
@@ -34,7 +35,6 @@ import sys
 
 from drivers.errors import ConfigError
 from hil.nodes.faults import BUS_KINDS, PROCESS_KINDS, Fault, parse
-from hil.runtime.loops import CONTROL_PERIOD_S  # noqa: F401  (the loop reads it this often)
 
 _TINY_S = 1e-9
 

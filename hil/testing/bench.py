@@ -18,85 +18,23 @@ from __future__ import annotations
 import contextlib
 import inspect
 import math
-import threading
 import time
-from dataclasses import dataclass, field
 
 import can
 
 from drivers.bus import send_frame
-from drivers.errors import ConfigError, SmaHilError
+from drivers.errors import SmaHilError
 from drivers.protocol import load_protocol
 from hil.bench import benches, config as bench_config
 from hil.nodes.faults import PROCESS_KINDS, Fault, check_injectable, parse
-from hil.testing.signals import HISTORY_FRAMES, SignalStore
+from hil.testing.signals import SignalStore, TraceFile
+from hil.testing.spec import BenchSpec, InjectedFault, check_spec
 
-MODES = ("realtime", "lockstep")
-RIGS = ("virtual", "external")
 SEND_TIMEOUT_S = 0.05
 # what a real-time bench adds to a detection time it observes: the stalls of a shared
 # machine's processes (up to 22 ms measured in an hour's soak, docs/realtime.md) twice,
 # which covers the monitor's own receive delay too
 REALTIME_STALL_S = 0.05
-
-
-class BenchError(SmaHilError):
-    """The bench itself failed: a process died, the bus failed, heaters not confirmed off."""
-
-
-@dataclass(frozen=True)
-class BenchSpec:
-    """What the fixtures ask for (validated by :func:`check_spec`)."""
-    bench: str | None = None
-    controller: bool = True
-    mode: str = "realtime"
-    rig: str = "virtual"
-    overrides: tuple[str, ...] = ()
-    trace_path: str | None = None
-    plot_path: str | None = None          # written when a test using the bench fails
-    history: int = HISTORY_FRAMES
-
-
-def check_spec(spec: BenchSpec) -> None:
-    if spec.mode not in MODES:
-        raise ConfigError("sma_bench", "mode", f"{spec.mode!r}; allowed: {', '.join(MODES)}")
-    if spec.rig not in RIGS:
-        raise ConfigError("sma_bench", "rig", f"{spec.rig!r}; allowed: {', '.join(RIGS)}")
-    if not isinstance(spec.controller, bool):
-        raise ConfigError("sma_bench", "controller", f"{spec.controller!r}: True or False")
-    if spec.mode == "lockstep" and spec.rig == "external":
-        raise ConfigError("sma_bench", "rig", "lock-step runs the virtual rig in this process: "
-                          "an external rig needs mode=\"realtime\"")
-
-
-@dataclass
-class InjectedFault:
-    """What ``Bench.inject`` yields: the fault, and when it started and ended (bench
-    time, s; ``start_s`` None while it waits for the rig's scenario to start)."""
-    spec: str
-    fault: Fault
-    start_s: float | None
-    end_s: float | None = None
-    key: object = field(default=None, repr=False)
-
-
-class TraceFile:
-    """Every frame the monitor saw or sent, candump/asc/... by suffix (``can.Logger``)."""
-
-    def __init__(self, path: str, channel: str):
-        self.path, self.channel = path, channel
-        self._writer = can.Logger(path)
-        self._lock = threading.Lock()
-
-    def write(self, msg: can.Message) -> None:
-        if msg.channel is None:
-            msg.channel = self.channel
-        with self._lock:
-            self._writer.on_message_received(msg)
-
-    def close(self) -> None:
-        with self._lock:
-            self._writer.stop()
 
 
 def _test_of(predicate):

@@ -2,7 +2,7 @@
 very objects the real-time processes run, in this process on python-can's in-process
 ``virtual`` bus, one period at a time (``hil.runtime.loops.lockstep_period``: the rig
 reports at t, the controller answers at t + 100 us, the rig applies it at t + 200 us).
-Deterministic, and as fast as the machine computes (about 7x real time on one vCPU).
+Deterministic, and as fast as the machine computes (docs/testing.md, "Measured").
 
 The monitor is a third bus on the same channel, read after every period; a frame is
 stamped with the simulated time its sender sent it (the rig's at t, every other at
@@ -16,13 +16,13 @@ from __future__ import annotations
 import uuid
 
 from drivers.bus import BusConfig, open_bus
-from drivers.errors import ConfigError
 from hil.nodes.controller import ControllerNode
 from hil.nodes.faults import FaultClock, FaultyBus
 from hil.nodes.rig import RigNode
 from hil.nodes.rig_control import LiveFaults
 from hil.runtime.loops import drain, lockstep_period
-from hil.testing.bench import Bench, BenchSpec
+from hil.testing.bench import Bench
+from hil.testing.spec import BenchSpec
 
 LATENCY_NS = 100_000
 
@@ -41,10 +41,7 @@ class LockstepBench(Bench):
     mode = "lockstep"
 
     def __init__(self, spec: BenchSpec):
-        super().__init__(spec)
-        if not self.virtual_rig:
-            raise ConfigError("sma_bench", "rig", "lock-step runs the virtual rig in this "
-                              "process: an external rig needs mode=\"realtime\"")
+        super().__init__(spec)                   # (check_spec: lock-step's rig is virtual)
         cfg, proto = self.config, self.protocol
         channel = f"sma-bench-{uuid.uuid4().hex}"
         self.bus_config = {"interface": "virtual", "channel": channel}

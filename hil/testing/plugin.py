@@ -105,7 +105,7 @@ class BenchFactory:
                  trace=True, history=None):
         __tracebackhide__ = True
         from drivers.errors import ConfigError, SmaHilError
-        from hil.testing.bench import BenchSpec
+        from hil.testing.spec import BenchSpec
         from hil.testing.signals import HISTORY_FRAMES
         cfg = self.request.config
         stem = self.out_dir / f"sma_bench-{len(self.benches) + 1}"
@@ -135,7 +135,7 @@ class BenchFactory:
 
 
 def open_bench(spec):
-    from hil.testing.bench import check_spec
+    from hil.testing.spec import check_spec
     check_spec(spec)
     if spec.mode == "lockstep":
         from hil.testing.lockstep import LockstepBench

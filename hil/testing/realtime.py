@@ -29,7 +29,8 @@ import time
 from drivers.bus import claim, open_bus
 from drivers.errors import ConfigError
 from hil.runtime.rigproc import RigProcess, RunDir
-from hil.testing.bench import Bench, BenchError, BenchSpec
+from hil.testing.bench import Bench
+from hil.testing.spec import BenchError, BenchSpec
 
 BENCH_MAX_S = 86_400.0       # the children's own backstop: a bench lives as long as its test
 START_TIMEOUT_S = 60.0       # a cold numba cache compiles the plant first (tens of seconds)

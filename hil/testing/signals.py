@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import threading
 
+import can
 import numpy as np
 
 from drivers.errors import CounterError, ProtocolError, UnknownIdError
@@ -271,3 +272,22 @@ class SignalStore:
                 for a, b in zip(edges, [*edges[1:], len(col)])]
         shown = " -> ".join(f"{name} {a:.4f}..{b:.4f} s" for name, a, b in runs[-SHOWN_CHANGES:])
         return ("... -> " if len(runs) > SHOWN_CHANGES else "") + shown
+
+
+class TraceFile:
+    """Every frame the monitor saw or sent, candump/asc/... by suffix (``can.Logger``)."""
+
+    def __init__(self, path: str, channel: str):
+        self.path, self.channel = path, channel
+        self._writer = can.Logger(path)
+        self._lock = threading.Lock()
+
+    def write(self, msg: can.Message) -> None:
+        if msg.channel is None:
+            msg.channel = self.channel
+        with self._lock:
+            self._writer.on_message_received(msg)
+
+    def close(self) -> None:
+        with self._lock:
+            self._writer.stop()
