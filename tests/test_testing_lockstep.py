@@ -153,3 +153,16 @@ def test_teardown_reports_heaters_it_cannot_confirm_off():
     ok.close()
     assert ok.problems == [] and ok.rig.duty_pos == ok.rig.duty_neg == 0.0
     assert ok.rig.hw.p_pos == ok.rig.hw.p_neg == 0.0
+
+
+@pytest.mark.parametrize("kw, says", [
+    ({"history": 1}, "history: 1: frames kept per message, an integer >= 2"),
+    ({"overrides": 5}, "overrides: 5: give a list of"),
+    ({"overrides": ["rig.rate_Hz=fast"]}, "rig.rate_Hz: must be of type float"),
+    ({"rig": "external"}, "lock-step runs the virtual rig in this process"),
+    ({"controller": "yes"}, "controller: 'yes': True or False"),
+])
+def test_bad_factory_arguments_fail_the_test_in_one_line(lockstep, kw, says):
+    with pytest.raises(pytest.fail.Exception, match="sma_bench: configuration error: ") as e:
+        lockstep(**kw)
+    assert says in str(e.value) and "\n" not in str(e.value)

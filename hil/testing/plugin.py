@@ -90,7 +90,12 @@ def overrides_of(overrides) -> tuple[str, ...]:
         return (overrides,)
     if isinstance(overrides, Mapping):
         return tuple(f"{k}={_toml(v)}" for k, v in overrides.items())
-    return tuple(overrides)
+    out = tuple(overrides) if isinstance(overrides, (list, tuple)) else None
+    if out is None or not all(isinstance(o, str) for o in out):
+        from drivers.errors import ConfigError
+        raise ConfigError("sma_bench", "overrides", f"{overrides!r}: give a list of "
+                          "\"SECTION.KEY=VALUE\" strings or a {\"SECTION.KEY\": value} dict")
+    return out
 
 
 class BenchFactory:
@@ -109,14 +114,15 @@ class BenchFactory:
         from hil.testing.signals import HISTORY_FRAMES
         cfg = self.request.config
         stem = self.out_dir / f"sma_bench-{len(self.benches) + 1}"
-        spec = BenchSpec(
-            bench=session_bench(cfg) if bench is None else str(bench), controller=controller,
-            mode=mode or _option(cfg, "mode"), rig=rig or _option(cfg, "rig"),
-            overrides=(*(cfg.getoption("sma_set") or cfg.getini("sma_set") or ()),
-                       *overrides_of(overrides)),
-            trace_path=f"{stem}.log" if trace else None, plot_path=f"{stem}.png",
-            history=HISTORY_FRAMES if history is None else int(history))
         try:
+            spec = BenchSpec(
+                bench=session_bench(cfg) if bench is None else str(bench),
+                controller=controller, mode=mode or _option(cfg, "mode"),
+                rig=rig or _option(cfg, "rig"),
+                overrides=(*(cfg.getoption("sma_set") or cfg.getini("sma_set") or ()),
+                           *overrides_of(overrides)),
+                trace_path=f"{stem}.log" if trace else None, plot_path=f"{stem}.png",
+                history=HISTORY_FRAMES if history is None else history)
             b = open_bench(spec)
         except ConfigError as err:
             pytest.fail(f"sma_bench: configuration error: {err}", pytrace=False)
@@ -127,8 +133,11 @@ class BenchFactory:
 
     def close(self) -> None:
         problems = []
-        for b in reversed(self.benches):
-            b.close()
+        for b in reversed(self.benches):            # each one, whatever the others did
+            try:
+                b.close()
+            except Exception as err:
+                b.problems.append(f"teardown failed: {type(err).__name__}: {err}")
             problems += [f"{b.spec.bench or 'default bench'}: {p}" for p in b.problems]
         if problems:
             pytest.fail("sma_bench teardown: " + "; ".join(problems), pytrace=False)

@@ -71,7 +71,7 @@ class RealtimeBench(Bench):
         self.bus_config = python_can_args(bus_cfg)
         self.rig_proc: RigProcess | None = None
         self.ctl_proc: subprocess.Popen | None = None
-        self._killed: set[str] = set()
+        self._ended: set[str] = set()    # processes ended on purpose (killed, stopped)
         self._timers: dict[int, threading.Timer] = {}
         self._next_kill = 1
         self._stop = threading.Event()
@@ -157,12 +157,12 @@ class RealtimeBench(Bench):
             return
         if self._monitor_error:
             raise BenchError(self._monitor_error)
-        if self.rig_proc is not None and "rig" not in self._killed:
+        if self.rig_proc is not None and "rig" not in self._ended:
             why = self.rig_proc.exit_reason()
             if why:
                 raise BenchError(why)
         p = self.ctl_proc
-        if p is not None and "controller" not in self._killed and p.poll() is not None:
+        if p is not None and "controller" not in self._ended and p.poll() is not None:
             how = (f"killed by {signal.Signals(-p.returncode).name}" if p.returncode < 0
                    else f"exit status {p.returncode}")
             raise BenchError(f"the controller process ended ({how}): {self._controller_tail()}")
@@ -206,7 +206,7 @@ class RealtimeBench(Bench):
         return key
 
     def _kill(self, which: str) -> None:
-        self._killed.add(which)              # before the kill: its death is expected
+        self._ended.add(which)               # before the kill: its death is expected
         proc = self.ctl_proc if which == "controller" else self.rig_proc.proc
         if proc is not None and proc.poll() is None:
             proc.send_signal(signal.SIGKILL)
@@ -219,8 +219,9 @@ class RealtimeBench(Bench):
     # -- teardown ---------------------------------------------------------------------
     def _stop_controller(self) -> bool:
         p = self.ctl_proc
-        if p is None or "controller" in self._killed or p.poll() is not None:
+        if p is None or "controller" in self._ended or p.poll() is not None:
             return False
+        self._ended.add("controller")
         p.send_signal(signal.SIGTERM)        # its orderly stop: IDLE, then heaters off last
         try:
             p.wait(STOP_TIMEOUT_S)

@@ -36,6 +36,9 @@ def check_spec(spec: BenchSpec) -> None:
         raise ConfigError("sma_bench", "rig", f"{spec.rig!r}; allowed: {', '.join(RIGS)}")
     if not isinstance(spec.controller, bool):
         raise ConfigError("sma_bench", "controller", f"{spec.controller!r}: True or False")
+    if isinstance(spec.history, bool) or not isinstance(spec.history, int) or spec.history < 2:
+        raise ConfigError("sma_bench", "history", f"{spec.history!r}: frames kept per "
+                          "message, an integer >= 2")
     if spec.mode == "lockstep" and spec.rig == "external":
         raise ConfigError("sma_bench", "rig", "lock-step runs the virtual rig in this process: "
                           "an external rig needs mode=\"realtime\"")
@@ -43,8 +46,10 @@ def check_spec(spec: BenchSpec) -> None:
 
 @dataclass
 class InjectedFault:
-    """What ``Bench.inject`` yields: the fault, and when it started and ended (bench
-    time, s; ``start_s`` None while it waits for the rig's scenario to start)."""
+    """What ``Bench.inject`` yields, times in bench seconds: ``start_s`` when the fault
+    starts (None while it waits for the rig's scenario to start), ``end_s`` when the
+    ``with`` block ended it (None for a process fault: a killed process stays dead).  A
+    fault whose duration ran out first ended at ``start_s + fault.duration_s``."""
     spec: str
     fault: Fault
     start_s: float | None
