@@ -104,7 +104,8 @@ def test_bad_options_are_one_line_errors(pytester):
     r.assert_outcomes(errors=1)
     r.stdout.fnmatch_lines(["*sma_bench: configuration error: no_such_bench: (file): no such "
                             "file, and not a packaged bench; packaged: *virtual_rig*"])
-    assert "Traceback" not in r.stdout.str() and "raise " not in r.stdout.str()
+    out = r.stdout.str()
+    assert "Traceback" not in out and "raise " not in out and "During handling" not in out
     r = pytester.runpytest_subprocess("--sma-mode", "fast")
     r.assert_outcomes(errors=1)
     r.stdout.fnmatch_lines(["*sma_bench: configuration error: sma_bench: mode: 'fast'; "

@@ -125,11 +125,13 @@ class BenchFactory:
                 history=HISTORY_FRAMES if history is None else history)
             b = open_bench(spec)
         except ConfigError as err:
-            pytest.fail(f"sma_bench: configuration error: {err}", pytrace=False)
+            problem = f"configuration error: {err}"
         except SmaHilError as err:
-            pytest.fail(f"sma_bench: the bench did not start: {err}", pytrace=False)
-        self.benches.append(b)
-        return b
+            problem = f"the bench did not start: {err}"
+        else:
+            self.benches.append(b)
+            return b
+        pytest.fail(f"sma_bench: {problem}", pytrace=False)     # outside: no chained error
 
     def close(self) -> None:
         problems = []
