@@ -2,7 +2,6 @@
 outside the repository, pytest in a process of its own) in both modes; and the three
 benches of test_benches_in_parallel.py on two pytest-xdist workers at once."""
 import shutil
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
@@ -32,10 +31,11 @@ def test_the_examples_pass(pytester, mode):
 
 def test_three_benches_in_parallel_do_not_disturb_each_other(pytester):
     copy_examples(pytester)
-    r = pytester.runpytest_subprocess("-n", "2", "-v", "--junitxml=junit.xml",
-                                      "test_benches_in_parallel.py", *SHARED_MACHINE)
+    r = pytester.runpytest_subprocess("-n", "2", "-v", "test_benches_in_parallel.py",
+                                      *SHARED_MACHINE)
     r.assert_outcomes(passed=3)
     r.stdout.fnmatch_lines_random(["*[[]gw0[]]*PASSED*", "*[[]gw1[]]*PASSED*"])   # both workers
-    channels = {p.get("value") for p in ET.parse(pytester.path / "junit.xml").iter("property")
-                if p.get("name") == "sma_bench_channel"}
-    assert len(channels) == 3                                # a channel of its own each
+    # each bench's trace names the channel it was on (candump: "(time) channel ID#data")
+    traces = {t.resolve() for t in pytester.path.glob("runpytest-*/**/sma_bench-1.log")}
+    channels = {t.read_text().split("\n", 1)[0].split()[1] for t in traces}
+    assert len(traces) == 3 and len(channels) == 3           # a channel of its own each

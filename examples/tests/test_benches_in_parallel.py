@@ -8,10 +8,9 @@ import pytest
 
 
 @pytest.mark.parametrize("setpoint_deg", [4.0, 8.0, 12.0])
-def test_each_bench_holds_its_own_setpoint(sma_bench_factory, setpoint_deg, record_property):
+def test_each_bench_holds_its_own_setpoint(sma_bench_factory, setpoint_deg):
     target = math.radians(setpoint_deg)
     bench = sma_bench_factory(overrides={"scenario.setpoint_deg": setpoint_deg})
-    record_property("sma_bench_channel", bench.bus_config["channel"])
     bench.wait_for("ControllerStatus.state", "RUNNING", timeout_s=20.0)
     bench.wait_for("EncoderReport.angle", lambda a: abs(a - target) < math.radians(0.5),
                    timeout_s=2.0)
