@@ -240,6 +240,8 @@ class LocalBus(can.BusABC):
             try:     # in slices: closing an epoll does not wake a thread waiting on it
                 events = self._wait(SLICE_S if wait < 0 else min(wait, SLICE_S))
             except (OSError, ValueError) as err:    # closed by shutdown() in another thread
+                if self._closed:                    # (select woke, then the epoll was gone)
+                    raise can.CanOperationError(f"{self._where}: the bus is shut down") from err
                 raise can.CanOperationError(f"{self._where}: receive failed: {err}") from err
             for fd, _ in events:
                 if fd == self._lfd:
