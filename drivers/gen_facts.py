@@ -3,7 +3,8 @@ tables), every signal's physical range and the messages' cycle and receive timeo
 
 Enums are the DBC's value tables; ``RANGE`` is every signal's physical range
 ``(minimum, maximum, unit)`` by ``"Message.signal"``; ``CYCLE_S`` and ``RX_TIMEOUT_S``
-are each message's GenMsgCycleTime and RxTimeoutMs in seconds.
+are each message's GenMsgCycleTime and RxTimeoutMs in seconds (an event message, which
+has neither, is in neither).
 
 The DBC is the one source of these facts.  The firmware cannot read a DBC (no files, no
 cantools on an MCU), so the facts are generated into a plain module it imports, the way a
@@ -27,7 +28,8 @@ ENUM_NAMES = {("ControllerStatus", "state"): "ControllerState",
               ("ControllerStatus", "fault_code"): "ControllerFault",
               ("RigStatus", "rig_state"): "RigState",
               ("RigStatus", "rig_fault"): "RigFault",
-              ("Reference", "mode"): "ReferenceMode"}
+              ("Reference", "mode"): "ReferenceMode",
+              ("OperatorCommand", "command"): "OperatorAction"}
 
 HEADER = ('"""Generated from drivers/sma_rig.dbc by ``python -m drivers.gen_facts``: do not '
           'edit\n(tests/test_protocol_facts.py fails when the two disagree; what is here: '
@@ -56,7 +58,8 @@ def render(proto: Protocol) -> str:
                        f"\"{s.unit}\"),\n")
     out.append("}\n")
     out.append("CYCLE_S = {\n" + "".join(
-        f"    \"{n}\": {c.cycle_time_ms / 1000.0!r},\n" for n, c in proto.messages.items()) + "}\n")
+        f"    \"{n}\": {c.cycle_time_ms / 1000.0!r},\n" for n, c in proto.messages.items()
+        if c.cycle_time_ms) + "}\n")
     out.append("RX_TIMEOUT_S = {\n" + "".join(
         f"    \"{n}\": {c.timeout_ms / 1000.0!r},\n" for n, c in proto.messages.items()
         if c.timeout_ms) + "}\n")

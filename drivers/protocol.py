@@ -3,8 +3,9 @@
 ``drivers/sma_rig.dbc`` is the single source of truth (docs/protocol.md explains it for
 firmware authors).  :func:`load_protocol` reads it with cantools and checks what the rest
 of the code relies on: every message is E2E profile-2 protected (``crc`` at byte 0,
-``counter`` in bits 8..11, a unique ``E2EDataID``), has a cycle time, a standard 11-bit
-ID, and value tables that lie inside the signal's range.
+``counter`` in bits 8..11, a unique ``E2EDataID``), has a cycle time if it is cyclic
+(the one event message, OperatorCommand, has none), a standard 11-bit ID, and value
+tables that lie inside the signal's range.
 
 Each :class:`Protocol` is independent (no module-level state): the rig and the
 controller in one test process each load their own and keep their own counters.
@@ -51,8 +52,13 @@ def _check_message(msg: Any, codec: Codec, where: str) -> None:
     key = f"BO_ {msg.name}"
     if msg.is_extended_frame or msg.frame_id > 0x7FF or msg.length > 8:
         raise ConfigError(where, key, "classic CAN only: 11-bit ID, at most 8 data bytes")
-    if not msg.cycle_time:
-        raise ConfigError(where, key, "GenMsgCycleTime missing: every message is cyclic")
+    # cyclic messages need their period (receivers derive timeouts from it); an event
+    # message (GenMsgSendType NoMsgSendType: the operator's commands) must not claim one
+    if msg.send_type == "Cyclic" and not msg.cycle_time:
+        raise ConfigError(where, key, "GenMsgCycleTime missing: a cyclic message needs one")
+    if msg.send_type != "Cyclic" and msg.cycle_time:
+        raise ConfigError(where, key, f"GenMsgCycleTime {msg.cycle_time} on an event message: "
+                          "set GenMsgSendType Cyclic, or no cycle time")
     for s in codec.layouts:
         outside = [k for k in s.choices if not s.lo <= k * s.scale + s.offset <= s.hi]
         if outside:

@@ -43,12 +43,22 @@ class ControllerFault(IntEnum):
     OVERTEMP = 8
     INTERLOCK = 9
     INVALID_REQUEST = 10
+    OPERATOR_STOP = 11
 
 
 class ReferenceMode(IntEnum):
     """Reference.mode"""
     ANGLE = 0
     ANGLE_RATE = 1
+
+
+class OperatorAction(IntEnum):
+    """OperatorCommand.command"""
+    NONE = 0
+    ARM = 1
+    DISARM = 2
+    STOP = 3
+    CLEAR = 4
 
 
 RANGE = {
@@ -72,6 +82,7 @@ RANGE = {
     "Reference.mode": (0.0, 1.0, ""),
     "Reference.angle": (-0.6, 0.6, "rad"),
     "Reference.rate": (-50.0, 50.0, "rad/s"),
+    "OperatorCommand.command": (0.0, 4.0, ""),
 }
 CYCLE_S = {
     "EncoderReport": 0.001,

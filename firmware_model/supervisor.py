@@ -37,12 +37,15 @@ from firmware_model.dbc_facts import ControllerFault, ControllerState
 BOOT, IDLE, ARMED, RUNNING, FAULT = ControllerState
 F = ControllerFault
 (F_NONE, F_ENCODER_TIMEOUT, F_RIG_STATUS_TIMEOUT, F_E2E_ERRORS, F_RIG_FAULT, F_OVERRUN,
- F_REFERENCE_TIMEOUT, F_OUT_OF_RANGE, F_OVERTEMP, F_INTERLOCK, F_INVALID_REQUEST) = F
+ F_REFERENCE_TIMEOUT, F_OUT_OF_RANGE, F_OVERTEMP, F_INTERLOCK, F_INVALID_REQUEST,
+ F_OPERATOR_STOP) = F
 # F_OVERTEMP: a wire's temperature (estimate or measurement) at/above temp_limit_K;
 # F_INTERLOCK: the law asked for both wires at once; F_INVALID_REQUEST: non-finite
 # requests for longer than the staleness limit; F_OVERRUN: the loop cannot keep its
 # period (detected by the real-time runner, hil/runtime/loops.py, tripped here);
-# F_REFERENCE_TIMEOUT: a reference from the bus went stale (tripped by its source)
+# F_REFERENCE_TIMEOUT: a reference from the bus went stale (tripped by its source, under
+# reference.on_stale = "latch"); F_OPERATOR_STOP: the operator's emergency stop (an
+# OperatorCommand STOP frame, tripped by the bridge; cleared like any other fault)
 E2E_TOLERANCE_MAX = 255   # bounds the ring in C
 SLEW_SNAP = 1e-9          # a ramp within this of its target has reached it (float sums)
 

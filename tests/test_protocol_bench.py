@@ -19,7 +19,7 @@ def test_bench_reports_codec_and_round_trip_side_by_side(tmp_path, capsys):
     assert time.monotonic() - t0 < 30
     result = json.loads(out.read_text())
     assert set(result["codec"]) == {"EncoderReport", "HeaterCommand", "RigStatus",
-                                    "ControllerStatus", "Reference"}
+                                    "ControllerStatus", "Reference", "OperatorCommand"}
     for row in result["codec"].values():
         # A regression guard, not the 5x claim: CI machines are noisy.
         assert row["encode_speedup"] > 2 and row["decode_speedup"] > 2

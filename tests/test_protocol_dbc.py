@@ -24,6 +24,7 @@ def test_messages_ids_cycle_times_and_data_ids():
         "RigStatus": (0x140, 8, 10, 0x3C, 50),
         "ControllerStatus": (0x150, 4, 10, 0x4D, 50),
         "Reference": (0x160, 8, 10, 0x5E, 100),
+        "OperatorCommand": (0x170, 4, None, 0x6F, None),     # an event message: no cycle
     }
     senders = {n: c.message.senders for n, c in P.messages.items()}
     assert senders["EncoderReport"] == ["Rig"] and senders["HeaterCommand"] == ["Controller"]
@@ -55,8 +56,9 @@ def test_cantools_dump_shows_every_message():
     assert out.returncode == 0, out.stderr
     assert out.stderr == ""
     for c in P.messages.values():
+        cycle = c.cycle_time_ms or "-"          # "-": an event message
         assert re.search(rf"Name:\s+{c.name}\n\s+Id:\s+0x{c.frame_id:x}\n\s+Length:\s+"
-                         rf"{c.length} bytes\n\s+Cycle time:\s+{c.cycle_time_ms} ms", out.stdout)
+                         rf"{c.length} bytes\n\s+Cycle time:\s+{cycle} ms", out.stdout)
 
 
 def _variant(tmp_path: Path, old: str, new: str) -> Path:
@@ -75,6 +77,8 @@ def _variant(tmp_path: Path, old: str, new: str) -> Path:
     ('BA_ "E2EDataID" BO_ 352 94;', 'BA_ "E2EDataID" BO_ 352 26;', "BO_ Reference",
      "already used by EncoderReport"),
     ('BA_ "GenMsgCycleTime" BO_ 320 10;', "", "BO_ RigStatus", "GenMsgCycleTime missing"),
+    ('BA_ "GenMsgSendType" BO_ 368 1;', 'BA_ "GenMsgSendType" BO_ 368 1;\n'
+     'BA_ "GenMsgCycleTime" BO_ 368 10;', "BO_ OperatorCommand", "on an event message"),
     ('VAL_ 352 mode 0 "ANGLE" 1 "ANGLE_RATE" ;', 'VAL_ 352 mode 0 "ANGLE" 9 "X" ;',
      "BO_ Reference.mode", r"value table entries \[9\] lie outside"),
 ])

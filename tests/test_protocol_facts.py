@@ -28,8 +28,11 @@ def test_every_value_table_is_an_enum_with_the_same_names_and_values():
 
 def test_ranges_and_timeouts_are_the_dbcs():
     for m in DB.messages:
-        assert dbc_facts.CYCLE_S[m.name] == m.cycle_time / 1000.0
-        assert dbc_facts.RX_TIMEOUT_S[m.name] == m.dbc.attributes["RxTimeoutMs"].value / 1000.0
+        if m.send_type == "Cyclic":
+            assert dbc_facts.CYCLE_S[m.name] == m.cycle_time / 1000.0
+            assert dbc_facts.RX_TIMEOUT_S[m.name] == m.dbc.attributes["RxTimeoutMs"].value / 1000.0
+        else:                       # the event message (OperatorCommand) has neither
+            assert m.name not in dbc_facts.CYCLE_S and m.name not in dbc_facts.RX_TIMEOUT_S
         for s in m.signals:
             if s.name not in ("crc", "counter"):
                 assert dbc_facts.RANGE[f"{m.name}.{s.name}"][:2] == (s.minimum, s.maximum)

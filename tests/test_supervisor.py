@@ -120,7 +120,7 @@ def test_trip_latches_the_first_reason_and_rejects_unknown_codes():
     go(s, pos=0.3, age=99)                       # a second cause does not overwrite it
     s.trip(sv.F_RIG_FAULT)
     assert s.fault == sv.F_OVERRUN
-    for bad in (0, 11, -1, 2.0):
+    for bad in (0, max(sv.F) + 1, -1, 2.0):
         with pytest.raises(ValueError, match="fault code"):
             s.trip(bad)
 
