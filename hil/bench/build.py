@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from drivers.errors import ConfigError
+from firmware_model.bus_reference import LATCH, RAMP, BusReference
+from firmware_model.dbc_facts import CYCLE_S
 from firmware_model.design import Assumption2, Design, design
 from firmware_model.firmware import Firmware
 from firmware_model.reference import SETPOINT, SINE, Reference
@@ -59,12 +61,37 @@ def plant_substeps(cfg: BenchConfig) -> int:
     return int(round(n))
 
 
-def reference(cfg: BenchConfig) -> Reference:
+def reference(cfg: BenchConfig) -> Reference | BusReference:
+    """The scenario's reference, or (``reference.source = "bus"``) one fed by frames."""
+    if cfg.reference.source == "bus":
+        return bus_reference(cfg)
     s = cfg.scenario
     if s.kind == "setpoint":
         return Reference(SETPOINT, controller_dt(cfg), math.radians(s.setpoint_deg))
     return Reference(SINE, controller_dt(cfg), math.radians(s.offset_deg),
                      math.radians(s.amplitude_deg), s.freq_Hz)
+
+
+# an ANGLE_RATE frame is extrapolated for at most this many of the DBC's Reference cycles
+EXTRAPOLATE_CYCLES = 2
+
+
+def bus_reference(cfg: BenchConfig) -> BusReference:
+    r, dt = cfg.reference, controller_dt(cfg)
+    return BusReference(dt, _ticks_within(r.timeout_s, dt),
+                        _ticks_within(EXTRAPOLATE_CYCLES * CYCLE_S["Reference"], dt),
+                        LATCH if r.on_stale == "latch" else RAMP, math.radians(r.safe_angle_deg),
+                        math.radians(r.ramp_deg_s), math.radians(r.max_angle_deg),
+                        math.radians(r.max_rate_deg_s), math.radians(r.max_accel_deg_s2))
+
+
+def _ticks_within(seconds: float, dt: float) -> int:
+    """The largest n with n dt <= seconds, in float arithmetic as written (the quotient's
+    rounding is off by at most one either way)."""
+    n = int(seconds / dt)
+    n -= n * dt > seconds
+    n += (n + 1) * dt <= seconds
+    return n
 
 
 @dataclass(frozen=True)

@@ -19,8 +19,9 @@ from typing import Any
 from drivers.errors import ConfigError
 from hil.bench import schema
 from hil.bench.schema import (ControllerSection, HeaterSection, HysteresisSection,  # noqa: F401
-                              PlantSection, RigSection, RunnerSection, SafetySection,
-                              ScenarioSection, SensorSection, SimSection, ThermalSection)
+                              PlantSection, ReferenceSection, RigSection, RunnerSection,
+                              SafetySection, ScenarioSection, SensorSection, SimSection,
+                              ThermalSection)
 
 SECTIONS = schema.SECTIONS
 
@@ -39,6 +40,7 @@ class BenchConfig:
     rig: RigSection
     runner: RunnerSection
     safety: SafetySection
+    reference: ReferenceSection = field(default_factory=ReferenceSection)
     bus: Any = None                 # drivers.bus.BusConfig
     faults: tuple = ()              # hil.nodes.faults.Fault, from [[faults]]
     acceptance: dict = field(default_factory=dict)   # [acceptance]: bounds on the figures
@@ -172,6 +174,16 @@ def _check_combinations(path: str, s: dict) -> None:
     if c.max_rate_deg_s > REPORT_RATE_MAX_DEG_S + 1e-9:
         raise ConfigError(path, "controller.max_rate_deg_s", f"N2 = {c.max_rate_deg_s} deg/s exceeds "
                           f"what an EncoderReport carries ({REPORT_RATE_MAX_DEG_S:.0f} deg/s)")
+    ref = s["reference"]
+    if abs(ref.safe_angle_deg) > ref.max_angle_deg:
+        raise ConfigError(path, "reference.safe_angle_deg", f"{ref.safe_angle_deg} deg is beyond "
+                          f"reference.max_angle_deg ({ref.max_angle_deg} deg)")
+    if ref.ramp_deg_s > ref.max_rate_deg_s:
+        raise ConfigError(path, "reference.ramp_deg_s", f"{ref.ramp_deg_s} deg/s exceeds "
+                          f"reference.max_rate_deg_s ({ref.max_rate_deg_s} deg/s)")
+    if ref.timeout_s < 2.0 / c.rate_Hz:
+        raise ConfigError(path, "reference.timeout_s", f"{ref.timeout_s} s is shorter than two "
+                          f"controller periods ({2.0 / c.rate_Hz:g} s)")
     if s["scenario"].kind == "setpoint" and abs(s["scenario"].setpoint_deg) > c.max_angle_deg:
         raise ConfigError(path, "scenario.setpoint_deg", f"{s['scenario'].setpoint_deg} deg is "
                           f"beyond N1 = controller.max_angle_deg ({c.max_angle_deg} deg)")

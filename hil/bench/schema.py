@@ -155,10 +155,30 @@ class SafetySection:
                                        doc="no RigStatus this long: RIG_STATUS_TIMEOUT")
 
 
+@dataclass(frozen=True, kw_only=True)
+class ReferenceSection:
+    """Where the controller's reference comes from (docs/protocol.md, "Reference from the
+    bus"): the scenario, or Reference frames; the limits are the law's design bounds."""
+    source: str = spec("scenario", choices=("scenario", "bus"),
+                       doc='"scenario": [scenario]; "bus": Reference frames (0x160)')
+    timeout_s: float = spec(RX_TIMEOUT_S["Reference"], lo=0, lo_open=True, hi=10,
+                            doc="a frame is fresh this long; then on_stale")
+    on_stale: str = spec("ramp", choices=("ramp", "latch"),
+                         doc='"ramp" to safe_angle_deg, or "latch" REFERENCE_TIMEOUT')
+    safe_angle_deg: float = spec(0.0, lo=-90, hi=90, doc="where a stale reference ramps to")
+    ramp_deg_s: float = spec(10.0, lo=0, lo_open=True, hi=1e5, doc="the ramp's rate")
+    max_angle_deg: float = spec(15.0, lo=0, lo_open=True, hi=90,
+                                doc="M1: frames asking more are refused")
+    max_rate_deg_s: float = spec(500.0, lo=0, lo_open=True, hi=1e5,
+                                 doc="M2: frames asking more are refused")
+    max_accel_deg_s2: float = spec(30000.0, lo=0, hi=1e7,
+                                   doc="M3: the acceleration feed-forward is clamped to it")
+
+
 SECTIONS = {"plant": PlantSection, "thermal": ThermalSection, "hysteresis": HysteresisSection,
             "heater": HeaterSection, "sensor": SensorSection, "controller": ControllerSection,
             "scenario": ScenarioSection, "sim": SimSection, "rig": RigSection,
-            "runner": RunnerSection, "safety": SafetySection}
+            "runner": RunnerSection, "safety": SafetySection, "reference": ReferenceSection}
 
 
 def kinds(cls) -> dict[str, tuple[type, ...]]:

@@ -13,13 +13,20 @@ fresh one).  While running, a rig that is no longer ARMED, or no RigStatus for
 ``safety.rig_status_timeout_s``, trips RIG_FAULT / RIG_STATUS_TIMEOUT.  Faults latch
 with their reason (docs/safety.md says how they clear).  ``shutdown()`` puts a zero-duty
 command last on the bus.
+
+From other nodes (docs/protocol.md): OperatorCommand frames (ARM, DISARM, STOP, CLEAR) in
+every mode; DISARM and STOP send ControllerStatus and a 0/0 command at once, not at the
+next tick.  Reference frames only with ``reference.source = "bus"``: they feed the
+firmware's ``BusReference``, which this node ticks every tick (running or not) and whose
+staleness under ``on_stale = "latch"`` it trips as REFERENCE_TIMEOUT.
 """
 from __future__ import annotations
 
 import math
 
 from firmware_model import supervisor as sv
-from firmware_model.dbc_facts import CYCLE_S, ControllerFault, ControllerState, RigState
+from firmware_model.dbc_facts import (CYCLE_S, ControllerFault, ControllerState,
+                                      OperatorAction, RigState)
 from hil.bench import build
 from hil.bench.config import BenchConfig
 from hil.measure.series import DEFAULT_CAPACITY, SeriesBuffer
@@ -35,10 +42,16 @@ class ControllerNode(NodeBase):
                 "RigStatus": ("crc", "counter", "heater_pos_on", "heater_neg_on", "rig_state",
                               "temp_pos_valid", "temp_neg_valid", "temp_pos", "temp_neg",
                               "rig_fault", "rejected_cmds")}
+    RECEIVES_ALWAYS = {"OperatorCommand": ("crc", "counter", "command")}
+    RECEIVES_BUS_REFERENCE = {"Reference": ("crc", "counter", "mode", "angle", "rate")}
     SENDS = ("HeaterCommand", "ControllerStatus")
 
     def __init__(self, cfg: BenchConfig, protocol, bus, series_capacity: int = DEFAULT_CAPACITY,
                  trace=None):
+        # what this node takes besides the rig's frames: a scenario-driven bridge does not
+        # even check Reference frames (another bench's outer loop is none of its business)
+        self.RECEIVES = {**self.RECEIVES, **self.RECEIVES_ALWAYS,
+                         **(self.RECEIVES_BUS_REFERENCE if cfg.reference.source == "bus" else {})}
         super().__init__(protocol, bus, cfg.runner.counter_tolerance, trace)
         self.cfg = cfg
         self.bench = build.bench(cfg)
@@ -60,6 +73,10 @@ class ControllerNode(NodeBase):
         self.ticks = self.steps = self.missed_reports = 0
         self.missed_in_a_row = self.max_missed_in_a_row = 0
         self.watchdog_detect_ns = None
+        self.bus_ref = self.fw.reference if cfg.reference.source == "bus" else None
+        self.reference_rx_tick = -AGE_NEVER     # the last valid Reference frame (refused or not)
+        self.operator = {a.name: 0 for a in OperatorAction}    # commands taken, by name
+        self.operator_refused = 0                               # ... that changed nothing
 
     state = property(lambda self: self.fw.state)
     fault = property(lambda self: self.fw.fault)
@@ -77,6 +94,46 @@ class ControllerNode(NodeBase):
         self.rig_status_tick = self.ticks
         self.temp_meas[0] = tp if tp_ok else math.nan
         self.temp_meas[1] = tn if tn_ok else math.nan
+
+    def on_Reference(self, v, now_ns: int) -> None:
+        _crc, _ctr, mode, angle, rate = v
+        self.reference_rx_tick = self.ticks
+        self.bus_ref.frame(mode, angle, rate)
+
+    def on_OperatorCommand(self, v, now_ns: int) -> None:
+        # an event message from any tool, minutes apart: its counter says nothing, and every
+        # command is idempotent, so the next frame is taken as a first one
+        self.rx.receivers["OperatorCommand"].reset()
+        self.operator_command(v[2])
+
+    def operator_command(self, command: int) -> bool:
+        """ARM, DISARM, STOP or CLEAR (docs/protocol.md); False when it changed nothing."""
+        fw, act = self.fw, OperatorAction(command)
+        if act == OperatorAction.ARM:
+            ok = self.arm()
+        elif act == OperatorAction.DISARM:
+            ok = fw.state in (sv.ARMED, sv.RUNNING)
+            fw.disarm()
+            self._off_now()
+        elif act == OperatorAction.STOP:
+            ok = fw.state != sv.FAULT or fw.fault != sv.F_OPERATOR_STOP
+            fw.trip(ControllerFault.OPERATOR_STOP)
+            self._off_now()
+        elif act == OperatorAction.CLEAR:
+            ok = fw.clear_fault()
+            self.send_status()
+        else:
+            ok = False                                  # NONE
+        self.operator[act.name] += 1
+        self.operator_refused += not ok
+        return ok
+
+    def _off_now(self) -> None:
+        """Status, then heaters off: now, not at the next tick (the last frame is 0/0)."""
+        try:
+            self.send_status()
+        finally:
+            self.send("HeaterCommand", (self.seq, 0.0, 0.0))
 
     def send_status(self) -> None:
         self.send("ControllerStatus", (self.fw.state, self.fw.fault))
@@ -100,6 +157,8 @@ class ControllerNode(NodeBase):
         k = self.ticks
         fw = self.fw
         fresh, self.fresh = self.fresh, False
+        if self.bus_ref is not None:
+            self._tick_reference()
         if fw.state == sv.ARMED and self.rig_state != RigState.ARMED:
             self.send_status()                 # until the rig says it is armed; answer each
             if fresh:                          # report with 0/0 so its command timeout is fed
@@ -136,13 +195,19 @@ class ControllerNode(NodeBase):
             self.steps += 1
         self.ticks = k + 1
 
+    def _tick_reference(self) -> None:
+        ref = self.bus_ref
+        ref.tick()
+        if self.ticks - self.reference_rx_tick == ref.timeout_ticks + 1:
+            self.rx.receivers["Reference"].reset()     # a receive timeout: the next
+                                                       # sender's first frame is a first
+        if ref.timed_out and self.fw.state in (sv.ARMED, sv.RUNNING):
+            self.fw.trip(ControllerFault.REFERENCE_TIMEOUT)
+
     def shutdown(self) -> None:
         """Heaters off, as the very last frame this node sends."""
         self.fw.disarm()
-        try:
-            self.send_status()
-        finally:
-            self.send("HeaterCommand", (self.seq, 0.0, 0.0))
+        self._off_now()
 
     def stats(self) -> dict:
         s = self.fw.supervisor
@@ -158,6 +223,10 @@ class ControllerNode(NodeBase):
             "watchdog_tripped_after_s": None if self.watchdog_detect_ns is None
             else self.watchdog_detect_ns * 1e-9,
             "observer_temps_K": [s.temp_pos_K, s.temp_neg_K],
+            "operator_commands": dict(self.operator), "operator_refused": self.operator_refused,
+            **({} if self.bus_ref is None else {"reference_frames": self.bus_ref.frames,
+                                                "reference_refused": self.bus_ref.refused,
+                                                "reference_timeouts": self.bus_ref.timeouts}),
         }
 
     def series_dict(self) -> dict:

@@ -151,10 +151,13 @@ def _wait_first_report(node, bus, clock, stop, wait_s, watch):
     return None
 
 
-def run_controller(node, bus, clock, stop: StopFlag, duration_s: float,
+def run_controller(node, bus, clock, stop: StopFlag, duration_s: float | None,
                    progress=None, memory: Memory | None = None, watch=None,
-                   first_report_s: float = 10.0, on_wait=None) -> ReportPaced:
+                   first_report_s: float = 10.0, on_wait=None, arm: bool = True,
+                   sched: ReportPaced | None = None) -> ReportPaced:
     """Arm, run ``duration_s`` on the rig's reports; always ends with heaters off.
+    (``arm=False``: start IDLE, an operator arms it from the bus; ``duration_s`` None:
+    until stopped; ``sched``: the timing recorder to fill, for a caller's live figures.)
 
     The controller ticks on each report's arrival (a receive interrupt on an MCU), so
     whatever the rig's clock does, a report is answered at once; without one for
@@ -164,9 +167,10 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float,
     return ends the loop with that reason (a dead rig process).  No report within
     ``first_report_s`` ends it too.  Why it ended is ``sched.ended``."""
     period = node.period_ns
-    sched = ReportPaced(period)
+    sched = ReportPaced(period) if sched is None else sched
     try:
-        node.arm()
+        if arm:
+            node.arm()
         # frames queued while we were starting are old: the first report we answer must be
         # one that arrives now
         take_queued(node, bus, clock)
@@ -178,13 +182,13 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float,
             sched.ended = (_signal_reason(stop) or (watch() if watch else None)
                            or f"no encoder report within {first_report_s:g} s")
             return sched
-        end = first + int(duration_s * 1e9)
+        end = None if duration_s is None else first + int(duration_s * 1e9)
         deadline = _tick(node, sched, clock, first, period, missed=False)
         next_progress = first + 1_000_000_000
         while not stop.set:
             listen(node, bus, clock, deadline, until_fresh=True)
             now = clock.now_ns()
-            if now >= end:
+            if end is not None and now >= end:
                 sched.ended = "duration"
                 break
             if node.fresh:
