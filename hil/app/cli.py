@@ -68,9 +68,18 @@ def _outputs(args, **kinds) -> None:
 
 
 # -- commands ---------------------------------------------------------------------------
+def _scenario_reference(cfg, command: str) -> None:
+    """``sim`` and ``run`` play and judge the bench's scenario: a bus reference is not it."""
+    if cfg.reference.source != "scenario":
+        raise ConfigError(cfg.path, "reference.source", f'"bus": sma-hil {command} plays and '
+                          'judges the bench\'s scenario; a reference from the bus is for sma-hil '
+                          'console and sma-hil controller (or set reference.source = "scenario")')
+
+
 def cmd_sim(args) -> int:
     _outputs(args, json="json", csv="csv", plot="plot")
     bench, cfg = _load(args)
+    _scenario_reference(cfg, "sim")
     from hil.app import sim_cmd
     return sim_cmd.cmd_sim(args, cfg, bench)
 
@@ -82,6 +91,7 @@ def cmd_run(args) -> int:
         args.max_overrun_pct = _number(args.max_overrun_pct, "--max-overrun-pct", 0.0, 100.0, False)
     args.max_rss_growth_MB = _number(args.max_rss_growth_MB, "--max-rss-growth-MB", 0.0, 1e6, False)
     bench, cfg = _load(args, realtime=True)
+    _scenario_reference(cfg, "run")
     from hil.app import run
     return run.cmd_run(args, cfg, bench)
 
@@ -95,6 +105,40 @@ def cmd_rig(args) -> int:
     args.duration = None if dur is None else _number(dur, "--duration", 0.0, 1e7)
     from hil.app import rig_cmd
     return rig_cmd.cmd_rig(args, cfg, bench)
+
+
+def cmd_controller(args) -> int:
+    _outputs(args, json="json")
+    args.rig_wait_s = _number(args.rig_wait_s, "--rig-wait-s", 0.0, 1e6)
+    dur, args.duration = args.duration, None      # its own --duration, like the rig's
+    bench, cfg = _load(args, realtime=True)
+    args.duration = None if dur is None else _number(dur, "--duration", 0.0, 1e7)
+    from hil.app import controller_cmd
+    return controller_cmd.cmd_controller(args, cfg, bench)
+
+
+def cmd_send_reference(args) -> int:
+    args.deg = _number(args.deg, "DEG", -90.0, 90.0, lo_open=False)
+    args.rate = None if args.rate is None else _number(args.rate, "--rate", -1e5, 1e5, False)
+    args.period = None if args.period is None else _number(args.period, "--period", 0.0, 10.0)
+    dur, args.duration = args.duration, None
+    bench, cfg = _load(args)
+    args.duration = None if dur is None else _number(dur, "--duration", 0.0, 1e7)
+    if args.once and (args.period is not None or args.duration is not None):
+        raise ConfigError("command line", "--once", "sends one frame: --period and --duration "
+                          "are for periodic sending")
+    from hil.app import send_reference
+    send_reference.check_request(cfg, args.deg, args.rate or 0.0, args.period)
+    return send_reference.run(args, cfg, bench)
+
+
+def cmd_console(args) -> int:
+    import os
+    if not (os.path.isdir(args.record_dir) and os.access(args.record_dir, os.W_OK | os.X_OK)):
+        raise ConfigError("--record-dir", args.record_dir, "must be a writable directory")
+    bench, cfg = _load(args, realtime=True)
+    from hil.console import command           # imports textual; says how to install it
+    return command.run(args, cfg, bench)
 
 
 def cmd_latency(args) -> int:
@@ -222,6 +266,53 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--workdir", help=argparse.SUPPRESS)
     g.add_argument("--exit-when-silent", metavar="SECONDS",
                    help="exit when no controller frame arrives this long")
+    g.add_argument("--live", action="store_true",
+                   help="one JSON line of live figures per second on stdout (never blocks)")
+
+    c = _command(
+        sub, "controller", cmd_controller,
+        (("duration", {"help": "stop after this long (default: never)"}),
+         ("json", {"help": "write the bridge's figures as JSON at exit"}), "join", "quiet", "set"),
+        help="run the controller bridge standalone, operated from the bus",
+        description="Be the controller on the bench's bus, IDLE until an OperatorCommand ARM "
+                    "frame (0x170; DISARM, STOP, CLEAR likewise); with reference.source = \"bus\" "
+                    "follow Reference frames (0x160). Point the rig (sma-hil rig, a physical one) "
+                    "at it. Heaters off last on every exit. Stops on SIGINT/SIGTERM or after "
+                    "--duration (docs/console.md).")
+    c.add_argument("--rig-wait-s", default="10", metavar="SECONDS",
+                   help="give up when no encoder report arrives this long (default: %(default)s)")
+    c.add_argument("--live", action="store_true",
+                   help="one JSON line of live figures per second on stdout (never blocks)")
+    c.add_argument("--parent-pid", type=int, help=argparse.SUPPRESS)      # set by the console
+
+    sr = sub.add_parser(
+        "send-reference", help="send Reference frames (set-points) on a bench's channel",
+        description="Send Reference frames (0x160) on a running bench's channel, as any CAN "
+                    "tool could: DEG once (--once) or every --period (default the DBC's 10 ms, "
+                    "so the controller's reference stays fresh) for --duration or until "
+                    "interrupted. On sma_local name the channel: --set bus.channel=NAME.")
+    sr.add_argument("deg", metavar="DEG", help="angle set-point, degrees")
+    sr.add_argument("bench", nargs="?", default="virtual_rig", help=BENCH_HELP)
+    for o in ("set", ("duration", {"help": "send this long (default: until interrupted)"})):
+        o, over = (o, {}) if isinstance(o, str) else o
+        sr.add_argument(*OPTIONS[o][0], **{**OPTIONS[o][1], **over})
+    sr.add_argument("--rate", metavar="DEG_S", help="a ramp: DEG + RATE t, in ANGLE_RATE mode")
+    sr.add_argument("--period", metavar="SECONDS", help="between frames (default 0.01)")
+    sr.add_argument("--once", action="store_true", help="one frame, then exit")
+    sr.set_defaults(fn=cmd_send_reference)
+
+    co = _command(
+        sub, "console", cmd_console, ("set",),
+        help="the bench console: live view and operator keys (Textual)",
+        description="Start the controller bridge and the virtual rig (or join a physical one: "
+                    "--external-rig) as processes, watch the bus, and operate: a arm, d disarm, "
+                    "space emergency stop, c clear, s set-point, p scenario, r record, q quit. "
+                    "Heaters off on every exit path (docs/console.md). Needs the console extra: "
+                    "pip install 'sma-hil[console]'.")
+    co.add_argument("--external-rig", action="store_true",
+                    help="do not start the virtual rig: a physical rig (or another program) is on the bus")
+    co.add_argument("--record-dir", metavar="DIR", default=".",
+                    help="where r writes its traces (default: the current directory)")
 
     lt = _command(
         sub, "latency", cmd_latency, ("json", ("plot", {"help": "histograms of the measurements"}),

@@ -15,6 +15,7 @@ import numpy as np
 
 from drivers.bus import claim, open_bus
 from drivers.protocol import load_protocol
+from firmware_model.dbc_facts import RigFault, RigState
 from hil.app import summary, verdict as vd
 from hil.runtime.loops import Memory, StopFlag, run_rig
 from hil.app.report import write_json
@@ -48,8 +49,17 @@ def cmd_rig(args, cfg, bench: str) -> int:
     mem = Memory()
     silence_ns = None if args.exit_when_silent is None else int(args.exit_when_silent * 1e9)
 
+    live = None
+    if args.live:                   # the console's figures (hil.app.live: never blocks)
+        from hil.app.live import LiveWriter
+        live = LiveWriter(sys.stdout.fileno())
+
     def watch(now_ns):              # once a second
         mem.sample()
+        if live is not None:
+            live.write({"state": RigState(node.state).name, "fault": RigFault(node.fault).name,
+                        "latency": live.window(node.latency), "commands_applied":
+                        node.mcu.commands_applied, "stale_commands": node.stale_commands})
         if orphaned(args.parent_pid):
             return "orphaned: the parent process died"
         if silence_ns is not None:

@@ -99,6 +99,17 @@ class LatencyRecorder:
             return self._buf[: self.count].copy()
         return np.concatenate((self._buf[self._i :], self._buf[: self._i]))
 
+    def last_ns(self, n: int) -> np.ndarray:
+        """The newest ``n`` values (at most the retained ones), oldest first (a copy of
+        just those: cheap enough for a live figure once a second beside the loop)."""
+        n = min(n, self.count, self._cap)
+        if n <= 0:
+            return self._buf[:0].copy()
+        i = self._i
+        if n <= i:
+            return self._buf[i - n:i].copy()
+        return np.concatenate((self._buf[self._cap - (n - i):], self._buf[:i]))
+
     def summary(self) -> dict:
         """count, retained, min/p50/p99/p99.9/max/mean in µs (None when empty).
 

@@ -1,0 +1,157 @@
+"""The console driven headless (Textual's ``run_test`` pilot) against real processes: the
+bus agent, the controller bridge and the virtual rig on a private sma_local channel.
+
+The oracle is this test's own sniffer on the channel, decoding frames with the protocol:
+the flap angle is the rig's EncoderReport, the heaters are the controller's
+HeaterCommands, in bus order.  Real time on a shared machine: bounds are generous
+waits; the loops run unpinned here (``runner.cpu = -1``: other benches pinned to the same
+CPU at the same SCHED_FIFO priority would stall them), and a fault the loop latches on
+its own under load (a timeout) is cleared and the arming retried, at most 3 times, said
+in the assertion message."""
+import argparse
+import asyncio
+import math
+import os
+import threading
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+pytest.importorskip("textual")
+pytest.importorskip("textual_plotext")
+
+from drivers.protocol import load_protocol          # noqa: E402
+from hil.bench import benches, config               # noqa: E402
+from hil.console import command                     # noqa: E402
+
+PROTO = load_protocol()
+ENC = PROTO.codec("EncoderReport")
+SETS = ["runner.cpu=-1", "runner.rig_cpu=-1"]
+FAULT = 4                                            # ControllerStatus.state FAULT
+
+
+class Sniffer:
+    """Every frame on the channel, decoded, in bus order (joins it: not exclusive)."""
+
+    def __init__(self, channel):
+        self.bus = can.Bus(interface="sma_local", channel=channel)
+        self.frames = []                             # (monotonic s, name, values)
+        self.stop = False
+        self.t = threading.Thread(target=self._run, daemon=True)
+        self.t.start()
+
+    def _run(self):
+        names = {c.frame_id: (n, c) for n, c in PROTO.messages.items()}
+        while not self.stop:
+            m = self.bus.recv(0.05)
+            if m is not None and m.arbitration_id in names:
+                n, c = names[m.arbitration_id]
+                self.frames.append((time.monotonic(), n, c.decode(m.data)))
+
+    def angles_since(self, t0):
+        i = ENC.signals.index("angle")
+        return [math.degrees(v[i]) for t, n, v in list(self.frames) if n == "EncoderReport" and t >= t0]
+
+    def close(self):
+        self.stop = True
+        self.t.join()
+        self.bus.shutdown()
+
+
+def children_of_this_process():
+    """Processes whose parent is this one (zombies too: they were not waited for)."""
+    me, out = os.getpid(), []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            except (OSError, IndexError, ValueError):
+                continue
+            if ppid == me and "hil" in cmd:
+                out.append((int(d.name), cmd))
+    return out
+
+
+async def until(pilot, cond, timeout_s, what):
+    end = time.monotonic() + timeout_s
+    while not cond():
+        assert time.monotonic() < end, f"{what}: not within {timeout_s} s"
+        await pilot.pause(0.1)
+
+
+def test_arm_set_10_reach_it_estop_cuts_the_heaters_quit_leaves_no_process(tmp_path):
+    bench = benches.resolve("virtual_rig")
+    args = argparse.Namespace(set=SETS, external_rig=False, record_dir=str(tmp_path))
+    session, app = command.build(args, config.load(bench, SETS), bench)
+    assert children_of_this_process() == []
+    sniff, seen = None, {}
+
+    async def drive():
+        nonlocal sniff
+        async with app.run_test(size=(150, 48)) as pilot:
+            t0 = time.monotonic()
+            await until(pilot, lambda: app.ready or app.start_error, 90, "started")
+            assert app.start_error is None, app.start_error
+            seen["ready_s"] = time.monotonic() - t0
+            sniff = Sniffer(session.channel)
+            attempts = 0
+            while True:
+                attempts += 1
+                await pilot.press("a")
+                if attempts == 1:
+                    await pilot.pause(0.3)
+                    await pilot.press("s", "1", "0", "enter")
+                t_set = time.monotonic()
+                end = t_set + 20
+                while time.monotonic() < end:
+                    a = sniff.angles_since(time.monotonic() - 0.5)
+                    if time.monotonic() - t_set > 1 and a and all(abs(x - 10) <= 0.5 for x in a):
+                        break
+                    if app.snap and app.snap["controller"]["state"] == "FAULT":
+                        break
+                    await pilot.pause(0.1)
+                st = app.snap["controller"]
+                if st["state"] == "RUNNING":
+                    break
+                assert attempts < 3 and st["fault"] != "OPERATOR_STOP", (attempts, st)
+                await pilot.press("c")                          # a load-made timeout
+                await pilot.pause(0.5)
+            seen["attempts"] = attempts
+            a = sniff.angles_since(time.monotonic() - 0.5)
+            assert a and all(abs(x - 10) <= 0.5 for x in a), (min(a), max(a))
+            assert "RUNNING" in str(app.query_one("#status").render())
+            n = len(sniff.frames)
+            await pilot.press("space")
+            await until(pilot, lambda: any(nm == "ControllerStatus" and v[2] == FAULT
+                                           for _, nm, v in sniff.frames[n:]), 5, "FAULT seen")
+            await pilot.pause(0.3)
+            seen["after_stop"] = sniff.frames[n:]
+            seen["stop"] = app.snap["stop"]
+            await pilot.press("q")
+        seen["result"] = app.return_value
+
+    try:
+        asyncio.run(drive())
+    finally:
+        end = session.stop()
+        if sniff is not None:
+            sniff.close()
+    status, lines = command.conclude(session, app, end, seen.get("result"), None, 0.0)
+    # the e-stop: the first command after the controller's FAULT status is 0/0, and so is
+    # every later one (the bus order, seen by the sniffer)
+    frames = seen["after_stop"]
+    first = next(i for i, (_, nm, v) in enumerate(frames) if nm == "ControllerStatus" and v[2] == FAULT)
+    duties = [(v[3], v[4]) for _, nm, v in frames[first:] if nm == "HeaterCommand"]
+    assert duties and all(d == (0.0, 0.0) for d in duties), duties[:5]
+    assert frames[first][2][3] == 11, frames[first]           # fault_code OPERATOR_STOP
+    assert seen["stop"]["next_command"] == [0.0, 0.0] and seen["stop"]["heating_after"] == 0
+    # quit: held, exit 0, heaters off last, no process left
+    assert seen["result"] == "quit"
+    assert status == 0, lines
+    assert lines[0].startswith("HELD"), lines
+    assert end["final"]["duties"] == [0.0, 0.0]
+    assert end["left"] == [] and children_of_this_process() == []
+    assert all(not Path(f"/proc/{p}").exists() for p in session.pids())
