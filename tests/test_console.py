@@ -155,3 +155,44 @@ def test_arm_set_10_reach_it_estop_cuts_the_heaters_quit_leaves_no_process(tmp_p
     assert end["final"]["duties"] == [0.0, 0.0]
     assert end["left"] == [] and children_of_this_process() == []
     assert all(not Path(f"/proc/{p}").exists() for p in session.pids())
+
+
+class FakeSession:
+    """What the app needs of a session, recording what it would send the bus agent."""
+    died, unplayable, channel = [], None, "fake"
+
+    def __init__(self):
+        self.bench = str(benches.resolve("virtual_rig"))
+        self.cfg = config.load(self.bench)
+        self.sent = []
+
+    def launch(self, status, on_ready, on_error):
+        threading.Thread(target=on_ready).start()
+
+    def send(self, op, **kw):
+        self.sent.append((op, kw))
+        return True
+
+    def poll(self):
+        return [], None, None
+
+
+def test_every_key_acts_while_a_setpoint_is_typed_and_bad_setpoints_are_not_sent():
+    """The set-point line is the app's own: space stops the heaters in the middle of
+    typing (a focused Textual Input would have taken it as a blank)."""
+    from hil.console.app import ConsoleApp
+    s = FakeSession()
+    app = ConsoleApp(s)
+
+    async def drive():
+        async with app.run_test() as pilot:
+            await until(pilot, lambda: app.ready, 10, "ready")
+            await pilot.press("s", "1", "space", "0", "5", "backspace", "enter")   # 10
+            await pilot.press("s", "2", "0", "enter")                             # > 15: refused
+            await pilot.press("s", "-", "3", ".", "5", "enter", "s", "enter")    # -3.5, then stop
+            await pilot.press("s", "7", "escape", "a", "d", "c", "p", "q")
+    asyncio.run(drive())
+    assert s.sent == [("stop", {}), ("setpoint", {"deg": 10.0}), ("setpoint", {"deg": -3.5}),
+                      ("setpoint", {"deg": None}), ("arm", {}), ("disarm", {}), ("clear", {}),
+                      ("scenario", {})]
+    assert app.return_value == "quit"

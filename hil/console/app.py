@@ -3,9 +3,9 @@ processes) and ``hil.console.view`` (what to show).  It only ever reads queues t
 session's reader threads fill and writes one line per key to the agent: the real-time
 loop runs in the controller process and never waits for anything here.
 
-Keys: a arm, d disarm, space emergency stop (a priority binding: it works while a
-set-point is being typed), c clear, s set-point (Enter sends, empty stops sending, Esc
-cancels), p scenario, r record, q quit; Ctrl-C quits as an interrupt (exit 130).
+Keys: a arm, d disarm, space emergency stop, c clear, s set-point (Enter sends, empty
+stops sending, Esc cancels), p scenario, r record, q quit; Ctrl-C quits as an interrupt
+(exit 130).  All are priority bindings: they act even while a set-point is typed.
 """
 from __future__ import annotations
 
@@ -16,32 +16,33 @@ from pathlib import Path
 from textual.app import App, ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
-from textual.widgets import Footer, Header, Input, RichLog, Static
+from textual.widgets import Footer, Header, RichLog, Static
 from textual_plotext import PlotextPlot
 
 from hil.console import view
 
 REFRESH_S = 0.1
+ENTRY_CHARS = "0123456789.-+"
+ENTRY_HINT = "s: type a set-point in degrees"
 PLOT_EVERY = 2                  # plots redrawn every other refresh (5 Hz): plotext is not free
 
 
 class ConsoleApp(App):
-    AUTO_FOCUS = None            # keys go to the bindings until s opens the set-point box
+    AUTO_FOCUS = None            # nothing takes keys from the bindings
     CSS = """
     #plots { width: 2fr; }
-    #status { width: 1fr; min-width: 52; padding: 0 1; border: round $accent; }
-    #setpoint { display: none; }
-    #setpoint.shown { display: block; }
+    #status { width: 54; padding: 0 1; border: round $accent; }
     #events { height: 6; border: round $panel; }
+    #setpoint { height: 1; padding: 0 1; }
     """
-    BINDINGS = [
-        Binding("a", "op('arm')", "arm"), Binding("d", "op('disarm')", "disarm"),
-        Binding("space", "estop", "E-STOP", priority=True),
-        Binding("c", "op('clear')", "clear"), Binding("s", "setpoint", "set-point"),
-        Binding("p", "scenario", "scenario"), Binding("r", "record", "record"),
-        Binding("q", "quit_console", "quit"),
-        Binding("ctrl+c", "interrupt", "interrupt", show=False, priority=True),
-    ]
+    # priority bindings: every key of the console acts even while a set-point is typed
+    # (the set-point line takes digits, sign and point; nothing else belongs in it)
+    BINDINGS = [Binding(k, a, d, priority=True, show=s) for k, a, d, s in (
+        ("a", "op('arm')", "arm", True), ("d", "op('disarm')", "disarm", True),
+        ("space", "estop", "E-STOP", True), ("c", "op('clear')", "clear", True),
+        ("s", "setpoint", "set-point", True), ("p", "scenario", "scenario", True),
+        ("r", "record", "record", True), ("q", "quit_console", "quit", True),
+        ("ctrl+c", "interrupt", "interrupt", False))]
 
     def __init__(self, session, record_dir: str = "."):
         super().__init__()
@@ -53,6 +54,7 @@ class ConsoleApp(App):
         self.recording: str | None = None
         self._ticks = 0
         self._died_seen = 0
+        self.entry: str | None = None       # the set-point being typed
         self._status_text = "starting ..."
 
     def compose(self) -> ComposeResult:
@@ -62,15 +64,15 @@ class ConsoleApp(App):
                 yield PlotextPlot(id="angle")
                 yield PlotextPlot(id="temps")
             yield Static(id="status")
-        yield Input(placeholder="set-point in degrees: Enter sends, empty stops sending, "
-                                "Esc cancels", id="setpoint")
+        yield Static(ENTRY_HINT, id="setpoint")
         yield RichLog(id="events", max_lines=200)
         yield Footer()
 
     def on_mount(self) -> None:
         s = self.session
-        self.title = f"sma-hil console: {s.bench}"
-        self.sub_title = f"channel {s.channel}"
+        self.title = f"sma-hil console: {Path(s.bench).stem}"
+        self.sub_title = f"sma_local channel {s.channel}" if s.cfg.bus.interface == "sma_local" \
+            else s.cfg.bus.describe()
         # the processes start in the session's launcher thread: the UI shows at once
         s.launch(status=lambda t: setattr(self, "_status_text", t),
                  on_ready=lambda: self.call_from_thread(self._started),
@@ -109,15 +111,36 @@ class ConsoleApp(App):
         if self._send("stop"):
             self.log_event("E-STOP sent: heaters off, latched until c (clear), then a (arm)")
 
+    # -- the set-point line: the app's own, not a Textual Input, because a focused Input
+    # takes every printable key, priority bindings or not (Textual 8, checked): space
+    # would type a blank instead of stopping the heaters
     def action_setpoint(self) -> None:
-        box = self.query_one("#setpoint", Input)
-        box.add_class("shown")
-        box.value = ""
-        box.focus()
+        self.entry = ""
+        self._show_entry()
 
-    def on_input_submitted(self, event: Input.Submitted) -> None:
-        text = event.value.strip()
-        self._hide_input()
+    def on_key(self, event) -> None:
+        if self.entry is None:
+            return
+        if event.character is not None and event.character in ENTRY_CHARS:
+            self.entry += event.character
+        elif event.key == "backspace":
+            self.entry = self.entry[:-1]
+        elif event.key == "enter":
+            text, self.entry = self.entry, None
+            self._submit(text.strip())
+        elif event.key == "escape":
+            self.entry = None
+        else:
+            return
+        event.stop()
+        self._show_entry()
+
+    def _show_entry(self) -> None:
+        self.query_one("#setpoint", Static).update(
+            ENTRY_HINT if self.entry is None else f"set-point, degrees: {self.entry}_   "
+            "(Enter sends, empty Enter stops sending, Esc cancels)")
+
+    def _submit(self, text: str) -> None:
         lim = self.session.cfg.reference.max_angle_deg
         if not text:
             if self._send("setpoint", deg=None):
@@ -133,15 +156,6 @@ class ConsoleApp(App):
             return
         if self._send("setpoint", deg=deg):
             self.log_event(f"set-point {deg:g} deg: Reference frames every 10 ms")
-
-    def on_key(self, event) -> None:
-        if event.key == "escape":
-            self._hide_input()
-
-    def _hide_input(self) -> None:
-        box = self.query_one("#setpoint", Input)
-        box.remove_class("shown")
-        self.set_focus(None)
 
     def action_scenario(self) -> None:
         self._send("scenario")
@@ -183,7 +197,7 @@ class ConsoleApp(App):
         self._died_seen = len(s.died)
         procs = self._status_text if not self.ready else (
             "running" if not s.died else "; ".join(s.died))
-        info = {"bench": s.bench, "channel": s.channel, "processes": procs}
+        info = {"bench": Path(s.bench).stem, "processes": procs}
         self.query_one("#status", Static).update("\n".join(view.status_lines(self.snap, self.live, self.rig_live, info)))
         self._ticks += 1
         if self._ticks % PLOT_EVERY == 0:
@@ -193,12 +207,12 @@ class ConsoleApp(App):
         w = self.query_one("#angle", PlotextPlot)
         p = w.plt
         p.clear_data()
-        t, a = self.series.window(self.series.angle)
         tr, r = self.series.window(self.series.ref)
-        if t:
-            p.plot(t, a, label="angle")
+        t, a = self.series.window(self.series.angle)
         if tr:
             p.plot(tr, r, label="reference")
+        if t:                                  # drawn last: on top of the reference
+            p.plot(t, a, label="angle")
         p.title("flap angle, deg")
         w.refresh()
         w = self.query_one("#temps", PlotextPlot)

@@ -9,7 +9,8 @@ receive times in, no clock, no I/O (``hil.console.agent`` feeds it from the bus)
 - ``missed``: reports the controller never answered: no HeaterCommand echoing the
   report's seq seen within ``ANSWER_WITHIN`` reports of it, either side (the monitor
   reads its peers' links in turn, so a command may be read before the report it
-  answers);
+  answers); counted from the controller's first command on (the rig reports before the
+  controller's loop starts);
 - no latency: the monitor timestamps a frame when it reads it, not when it arrived, and
   reads several links in turn, so its differences are not the bus's; the rig measures
   the round trip (``sma-hil rig --live``), the controller its own response;
@@ -26,7 +27,10 @@ from drivers.errors import ProtocolError, UnknownIdError
 from firmware_model.dbc_facts import (ControllerFault, ControllerState, OperatorAction, RigFault,
                                       RigState)
 
-ANSWER_WITHIN = 16            # reports: beyond, an unanswered one is missed
+# reports: beyond, an unanswered one is missed.  Half the 8-bit seq space: a monitor that
+# is behind reads one peer's backlog before the other's (measured: 3 reports in a row
+# under load), and within it an echo still names one report only
+ANSWER_WITHIN = 128
 SAMPLE_NS = 20_000_000        # plot resolution: 50 samples a second
 
 
@@ -118,6 +122,9 @@ class BusMonitor:
     def _on_EncoderReport(self, v, now_ns):
         _crc, _ctr, seq, angle, _rate = v
         seq, k = int(seq), self._reports
+        self.angle_deg = math.degrees(angle)
+        if self.duties is None:
+            return                                # no controller answering yet
         self._reports = k + 1
         if self._early.pop(seq, None) is not None:
             self.answered += 1                    # its command was read first
@@ -129,7 +136,6 @@ class BusMonitor:
             self.missed += 1
         for s in [s for s, n in self._early.items() if k - n >= ANSWER_WITHIN]:
             del self._early[s]                    # answers a report this monitor never read
-        self.angle_deg = math.degrees(angle)
 
     def _on_HeaterCommand(self, v, now_ns):
         _crc, _ctr, echo, dp, dn = v

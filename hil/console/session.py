@@ -149,14 +149,17 @@ class Session:
         """Start everything in the launcher thread, which then waits to stop it."""
         def life():
             try:
-                self.start(status)
-            except (SmaHilError, OSError) as err:
-                self.start_error = str(err)
-                on_error(self.start_error)
-            else:
-                on_ready()
-            self._stop_asked.wait()
-            self._end = self._stop_now()
+                try:
+                    self.start(status)
+                except Exception as err:          # noqa: BLE001 - whatever it is, clean up
+                    self.start_error = str(err) if isinstance(err, (SmaHilError, OSError)) \
+                        else f"{type(err).__name__}: {err}"
+                    _quietly(on_error, self.start_error)
+                else:
+                    _quietly(on_ready)
+                self._stop_asked.wait()
+            finally:
+                self._end = self._stop_now()
         self._launcher = threading.Thread(target=life, name="launcher", daemon=True)
         self._launcher.start()
 
@@ -280,6 +283,14 @@ class Session:
                 self._workdir.__exit__(None, None, None)
         out["left"] = [p for p in self.pids() if _alive(p)]
         return out
+
+
+def _quietly(fn, *args) -> None:
+    """A callback into the UI, which may be gone already (quit during the start)."""
+    try:
+        fn(*args)
+    except Exception:                             # noqa: BLE001 - the launcher must go on
+        pass
 
 
 def _sets(overrides) -> list[str]:

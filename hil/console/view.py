@@ -41,63 +41,56 @@ def _lat(d) -> str:
 
 
 def status_lines(snap: dict | None, live: dict | None, rig: dict | None, info: dict) -> list[str]:
-    """The panel: states and faults first (what an operator must see at once).  ``live``:
-    the controller's live line, ``rig``: the virtual rig's (None: none yet, or external)."""
-    lines = [f"bench       {info.get('bench', '-')}", f"channel     {info.get('channel', '-')}",
-             f"processes   {info.get('processes', '-')}"]
+    """The panel, lines of at most 50 characters: states and faults first (what an
+    operator must see at once).  ``live``: the controller's live line, ``rig``: the
+    virtual rig's (None: none yet, or an external rig)."""
+    lines = [f"bench       {info.get('bench', '-')}", f"processes   {info.get('processes', '-')}"]
     if snap is None:
         return lines + ["", "waiting for the bus agent ..."]
     c, r = snap["controller"], snap["rig"]
-    stop = snap.get("stop")
+    ref = live.get("reference") if live else None
     lines += [
         "",
-        f"controller  {c['state'] or '-':<9} fault {c['fault'] or '-'}",
-        f"rig         {r['state'] or '-':<9} fault {r['fault'] or '-'}",
-        f"latched     {', '.join(snap['faults_seen']) or 'none'}",
+        f"controller  {c['state'] or '-':<11} {c['fault'] or '-'}",
+        f"rig         {r['state'] or '-':<11} {r['fault'] or '-'}",
+        "latched     " + (", ".join(snap["faults_seen"][-2:]) or "none"),
         "",
         f"angle       {_f(snap['angle_deg'], '7.2f', ' deg')}",
-        f"reference   {_f(snap['ref_deg'], '7.2f', ' deg')}  " + _sending(snap, live),
-        f"wires       pos {_f(snap['temps_K'][0], '.1f', ' K')}  neg {_f(snap['temps_K'][1], '.1f', ' K')}"
-        f"  heaters {'+' if snap['heaters_on'][0] else '.'}{'-' if snap['heaters_on'][1] else '.'}",
+        f"reference   {_f(snap['ref_deg'], '7.2f', ' deg')}  {_sending(snap)}",
+        "followed    " + ("-" if live is None else f"{live['theta_d_deg']:7.2f} deg  "
+                          + ("(fresh)" if ref is None or ref["fresh"] else "(stale)")),
+        f"wires       pos {_f(snap['temps_K'][0], '5.1f')}  neg {_f(snap['temps_K'][1], '5.1f')} K"
+        f"  on {'+' if snap['heaters_on'][0] else '.'}{'-' if snap['heaters_on'][1] else '.'}",
         f"duties      {_duties(snap['duties'])}",
         "",
-        f"frames      {snap['frames']}  rejected {snap['rejected']}  unknown {snap['unknown']}",
-        f"missed      {snap['missed']} reports not answered (bus)"
-        + ("" if live is None else f"; {live['missed_reports']} (controller)"),
-        "latency     " + ("-" if rig is None else f"{_lat(_us(rig['latency']))} (rig: "
-                          "report sent -> command received, last second)"),
-        "response    " + ("-" if live is None else f"{_lat(_us(live['response']))} (controller: "
-                          "report received -> command sent)"),
-        "lateness    " + ("-" if live is None else
-                          f"{_lat(_us(live['lateness']))}, work {_lat(_us(live['work']))}"
-                          f" (controller loop, last second)"),
+        f"frames      {snap['frames']}  rejected {snap['rejected']}",
+        f"unanswered  {snap['missed']} reports (bus)"
+        + ("" if live is None else f", {live['missed_reports']} ticks without"),
+        "latency     " + ("-" if rig is None else f"{_lat(_us(rig['latency']))} rig"),
+        "response    " + ("-" if live is None else f"{_lat(_us(live['response']))} bridge"),
+        "lateness    " + ("-" if live is None else f"{_lat(_us(live['lateness']))} loop"),
     ]
+    stop = snap.get("stop")
     if stop is not None:
         nc = stop["next_command"]
-        lines.append("e-stop      " + ("not acknowledged yet" if stop["ack_ms"] is None else
-                     f"ack {stop['ack_ms']:.2f} ms, next command "
-                     f"{'-' if nc is None else _duties(nc)}"
-                     + ("" if stop["off_ms"] is None else f" at {stop['off_ms']:.2f} ms")
-                     + f", heating after {stop['heating_after']}"))
+        lines.append("e-stop      " + ("sent, not acknowledged yet" if stop["ack_ms"] is None else
+                     f"ack {stop['ack_ms']:.2f} ms, then {'-' if nc is None else _duties(nc)}"))
+        if stop["heating_after"]:
+            lines.append(f"            HEATING AFTER IT: {stop['heating_after']} commands")
     if snap.get("recording"):
-        lines.append(f"recording   {snap['recording']} ({snap['recorded']} frames)")
+        lines.append(f"recording   {snap['recorded']} frames")
     return lines
 
 
-def _sending(snap, live) -> str:
-    s = snap["sending"]
-    who = {"scenario": "console: scenario", "setpoint": "console: set-point",
-           None: "console: not sending"}[s["mode"]]
-    if snap.get("ref_source") == "bus":
-        who += ", another sender on the bus"
-    if live is not None and live.get("reference") is not None:
-        fresh = live["reference"]["fresh"]
-        who += f"; controller follows {live['theta_d_deg']:.2f} deg" + ("" if fresh else " (stale)")
-    return f"({who})"
+def _sending(snap) -> str:
+    mode = snap["sending"]["mode"]
+    if mode is None:
+        return "(other)" if snap.get("ref_source") == "bus" else "(not sent)"
+    return "(scenario)" if mode == "scenario" else "(set-point)"
 
 
 def _duties(d) -> str:
-    return "-" if d is None else f"pos {d[0]:.3f}  neg {d[1]:.3f}"
+    return "-" if d is None else f"{d[0]:.3f} / {d[1]:.3f}"
 
 
 def _us(d):
