@@ -192,7 +192,9 @@ def test_every_key_acts_while_a_setpoint_is_typed_and_bad_setpoints_are_not_sent
             await pilot.press("s", "-", "3", ".", "5", "enter", "s", "enter")    # -3.5, then stop
             await pilot.press("s", "7", "escape", "a", "d", "c", "p", "q")
     asyncio.run(drive())
-    assert s.sent == [("stop", {}), ("setpoint", {"deg": 10.0}), ("setpoint", {"deg": -3.5}),
+    stop = s.sent.pop(0)
+    assert stop[0] == "stop" and abs(stop[1]["t_ns"] - time.monotonic_ns()) < 60e9
+    assert s.sent == [("setpoint", {"deg": 10.0}), ("setpoint", {"deg": -3.5}),
                       ("setpoint", {"deg": None}), ("arm", {}), ("disarm", {}), ("clear", {}),
                       ("scenario", {})]
     assert app.return_value == "quit"

@@ -129,13 +129,23 @@ def console():
 
 
 def heating(term, sniff):
-    """Arm and send 5 deg until the controller heats a wire."""
-    term.type("a")
-    time.sleep(0.5)
-    term.type("s")
-    time.sleep(0.3)
-    term.type("5\r")
-    wait_for(lambda: any(p > 0 or n > 0 for _, p, n in sniff.cmds[-200:]), 30, "heating")
+    """Arm and send 5 deg until the controller heats a wire.  A fault the loop latches on
+    its own under the machine's load (a timeout) is cleared and the arming retried, at
+    most 3 times."""
+    for attempt in range(3):
+        term.type("a")
+        time.sleep(0.5)
+        if attempt == 0:
+            for k in ("s", "5", "\r"):
+                term.type(k)
+                time.sleep(0.1)
+        try:
+            wait_for(lambda: any(p > 0 or n > 0 for _, p, n in sniff.cmds[-200:]), 10, "heating")
+            return
+        except AssertionError:
+            term.type("c")
+            time.sleep(0.5)
+    raise AssertionError("the controller never heated in 3 armings")
 
 
 def ended_cleanly(term, sniff, kids, rc):

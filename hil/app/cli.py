@@ -136,7 +136,10 @@ def cmd_console(args) -> int:
     import os
     if not (os.path.isdir(args.record_dir) and os.access(args.record_dir, os.W_OK | os.X_OK)):
         raise ConfigError("--record-dir", args.record_dir, "must be a writable directory")
+    args.set = [*(args.set or ()), 'reference.source="bus"']   # the console's controller
     bench, cfg = _load(args, realtime=True)
+    from hil.bench import build
+    build.bench(cfg)                          # the design's checks: before any process starts
     from hil.console import command           # imports textual; says how to install it
     return command.run(args, cfg, bench)
 

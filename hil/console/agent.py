@@ -1,5 +1,6 @@
 """The console's node on the bus: a process of its own (``python -m hil.console.agent``),
-started first by the console so that it holds the bench's channel (its children join).
+started beside the controller and the rig; it joins the channel the console holds for
+them while they start (``hil.console.session``).
 
 It watches every frame (``hil.console.monitor``), sends the operator's OperatorCommand
 frames and the set-point's Reference frames (every 10 ms, the DBC's cycle, so the
@@ -127,10 +128,10 @@ class Agent:
             self.trace.sent(fid, data)
         return True
 
-    def operator(self, action: int, now_ns: int) -> None:
+    def operator(self, action: int, now_ns: int, asked_ns: int | None = None) -> None:
         self._send(self.op_id, self.op_tx.encode((action,)))
         if action == OperatorAction.STOP:
-            self.monitor.stopping(now_ns)
+            self.monitor.stopping(time.monotonic_ns(), asked_ns)
             self.stop_resend_ns = now_ns + STOP_RESEND_NS
             self.stop_give_up_ns = now_ns + STOP_GIVE_UP_NS
 
@@ -155,7 +156,7 @@ class Agent:
     def command(self, c: dict, now_ns: int) -> None:
         op = c.get("op")
         if op in OPS:
-            self.operator(OPS[op], now_ns)
+            self.operator(OPS[op], now_ns, c.get("t_ns"))
         elif op == "setpoint":
             self.player.setpoint_deg = c.get("deg")
         elif op == "scenario":

@@ -108,7 +108,9 @@ class ConsoleApp(App):
             self.log_event(f"{op} sent")
 
     def action_estop(self) -> None:
-        if self._send("stop"):
+        # when the key was taken, on the system-wide monotonic clock: the agent measures
+        # from here to its STOP frame on the bus
+        if self._send("stop", t_ns=time.monotonic_ns()):
             self.log_event("E-STOP sent: heaters off, latched until c (clear), then a (arm)")
 
     # -- the set-point line: the app's own, not a Textual Input, because a focused Input

@@ -100,10 +100,8 @@ def finish(session, app, end: dict, result, signum, seconds: float):
         lines.append(f"bus       {final['frames']} frames seen, {final['rejected']} rejected, "
                      f"{final['missed']} reports not answered; last command {duties}")
         lines.append("faults    " + (", ".join(final["faults_seen"]) or "none latched"))
-        for s in final["stops"]:
-            lines.append(f"e-stop    acknowledged after {_ms(s['ack_ms'])}, next command "
-                         f"{s['next_command']} at {_ms(s['off_ms'])}, heating after it "
-                         f"{s['heating_after']}")
+        if final["stops"]:
+            lines.append(stops_line(final["stops"]))
     c = end.get("controller_stats")
     if c:
         lines.append(f"bridge    ticks {c['controller_ticks']}, stepped {c['firmware_steps']}, "
@@ -112,5 +110,12 @@ def finish(session, app, end: dict, result, signum, seconds: float):
     return v, lines
 
 
-def _ms(v) -> str:
-    return "-" if v is None else f"{v:.2f} ms"
+def stops_line(stops) -> str:
+    """The emergency stops, as measured by the agent: median / max of each leg."""
+    def leg(key):
+        v = sorted(s[key] for s in stops if s[key] is not None)
+        return "-" if not v else f"{v[len(v) // 2]:.2f} / {v[-1]:.2f} ms"
+    bad = sum(1 for s in stops if s["next_command"] not in ([0.0, 0.0], (0.0, 0.0)))
+    return (f"e-stop    {len(stops)}: key -> STOP frame {leg('key_ms')}, STOP frame -> next "
+            f"command 0/0 {leg('off_ms')} (median / max); not 0/0: {bad}, heating after: "
+            f"{sum(s['heating_after'] for s in stops)}")

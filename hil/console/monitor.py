@@ -44,8 +44,9 @@ def _name(enum, v) -> str:
 class Stop:
     """One emergency stop, as seen on the bus."""
 
-    def __init__(self, sent_ns: int):
+    def __init__(self, sent_ns: int, asked_ns: int | None = None):
         self.sent_ns = sent_ns
+        self.asked_ns = asked_ns      # when the UI took the key (CLOCK_MONOTONIC, system-wide)
         self.ack_ns = None            # ControllerStatus FAULT OPERATOR_STOP first seen
         self.next_command = None      # (duty_pos, duty_neg) of the first command after it
         self.off_ns = None            # ... when it was seen
@@ -53,7 +54,8 @@ class Stop:
 
     def as_dict(self) -> dict:
         ms = (lambda t: None if t is None else (t - self.sent_ns) / 1e6)
-        return {"ack_ms": ms(self.ack_ns), "off_ms": ms(self.off_ns),
+        return {"key_ms": None if self.asked_ns is None else (self.sent_ns - self.asked_ns) / 1e6,
+                "ack_ms": ms(self.ack_ns), "off_ms": ms(self.off_ns),
                 "next_command": self.next_command, "heating_after": self.heating_after}
 
 
@@ -107,10 +109,10 @@ class BusMonitor:
         """A Reference frame the console itself sent (the bus does not echo it back)."""
         self.ref_deg, self.ref_source = math.degrees(angle_rad), "console"
 
-    def stopping(self, now_ns: int) -> None:
-        """The console sent an emergency stop now."""
+    def stopping(self, now_ns: int, asked_ns: int | None = None) -> None:
+        """The console sent an emergency stop now (the key was taken at ``asked_ns``)."""
         if not self.stops or self.stops[-1].ack_ns is not None:
-            self.stops.append(Stop(now_ns))
+            self.stops.append(Stop(now_ns, asked_ns))
 
     def _name_of(self, frame_id: int) -> str | None:
         for n, rx in self.rx.receivers.items():

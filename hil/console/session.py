@@ -1,5 +1,5 @@
-"""The console's processes: the bus agent (``hil.console.agent``: it holds the channel),
-the controller bridge (``sma-hil controller``, reference from the bus, IDLE until armed)
+"""The console's processes: the bus agent (``hil.console.agent``: the console's node on
+the bus), the controller bridge (``sma-hil controller``, reference from the bus, IDLE until armed)
 and the virtual rig (``hil.runtime.rigproc.RigProcess``) unless the rig is external.
 Each child dies with the console (``PR_SET_PDEATHSIG``); the UI only reads their pipes,
 through reader threads that never block a child: the agent's and the controller's lines
@@ -29,7 +29,7 @@ import threading
 from collections import deque
 from pathlib import Path
 
-from drivers.bus import claim
+from drivers.bus import claim, open_bus
 from drivers.errors import SmaHilError, TransportError
 from hil.runtime.rigproc import RigProcess, RunDir
 
@@ -109,20 +109,18 @@ class Child:
         return f"the {self.name} ended ({how}){self.tail()}"
 
     def stop(self, sig=signal.SIGTERM, wait_s: float = STOP_WAIT_S) -> int:
+        """``sig``, then SIGKILL after ``wait_s``; waited for.  Its exit status."""
         if self.proc.poll() is None:
             self.proc.send_signal(sig)
         try:
-            self.proc.wait(wait_s)
+            return self.proc.wait(wait_s)
         except subprocess.TimeoutExpired:
             self.proc.kill()
-            self.proc.wait()
-        for f in (self.proc.stdin, self.proc.stdout):
-            if f is not None:
-                try:
-                    f.close()
-                except OSError:
-                    pass
-        return self.proc.returncode
+            return self.proc.wait()
+        finally:
+            for f in (self.proc.stdin, self.proc.stdout):
+                if f is not None:
+                    _close(f)
 
 
 class Session:
@@ -131,7 +129,8 @@ class Session:
         bus_cfg, self.child_sets = claim(cfg.bus, join=self.external)
         self.cfg = dataclasses.replace(cfg, bus=bus_cfg)
         self.channel = bus_cfg.channel
-        self.sets = [*(args.set or ()), BUS_REFERENCE]
+        sets = list(args.set or ())
+        self.sets = sets if BUS_REFERENCE in sets else [*sets, BUS_REFERENCE]
         self.agent = self.controller = self.rig = self.rig_live = None
         self._workdir = None
         self.workdir = None
@@ -165,35 +164,40 @@ class Session:
 
     # -- start ---------------------------------------------------------------------------
     def start(self, status=lambda text: None) -> None:
-        """Agent first (it holds the channel), then controller and rig side by side."""
+        """All three children at once (the rig is the slowest to start), while this process
+        holds the channel: they join it, and a bench on it already is refused here, before
+        any child starts.  The hold ends once the agent and the controller are up."""
         self._workdir = RunDir()
         self.workdir = self._workdir.path
         py, me = sys.executable, str(os.getpid())
-        own = [f'bus.channel="{self.channel}"'] if self.channel is not None else []
-        if self.cfg.bus.interface == "sma_local":
-            own.append(f"bus.kwargs.exclusive={str(dict(self.cfg.bus.kwargs)['exclusive']).lower()}")
-        status("starting the bus agent ...")
-        self.agent = Child("bus agent", [py, "-m", "hil.console.agent", self.bench,
-                                         *_sets(self.sets + own), "--parent-pid", me],
-                           self.workdir, stdin=True)
-        ready = json.loads(self.agent.first_line(READY_WAIT_S))
-        if ready.get("type") != "ready":
-            raise TransportError(f"the bus agent did not start: {ready.get('text', ready)}")
-        self.unplayable = ready.get("scenario_unplayable")
-        status("starting the controller" + ("" if self.external else " and the virtual rig") + " ...")
-        self.controller = Child("controller", [
-            py, "-m", "hil", "controller", self.bench, "--quiet", "--live",
-            "--json", os.path.join(self.workdir, "controller.json"),
-            "--rig-wait-s", "1e6" if self.external else "60", "--parent-pid", me,
-            *_sets(self.sets + self.child_sets)], self.workdir)
-        if not self.external:
-            self.rig = RigProcess(self.bench, self.workdir, RIG_DURATION_S,
-                                  ["--live", *_sets(self.sets + self.child_sets)])
-            self.rig_live = Latest(self.rig.proc.stdout, "rig-reader")
-        line = self.controller.first_line(READY_WAIT_S)
-        if not line.startswith("READY"):
-            raise TransportError(f"the controller did not start: {line.strip()}"
-                                 f"{self.controller.tail()}")
+        hold = open_bus(self.cfg.bus) if self.cfg.bus.interface == "sma_local" else None
+        try:
+            status("starting the bus agent, the controller"
+                   + ("" if self.external else " and the virtual rig") + " ...")
+            self.agent = Child("bus agent", [py, "-m", "hil.console.agent", self.bench,
+                                             *_sets(self.sets + self.child_sets), "--parent-pid", me],
+                               self.workdir, stdin=True)
+            self.controller = Child("controller", [
+                py, "-m", "hil", "controller", self.bench, "--quiet", "--live",
+                "--json", os.path.join(self.workdir, "controller.json"),
+                "--rig-wait-s", "1e6" if self.external else "60", "--parent-pid", me,
+                *_sets(self.sets + self.child_sets)], self.workdir)
+            if not self.external:
+                self.rig = RigProcess(self.bench, self.workdir, RIG_DURATION_S,
+                                      ["--live", *_sets(self.sets + self.child_sets)])
+                self.rig_live = Latest(self.rig.proc.stdout, "rig-reader")
+            ready = _json(self.agent.first_line(READY_WAIT_S)) or {}
+            if ready.get("type") != "ready":
+                raise TransportError(f"the bus agent did not start: {ready.get('text', ready)}"
+                                     f"{self.agent.tail()}")
+            self.unplayable = ready.get("scenario_unplayable")
+            line = self.controller.first_line(READY_WAIT_S)
+            if not line.startswith("READY"):
+                raise TransportError(f"the controller did not start: {line.strip()}"
+                                     f"{self.controller.tail()}")
+        finally:
+            if hold is not None:
+                hold.shutdown()
         self.started = True
         status("running")
 
@@ -283,6 +287,13 @@ class Session:
                 self._workdir.__exit__(None, None, None)
         out["left"] = [p for p in self.pids() if _alive(p)]
         return out
+
+
+def _close(f) -> None:
+    try:
+        f.close()
+    except OSError:                   # a reader thread still in it, a broken pipe
+        pass
 
 
 def _quietly(fn, *args) -> None:

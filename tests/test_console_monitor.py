@@ -1,0 +1,107 @@
+"""The console's bus monitor and panel, alone: frames in (made with the protocol's own
+senders), figures out.  Expected values are counted here from the frames sent."""
+import math
+
+import can
+
+from drivers.protocol import load_protocol
+from firmware_model.dbc_facts import ControllerFault, ControllerState, RigFault, RigState
+from hil.console import view
+from hil.console.monitor import ANSWER_WITHIN, BusMonitor
+
+P = load_protocol()
+MS = 1_000_000
+
+
+class Frames:
+    def __init__(self):
+        self.tx = {n: P.sender(n) for n in P.messages}
+
+    def __call__(self, name, *values):
+        return can.Message(arbitration_id=P.codec(name).frame_id, is_extended_id=False,
+                           data=self.tx[name].encode(values))
+
+
+def test_unanswered_reports_are_counted_whatever_the_order_peers_are_read_in():
+    m, f = BusMonitor(P, 1), Frames()
+    t = 0
+    m.frame(f("HeaterCommand", 0, 0.0, 0.0), t)         # the controller is answering
+    skipped = {5, 77, 300}                               # reports 5, 77, 300 never answered
+    for k in range(1, 1000):
+        seq = k & 0xFF
+        rep, cmd = f("EncoderReport", seq, 0.01, 0.0), f("HeaterCommand", seq, 0.1, 0.0)
+        if k in skipped:
+            m.frame(rep, t)
+        elif k % 3 == 0:                                 # read the command first
+            m.frame(cmd, t)
+            m.frame(rep, t)
+        else:
+            m.frame(rep, t)
+            m.frame(cmd, t)
+        t += MS
+    assert m.missed == len(skipped)                     # aged out long before the end
+    assert m.answered == 999 - len(skipped)
+    for k in range(1000, 1000 + 2 * ANSWER_WITHIN):     # the controller stops answering
+        m.frame(f("EncoderReport", k & 0xFF, 0.0, 0.0), t)
+    assert m.missed == len(skipped) + ANSWER_WITHIN     # the first half has aged out
+    assert m.rejected["EncoderReport"] == 0
+
+
+def test_reports_before_the_controller_answers_are_not_counted():
+    m, f = BusMonitor(P, 14), Frames()
+    for k in range(3 * ANSWER_WITHIN):
+        m.frame(f("EncoderReport", k & 0xFF, 0.0, 0.0), k * MS)
+    assert m.missed == 0 and m.angle_deg == 0.0
+
+
+def test_states_faults_temperatures_and_rejected_frames():
+    m, f = BusMonitor(P, 1), Frames()
+    m.frame(f("RigStatus", 1, 0, RigState.ARMED, 1, 0, 61.5, 0.0, RigFault.NONE, 0), 0)
+    m.frame(f("ControllerStatus", ControllerState.RUNNING, ControllerFault.NONE), 1)
+    m.frame(f("ControllerStatus", ControllerState.FAULT, ControllerFault.OVERTEMP), 2)
+    m.frame(f("RigStatus", 0, 0, RigState.LATCHED_OFF, 1, 1, 0.0, 3.0, RigFault.CTRL_FAULT, 2), 3)
+    bad = f("RigStatus", 0, 0, 0, 1, 1, 0.0, 0.0, 0, 0)
+    m.frame(can.Message(arbitration_id=bad.arbitration_id, is_extended_id=False,
+                        data=bytes([bad.data[0] ^ 1]) + bad.data[1:]), 4)
+    m.frame(can.Message(arbitration_id=0x7FF, is_extended_id=False, data=b""), 5)
+    s = m.snapshot()
+    assert s["controller"] == {"state": "FAULT", "fault": "OVERTEMP"}
+    assert s["rig"]["state"] == "LATCHED_OFF" and s["rig"]["fault"] == "CTRL_FAULT"
+    assert s["temps_K"] == [0.0, 3.0] and s["heaters_on"] == (0, 0)
+    assert s["faults_seen"] == ["controller OVERTEMP", "rig CTRL_FAULT"]
+    assert s["rejected"] == 1 and s["unknown"] == 1
+    assert m.take("events")[:2] == ["rig ARMED", "controller RUNNING"]
+    assert m.take("events") == []
+
+
+def test_the_stop_is_acknowledged_by_the_fault_status_and_judged_by_the_commands_after_it():
+    m, f = BusMonitor(P, 1), Frames()
+    m.frame(f("HeaterCommand", 0, 0.4, 0.0), 0)
+    m.stopping(1 * MS)
+    m.frame(f("HeaterCommand", 0, 0.4, 0.0), 1 * MS + 100)   # in flight: before the ack
+    m.frame(f("ControllerStatus", ControllerState.FAULT, ControllerFault.OPERATOR_STOP), 1 * MS + 300_000)
+    m.frame(f("HeaterCommand", 0, 0.0, 0.0), 1 * MS + 320_000)
+    m.frame(f("HeaterCommand", 1, 0.0, 0.2), 1 * MS + 900_000)  # must never happen: counted
+    s = m.snapshot()["stop"]
+    assert s["ack_ms"] == 0.3 and s["off_ms"] == 0.32
+    assert s["next_command"] == (0.0, 0.0) and s["heating_after"] == 1
+
+
+def test_plot_samples_come_every_20_ms_of_frames():
+    m, f = BusMonitor(P, 1), Frames()
+    for k in range(101):
+        m.frame(f("EncoderReport", k, math.radians(k / 10), 0.0), k * MS)
+    s = m.take("samples")
+    assert [round(x[0], 3) for x in s] == [round(0.02 * i, 3) for i in range(6)]
+    assert abs(s[-1][1] - 10.0) < 1e-5                   # deg at 100 ms (0.1 urad steps)
+
+
+def test_the_panel_says_states_first_and_fits_its_width():
+    m, f = BusMonitor(P, 1), Frames()
+    m.frame(f("ControllerStatus", ControllerState.FAULT, ControllerFault.OPERATOR_STOP), 0)
+    m.stopping(0)
+    snap = dict(m.snapshot(), sending={"mode": None, "setpoint_deg": None}, recording=None)
+    lines = view.status_lines(snap, None, None, {"bench": "virtual_rig", "processes": "running"})
+    assert lines[3].startswith("controller  FAULT") and "OPERATOR_STOP" in lines[3]
+    assert all(len(x) <= 50 for x in lines), [x for x in lines if len(x) > 50]
+    assert view.status_lines(None, None, None, {})[-1].startswith("waiting")
