@@ -198,3 +198,29 @@ def test_every_key_acts_while_a_setpoint_is_typed_and_bad_setpoints_are_not_sent
                       ("setpoint", {"deg": None}), ("arm", {}), ("disarm", {}), ("clear", {}),
                       ("scenario", {})]
     assert app.return_value == "quit"
+
+
+def test_an_exception_in_the_ui_ends_it_and_the_session_does_not_hold():
+    from hil.console.app import ConsoleApp
+
+    class Broken(FakeSession):
+        controller = None
+        calls = 0
+
+        def poll(self):
+            self.calls += 1
+            if self.calls > 3:
+                raise RuntimeError("a bug in the view")
+            return [], None, None
+    s = Broken()
+    app = ConsoleApp(s)
+
+    async def drive():
+        async with app.run_test() as pilot:
+            await pilot.pause(2)
+    try:
+        asyncio.run(drive())
+    except RuntimeError:
+        pass                                  # run_test re-raises the app's exception
+    status, lines = command.conclude(s, app, {"left": []}, app.return_value, None, 0.0)
+    assert status == 1 and lines[0].startswith("NOT HELD") and "UI failed" in lines[0], lines

@@ -98,6 +98,8 @@ def test_plot_samples_come_every_20_ms_of_frames():
 
 def test_the_panel_says_states_first_and_fits_its_width():
     m, f = BusMonitor(P, 1), Frames()
+    m.frame(f("ControllerStatus", ControllerState.FAULT, ControllerFault.ENCODER_TIMEOUT), 0)
+    m.frame(f("RigStatus", 0, 0, RigState.LATCHED_OFF, 1, 1, 0.0, 0.0, RigFault.CTRL_STATUS_TIMEOUT, 0), 0)
     m.frame(f("ControllerStatus", ControllerState.FAULT, ControllerFault.OPERATOR_STOP), 0)
     m.stopping(0)
     snap = dict(m.snapshot(), sending={"mode": None, "setpoint_deg": None}, recording=None)

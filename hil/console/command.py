@@ -80,6 +80,8 @@ def finish(session, app, end: dict, result, signum, seconds: float):
     v = vd.Verdict("bench console", interrupted=vd.signal_name(signum))
     if app.start_error is not None:
         v.add("started", False, app.start_error, "all processes up", app.start_error)
+    if app.return_code not in (None, 0):          # Textual ends the app on an exception
+        v.add("ui", False, app.return_code, 0, "the console's UI failed (its traceback is above)")
     v.add("processes", not session.died, "; ".join(session.died) or "all alive",
           "all alive until quit", session.died[0] if session.died else "")
     rc = end.get("controller_rc")

@@ -53,7 +53,7 @@ def status_lines(snap: dict | None, live: dict | None, rig: dict | None, info: d
         "",
         f"controller  {c['state'] or '-':<11} {c['fault'] or '-'}",
         f"rig         {r['state'] or '-':<11} {r['fault'] or '-'}",
-        "latched     " + (", ".join(snap["faults_seen"][-2:]) or "none"),
+        "latched     " + _fit(", ".join(snap["faults_seen"][-2:]) or "none", 38),
         "",
         f"angle       {_f(snap['angle_deg'], '7.2f', ' deg')}",
         f"reference   {_f(snap['ref_deg'], '7.2f', ' deg')}  {_sending(snap)}",
@@ -87,6 +87,10 @@ def _sending(snap) -> str:
     if mode is None:
         return "(other)" if snap.get("ref_source") == "bus" else "(not sent)"
     return "(scenario)" if mode == "scenario" else "(set-point)"
+
+
+def _fit(text: str, width: int) -> str:
+    return text if len(text) <= width else text[:width - 3] + "..."
 
 
 def _duties(d) -> str:
