@@ -100,10 +100,12 @@ def test_the_panel_says_states_first_and_fits_its_width():
     m, f = BusMonitor(P, 1), Frames()
     m.frame(f("ControllerStatus", ControllerState.FAULT, ControllerFault.ENCODER_TIMEOUT), 0)
     m.frame(f("RigStatus", 0, 0, RigState.LATCHED_OFF, 1, 1, 0.0, 0.0, RigFault.CTRL_STATUS_TIMEOUT, 0), 0)
-    m.frame(f("ControllerStatus", ControllerState.FAULT, ControllerFault.OPERATOR_STOP), 0)
     m.stopping(0)
+    m.frame(f("ControllerStatus", ControllerState.FAULT, ControllerFault.OPERATOR_STOP), 100)
+    m.frame(f("HeaterCommand", 0, 0.0, 0.0), 300_000)
     snap = dict(m.snapshot(), sending={"mode": None, "setpoint_deg": None}, recording=None)
     lines = view.status_lines(snap, None, None, {"bench": "virtual_rig", "processes": "running"})
     assert lines[3].startswith("controller  FAULT") and "OPERATOR_STOP" in lines[3]
     assert all(len(x) <= 50 for x in lines), [x for x in lines if len(x) > 50]
+    assert len(lines) <= 20 and lines[6].startswith("e-stop      then 0.000 / 0.000")
     assert view.status_lines(None, None, None, {})[-1].startswith("waiting")

@@ -39,6 +39,7 @@ from hil.runtime.loops import StopFlag
 from hil.runtime.rigproc import PARENT_DIED, die_with_parent, orphaned
 
 SNAP_NS = 100_000_000
+WAIT_NS = 1_000_000
 STOP_RESEND_NS = 20_000_000
 STOP_GIVE_UP_NS = 500_000_000
 SEND_TIMEOUT_S = 0.005
@@ -227,7 +228,10 @@ class Agent:
                 if orphaned(parent_pid):
                     break
                 next_check += 1_000_000_000
-            msg = recv(self.bus, max(0.0, min(next_ref, next_snap) - clock()) * 1e-9 + 1e-4)
+            # at most 1 ms in the receive: a command from the UI (a STOP) waits no longer
+            # than that when the bus is silent (a rig switched off)
+            wait = min(next_ref, next_snap, clock() + WAIT_NS) - clock()
+            msg = recv(self.bus, max(0, wait) * 1e-9)
             if msg is not None:
                 self.monitor.frame(msg, clock())
                 if self.trace is not None:

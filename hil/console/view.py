@@ -41,9 +41,9 @@ def _lat(d) -> str:
 
 
 def status_lines(snap: dict | None, live: dict | None, rig: dict | None, info: dict) -> list[str]:
-    """The panel, lines of at most 50 characters: states and faults first (what an
-    operator must see at once).  ``live``: the controller's live line, ``rig``: the
-    virtual rig's (None: none yet, or an external rig)."""
+    """The panel, at most 20 lines of at most 50 characters: states, faults and the
+    emergency stop first (what an operator must see at once).  ``live``: the controller's
+    live line, ``rig``: the virtual rig's (None: none yet, or an external rig)."""
     lines = [f"bench       {info.get('bench', '-')}", f"processes   {info.get('processes', '-')}"]
     if snap is None:
         return lines + ["", "waiting for the bus agent ..."]
@@ -54,6 +54,14 @@ def status_lines(snap: dict | None, live: dict | None, rig: dict | None, info: d
         f"controller  {c['state'] or '-':<11} {c['fault'] or '-'}",
         f"rig         {r['state'] or '-':<11} {r['fault'] or '-'}",
         "latched     " + _fit(", ".join(snap["faults_seen"][-2:]) or "none", 38),
+    ]
+    stop = snap.get("stop")
+    if stop is not None:
+        nc = stop["next_command"]
+        lines.append("e-stop      " + ("sent, not acknowledged yet" if stop["ack_ms"] is None else
+                     f"then {'-' if nc is None else _duties(nc)}, +{stop['off_ms'] or 0:.2f} ms"
+                     + (f", {stop['heating_after']} HEATING" if stop["heating_after"] else "")))
+    lines += [
         "",
         f"angle       {_f(snap['angle_deg'], '7.2f', ' deg')}",
         f"reference   {_f(snap['ref_deg'], '7.2f', ' deg')}  {_sending(snap)}",
@@ -63,22 +71,14 @@ def status_lines(snap: dict | None, live: dict | None, rig: dict | None, info: d
         f"  on {'+' if snap['heaters_on'][0] else '.'}{'-' if snap['heaters_on'][1] else '.'}",
         f"duties      {_duties(snap['duties'])}",
         "",
-        f"frames      {snap['frames']}  rejected {snap['rejected']}",
+        f"frames      {snap['frames']}  rejected {snap['rejected']}"
+        + ("" if not snap.get("recording") else f"  rec {snap['recorded']}"),
         f"unanswered  {snap['missed']} reports (bus)"
         + ("" if live is None else f", {live['missed_reports']} ticks without"),
         "latency     " + ("-" if rig is None else f"{_lat(_us(rig['latency']))} rig"),
         "response    " + ("-" if live is None else f"{_lat(_us(live['response']))} bridge"),
         "lateness    " + ("-" if live is None else f"{_lat(_us(live['lateness']))} loop"),
     ]
-    stop = snap.get("stop")
-    if stop is not None:
-        nc = stop["next_command"]
-        lines.append("e-stop      " + ("sent, not acknowledged yet" if stop["ack_ms"] is None else
-                     f"ack {stop['ack_ms']:.2f} ms, then {'-' if nc is None else _duties(nc)}"))
-        if stop["heating_after"]:
-            lines.append(f"            HEATING AFTER IT: {stop['heating_after']} commands")
-    if snap.get("recording"):
-        lines.append(f"recording   {snap['recorded']} frames")
     return lines
 
 
