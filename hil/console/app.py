@@ -21,10 +21,12 @@ from textual_plotext import PlotextPlot
 
 from hil.console import view
 
-REFRESH_S = 0.1
+# the UI shares the machine with the loops: 5 Hz panel, 2.5 Hz plots (a quarter of a CPU
+# at 10 and 5 Hz, measured; the loops' processes never wait for it either way)
+REFRESH_S = 0.2
 ENTRY_CHARS = "0123456789.-+"
 ENTRY_HINT = "s: type a set-point in degrees"
-PLOT_EVERY = 2                  # plots redrawn every other refresh (5 Hz): plotext is not free
+PLOT_EVERY = 2                  # plots redrawn every other refresh: plotext is not free
 
 
 class ConsoleApp(App):
@@ -56,6 +58,7 @@ class ConsoleApp(App):
         self._died_seen = 0
         self.entry: str | None = None       # the set-point being typed
         self._status_text = "starting ..."
+        self._panel = ""
 
     def compose(self) -> ComposeResult:
         yield Header(show_clock=True)
@@ -200,9 +203,12 @@ class ConsoleApp(App):
         procs = self._status_text if not self.ready else (
             "running" if not s.died else "; ".join(s.died))
         info = {"bench": Path(s.bench).stem, "processes": procs}
-        self.query_one("#status", Static).update("\n".join(view.status_lines(self.snap, self.live, self.rig_live, info)))
+        text = "\n".join(view.status_lines(self.snap, self.live, self.rig_live, info))
+        if text != self._panel:                      # an update costs a layout: only on change
+            self._panel = text
+            self.query_one("#status", Static).update(text)
         self._ticks += 1
-        if self._ticks % PLOT_EVERY == 0:
+        if self._ticks % PLOT_EVERY == 0 and self.series.t:
             self._plot()
 
     def _plot(self) -> None:
