@@ -29,12 +29,14 @@ not refresh the reference.
 
 Firmware form: constants at construction, floats and ints only, no clock, no I/O; in C a
 struct and two functions, ``ref_frame`` (from the CAN receive interrupt, into a pending
-slot) and ``ref_tick``.
+slot) and ``ref_tick``.  The outputs live in a ``Reference``-layout array ``r`` of kind
+EXTERNAL, which the compiled firmware tick reads like a scenario reference's.
 """
 from __future__ import annotations
 
 import math
 
+from firmware_model import layout, reference as rf
 from firmware_model.dbc_facts import ReferenceMode
 
 ANGLE, ANGLE_RATE = ReferenceMode.ANGLE, ReferenceMode.ANGLE_RATE
@@ -50,7 +52,7 @@ def _finite_ge(name: str, v: float, lo: float) -> None:
 class BusReference:
     __slots__ = ("dt", "timeout_ticks", "extrapolate_ticks", "on_stale", "safe", "ramp",
                  "M1", "M2", "M3",
-                 "theta_d", "theta_d_dot", "theta_d_ddot", "age", "timed_out",
+                 "r", "age", "timed_out",
                  "_pending", "_p_mode", "_p_angle", "_p_rate",
                  "_mode", "_angle", "_rate", "_accel",
                  "frames", "refused", "timeouts")
@@ -81,7 +83,13 @@ class BusReference:
         self.safe, self.ramp = float(safe_rad), float(ramp_rad_s)
         self.M1, self.M2, self.M3 = float(max_angle_rad), float(max_rate_rad_s), float(max_accel_rad_s2)
         self.frames = self.refused = self.timeouts = 0
+        self.r = layout.array(rf.SIZE)
+        self.r[rf.KIND], self.r[rf.DT] = rf.EXTERNAL, self.dt
         self.reset()
+
+    theta_d = layout.real("r", rf.THETA_D)
+    theta_d_dot = layout.real("r", rf.THETA_D_DOT)
+    theta_d_ddot = layout.real("r", rf.THETA_D_DDOT)
 
     def reset(self) -> None:
         """No frame yet: stale, at the safe angle (LATCH: timed out)."""

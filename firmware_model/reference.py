@@ -6,7 +6,9 @@ is a step at t = 0 (its derivatives are zero after it); the sinusoid is
 ``offset + amplitude * sin(2 pi f t)``.  C mapping: a struct with the three outputs and
 a tick counter; time is ``tick * dt`` so it never drifts.  Here the struct is the array
 ``Reference.r`` (layout: the index constants below) and the step is
-:func:`reference_step`, compiled (firmware_model/jit.py).
+:func:`reference_step`, compiled (firmware_model/jit.py).  A reference of kind EXTERNAL
+(firmware_model/bus_reference.py) writes the outputs into the same array itself: the
+compiled tick reads them and its step leaves them alone.
 """
 from __future__ import annotations
 
@@ -15,17 +17,17 @@ import math
 from firmware_model import layout
 from firmware_model.jit import njit, py
 
-SETPOINT, SINE = 0, 1
+SETPOINT, SINE, EXTERNAL = 0, 1, 2
 # the array: constants, then state (the tick is a float: exact below 2**53)
 (KIND, DT, OFFSET, AMPLITUDE, OMEGA, TICK, THETA_D, THETA_D_DOT, THETA_D_DDOT, SIZE) = range(10)
 
 
 @njit
 def reference_eval(r, t):
-    """The outputs at time ``t`` [s]."""
+    """The outputs at time ``t`` [s] (EXTERNAL: the owner's, untouched)."""
     if r[KIND] == SETPOINT:
         r[THETA_D], r[THETA_D_DOT], r[THETA_D_DDOT] = r[OFFSET], 0.0, 0.0
-    else:
+    elif r[KIND] == SINE:
         w, a = r[OMEGA], r[AMPLITUDE]
         s, c = math.sin(w * t), math.cos(w * t)
         r[THETA_D] = r[OFFSET] + a * s
