@@ -11,11 +11,13 @@ module is imported only when it runs, so ``sma-hil --help`` is instant.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 
 from drivers.errors import ConfigError, SmaHilError
+from hil.app.commands import (cmd_bench_plant, cmd_benches, cmd_console, cmd_controller,
+                              cmd_faults, cmd_latency, cmd_rig, cmd_run, cmd_schema,
+                              cmd_send_reference, cmd_sim)
 from hil.measure.endurance import DEFAULT_MAX_RSS_GROWTH_MB     # a plain module: nothing heavy
 
 SET_HELP = ("override one bench value before validation, VALUE in TOML syntax "
@@ -29,163 +31,6 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
-def _number(text: str, option: str, lo: float, hi: float, lo_open: bool = True,
-            integer: bool = False):
-    try:
-        v = int(text) if integer else float(text)
-    except ValueError:
-        v = math.nan
-    ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi
-    if not ok:
-        kind = "an integer" if integer else "a finite number"
-        raise ConfigError(option, text, f"{kind} in {'(' if lo_open else '['}{lo:g}, {hi:g}] "
-                          "is allowed")
-    return v
-
-
-def _overrides(args) -> list[str]:
-    out = list(getattr(args, "set", None) or ())
-    if getattr(args, "duration", None) is not None:
-        # validated like the file: scenario.duration_s's own bounds apply
-        d = _number(args.duration, "--duration", 0.0, 1e6)
-        out.append(f"scenario.duration_s={d!r}")
-    return out
-
-
-def _load(args, realtime: bool = False):
-    from hil.bench import benches, config
-    bench = benches.resolve(args.bench)
-    cfg = config.load(bench, _overrides(args))
-    if realtime:
-        config.check_realtime(cfg)
-    return bench, cfg
-
-
-def _outputs(args, **kinds) -> None:
-    from hil.app.outputs import check
-    for opt, kind in kinds.items():
-        check("--" + opt.replace("_", "-"), getattr(args, opt, None), kind)
-
-
-# -- commands ---------------------------------------------------------------------------
-def _scenario_reference(cfg, command: str) -> None:
-    """``sim`` and ``run`` play and judge the bench's scenario: a bus reference is not it."""
-    if cfg.reference.source != "scenario":
-        raise ConfigError(cfg.path, "reference.source", f'"bus": sma-hil {command} plays and '
-                          'judges the bench\'s scenario; a reference from the bus is for sma-hil '
-                          'console and sma-hil controller (or set reference.source = "scenario")')
-
-
-def cmd_sim(args) -> int:
-    _outputs(args, json="json", csv="csv", plot="plot")
-    bench, cfg = _load(args)
-    _scenario_reference(cfg, "sim")
-    from hil.app import sim_cmd
-    return sim_cmd.cmd_sim(args, cfg, bench)
-
-
-def cmd_run(args) -> int:
-    _outputs(args, json="json", plot="plot", trace="trace")
-    args.rig_wait_s = _number(args.rig_wait_s, "--rig-wait-s", 0.0, 3600.0)
-    if args.max_overrun_pct is not None:
-        args.max_overrun_pct = _number(args.max_overrun_pct, "--max-overrun-pct", 0.0, 100.0, False)
-    args.max_rss_growth_MB = _number(args.max_rss_growth_MB, "--max-rss-growth-MB", 0.0, 1e6, False)
-    bench, cfg = _load(args, realtime=True)
-    _scenario_reference(cfg, "run")
-    from hil.app import run
-    return run.cmd_run(args, cfg, bench)
-
-
-def cmd_rig(args) -> int:
-    _outputs(args, json="json", series="series")
-    if args.exit_when_silent is not None:
-        args.exit_when_silent = _number(args.exit_when_silent, "--exit-when-silent", 0.0, 1e6)
-    dur, args.duration = args.duration, None      # the rig's --duration is its own, not the scenario's
-    bench, cfg = _load(args, realtime=True)
-    args.duration = None if dur is None else _number(dur, "--duration", 0.0, 1e7)
-    from hil.app import rig_cmd
-    return rig_cmd.cmd_rig(args, cfg, bench)
-
-
-def cmd_controller(args) -> int:
-    _outputs(args, json="json")
-    args.rig_wait_s = _number(args.rig_wait_s, "--rig-wait-s", 0.0, 1e6)
-    dur, args.duration = args.duration, None      # its own --duration, like the rig's
-    bench, cfg = _load(args, realtime=True)
-    args.duration = None if dur is None else _number(dur, "--duration", 0.0, 1e7)
-    from hil.app import controller_cmd
-    return controller_cmd.cmd_controller(args, cfg, bench)
-
-
-def cmd_send_reference(args) -> int:
-    args.deg = _number(args.deg, "DEG", -90.0, 90.0, lo_open=False)
-    args.rate = None if args.rate is None else _number(args.rate, "--rate", -1e5, 1e5, False)
-    args.period = None if args.period is None else _number(args.period, "--period", 0.0, 10.0)
-    dur, args.duration = args.duration, None
-    bench, cfg = _load(args)
-    args.duration = None if dur is None else _number(dur, "--duration", 0.0, 1e7)
-    if args.once and (args.period is not None or args.duration is not None):
-        raise ConfigError("command line", "--once", "sends one frame: --period and --duration "
-                          "are for periodic sending")
-    from hil.app import send_reference
-    send_reference.check_request(cfg, args.deg, args.rate or 0.0, args.period)
-    return send_reference.run(args, cfg, bench)
-
-
-def cmd_console(args) -> int:
-    import os
-    if not (os.path.isdir(args.record_dir) and os.access(args.record_dir, os.W_OK | os.X_OK)):
-        raise ConfigError("--record-dir", args.record_dir, "must be a writable directory")
-    args.set = [*(args.set or ()), 'reference.source="bus"']   # the console's controller
-    bench, cfg = _load(args, realtime=True)
-    from hil.bench import build
-    build.bench(cfg)                          # the design's checks: before any process starts
-    from hil.console import command           # imports textual; says how to install it
-    return command.run(args, cfg, bench)
-
-
-def cmd_latency(args) -> int:
-    _outputs(args, json="json", plot="plot")
-    args.seconds = _number(args.seconds, "--seconds", 0.0, 3600.0)
-    bench, cfg = _load(args, realtime=True)
-    from hil.app import latency
-    return latency.run(args, cfg, bench)
-
-
-def cmd_faults(args) -> int:
-    _outputs(args, json="json")
-    bench, cfg = _load(args, realtime=True)
-    from hil.app import faults_cmd
-    return faults_cmd.run(args, cfg, bench)
-
-
-def cmd_bench_plant(args) -> int:
-    _outputs(args, json="json")
-    args.steps = _number(args.steps, "--steps", 1000, 1e8, False, integer=True)
-    args.levels = _number(args.levels, "--levels", 2, 200, False, integer=True)
-    args.set = [*(args.set or ()), f"hysteresis.levels={args.levels}"]
-    bench, cfg = _load(args)
-    from hil.app import bench_plant
-    return bench_plant.run(args, cfg, bench)
-
-
-def cmd_schema(args) -> int:
-    import json
-    from hil.bench.schema import json_schema
-    print(json.dumps(json_schema(), indent=2))
-    return 0
-
-
-def cmd_benches(args) -> int:
-    from hil.bench import benches
-    rows = benches.describe()
-    w = max(len(n) for n, _ in rows)
-    print(f"packaged benches ({benches.packaged_dir()}); use a name or a path of your own:")
-    for n, d in rows:
-        print(f"  {n:<{w}}  {d}")
-    return 0
 
 
 # -- the parser -------------------------------------------------------------------------
