@@ -9,6 +9,8 @@ S=${S:-.venv/bin/sma-hil}; D=${1:-4}; NS=leak$$
 cleanup() { ip netns del "$NS" 2>/dev/null || true; ip link del "$NS-a" 2>/dev/null || true; }
 trap cleanup EXIT
 ip netns add "$NS"
+# IPv6 off in there: its router solicitations and MLD reports were the idle background
+ip netns exec "$NS" sysctl -qw net.ipv6.conf.all.disable_ipv6=1 net.ipv6.conf.default.disable_ipv6=1
 ip link add "$NS-a" type veth peer name "$NS-b"
 ip link set "$NS-b" netns "$NS"
 ip netns exec "$NS" ip addr add 10.77.0.2/24 dev "$NS-b"
