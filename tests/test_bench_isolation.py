@@ -37,6 +37,17 @@ def tree(pid: int) -> list[int]:
     return out
 
 
+def started(p) -> list[int]:
+    """The run's processes once its rig child runs (and a second more: both on the bus).
+    Not a fixed wait: on a clean clone the parent first compiles the firmware into
+    numba's empty cache, which takes longer than a run's usual start."""
+    deadline = time.monotonic() + 120
+    while len(tree(p.pid)) < 2 and p.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.0)
+    return tree(p.pid)
+
+
 def socket_inodes(pid: int) -> set[int]:
     out = set()
     for fd in Path(f"/proc/{pid}/fd").iterdir():
@@ -64,8 +75,7 @@ def inet_inodes() -> set[int]:
 def test_a_default_run_holds_no_network_socket(tmp_path):
     p = run("--duration", "4", "--quiet", cwd=tmp_path)
     try:
-        time.sleep(2.5)
-        pids = tree(p.pid)
+        pids = started(p)
         assert len(pids) >= 2, "the rig child was not running"
         held = set().union(*(socket_inodes(q) for q in pids))
         assert held, "no socket at all: the bench is not on its bus"
@@ -140,8 +150,8 @@ def forged_frames() -> list[list[int]]:
 def test_another_user_trying_every_endpoint_changes_nothing(tmp_path):
     from drivers.local_dir import runtime_dir
     p = run("--duration", "5", "--json", tmp_path / "x.json", cwd=tmp_path)
-    time.sleep(2.0)
-    pids = tree(p.pid)
+    pids = started(p)
+    assert len(pids) >= 2, "the rig child was not running"
     channel = None
     for line in iter(p.stderr.readline, ""):
         if "sma_local channel" in line:
