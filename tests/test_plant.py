@@ -114,3 +114,21 @@ def test_encoder_rate_divides_by_the_time_that_elapsed():
     assert a.rate == pytest.approx(2.0, rel=1e-3)
     b.sample(0.002)                      # the nominal period
     assert b.rate == pytest.approx(2.0, rel=1e-3)
+
+
+def test_b1_is_the_plants_own_gain_from_h_to_acceleration():
+    """b1 of the design (eq. 18) must be what the simulated pulley applies per unit of
+    one wire's h: measured here from a run, not from the formula.  Heat the positive
+    wire to a steady temperature (F_d = 0: no cold-wire resistance), let the flap come
+    to rest; at rest J th'' = 0 = b1 J dh - k_s r^2 th, so b1 = beta th / dh with dh the
+    change of h_pos - h_neg since the cold start."""
+    pl = plant(F_d=0.0)
+    dh0 = pl.h[0] - pl.h[1]
+    pl.advance(2.6, 0.0, 0.0, 200000)                # 2 s = 30/a: T settles at 69 K, in the band
+    dh = (pl.h[0] - pl.h[1]) - dh0
+    assert 0.2 < dh < 1.8                            # inside the transformation, not saturated
+    p = pl.params
+    measured = p.beta * pl.theta_rad / dh
+    assert abs(pl.omega_rad_s) < 1e-9                # at rest
+    assert p.b1 == pytest.approx(measured, rel=1e-6)
+    assert p.b1 == pytest.approx(0.5 * 25.0 * 0.02 / 1e-6)

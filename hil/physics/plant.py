@@ -61,8 +61,11 @@ class PlantParams:
 
     @property
     def b1(self) -> float:
-        """Gain from the hysteresis output to the angular acceleration, k_c r / J."""
-        return self.contraction_force_N * self.pulley_radius_m / self.inertia_kg_m2
+        """Gain from one wire's hysteresis output h to the angular acceleration: the
+        torque law above applies k_c/2 per unit of h of either wire, so d(th'')/dh =
+        k_c r / (2 J).  (The paper's b1 = k_c r / J is for its h in [0, 1]; here h spans
+        [-1, 1], twice the range for the same force.)"""
+        return 0.5 * self.contraction_force_N * self.pulley_radius_m / self.inertia_kg_m2
 
 
 def expm(a: np.ndarray) -> np.ndarray:
