@@ -54,7 +54,7 @@ class ReferenceMode(IntEnum):
 RANGE = {
     "EncoderReport.seq": (0.0, 255.0, ""),
     "EncoderReport.angle": (-0.6, 0.6, "rad"),
-    "EncoderReport.rate": (-50.0, 50.0, "rad/s"),
+    "EncoderReport.rate": (-600.0, 600.0, "rad/s"),
     "HeaterCommand.echo": (0.0, 255.0, ""),
     "HeaterCommand.duty_pos": (0.0, 1.0, ""),
     "HeaterCommand.duty_neg": (0.0, 1.0, ""),

@@ -103,3 +103,34 @@ def design(*, b1, alpha_M, beta, eta, F_d, Gamma_Nm, J, lam, eps, bounds: Assump
                   U_literal=U_lit, z_eps=z_eps, z_b=z_b, ultimate_bound=ub,
                   kd_min_W_s=3.0 / (2.0 * b2 * K_m), kp_min_W=a * kd,
                   violations=tuple(check_pd(kp, kd, a, b2, K_m)), notes=tuple(notes))
+
+
+def rate_bound(*, J: float, rho: float, k_theta: float, torque_max: float) -> float:
+    """N2 of Assumption 2 from the rig: the largest |theta'| the pulley of eq. (2) can
+    reach from rest under any torque bounded by ``torque_max`` [rad/s].
+
+    The mechanics are linear, J th'' + rho th' + k_theta th = tau(t), so th'(t) is the
+    convolution of tau with the impulse response g of th'/tau = s/(J s^2 + rho s + k_theta),
+    and |th'| <= torque_max * ||g||_1 (BIBO; attained by a torque switching at g's sign
+    changes).  ||g||_1 is the total variation of the rate's step response
+    v(t) = e^(-sigma t) sin(wd t)/(J wd): twice the sum of its extrema, in closed form.
+    Whatever the wires' temperatures, hysteresis and disturbance do within their bounds,
+    a healthy rig stays inside it, so a rate beyond it is a sensor or mechanical fault."""
+    if not (J > 0 and rho >= 0 and k_theta > 0 and torque_max >= 0):
+        raise ValueError("rate_bound needs J > 0, rho >= 0, k_theta > 0, torque_max >= 0")
+    wn = math.sqrt(k_theta / J)
+    sigma = rho / (2.0 * J)
+    if sigma < wn:                               # under-damped: extrema at wd t = phi + k pi
+        wd = math.sqrt(wn * wn - sigma * sigma)
+        phi = math.atan2(wd, sigma)
+        first = math.exp(-sigma * phi / wd) / (J * wn)          # |v| at the first extremum
+        l1 = 2.0 * first / (1.0 - math.exp(-sigma * math.pi / wd)) if sigma > 0 else math.inf
+    else:                                        # (critically) over-damped: one peak
+        s1 = -sigma + math.sqrt(max(sigma * sigma - wn * wn, 0.0))
+        s2 = -sigma - math.sqrt(max(sigma * sigma - wn * wn, 0.0))
+        if s1 == s2:
+            l1 = 2.0 / (J * wn * math.e)
+        else:
+            tp = math.log(s2 / s1) / (s1 - s2)
+            l1 = 2.0 * (math.exp(s1 * tp) - math.exp(s2 * tp)) / (J * (s1 - s2))
+    return torque_max * l1

@@ -30,7 +30,8 @@ def variant(tmp_path, old, new):
     ("[sim]", "[simulation]", "simulation", "unknown section"),
     ("disturbance = [[0.05, 0.10, 3.0]", "disturbance = [[0.10, 0.05, 3.0]", "scenario.disturbance[0]", "start_s < end_s"),
     ("kd_W_s = 0.1 ", "kd_W_s = 0.001 ", "controller.kd_W_s", "violates (31)"),
-    ("max_rate_deg_s = 2864.0", "max_rate_deg_s = 5000.0", "controller.max_rate_deg_s", "EncoderReport"),
+    ('max_rate_deg_s = "rig"', "max_rate_deg_s = 40000.0", "controller.max_rate_deg_s", "EncoderReport"),
+    ('max_rate_deg_s = "rig"', 'max_rate_deg_s = "fast"', "controller.max_rate_deg_s", 'must be "rig"'),
     ("setpoint_deg = 14.3", "setpoint_deg = 25.0", "scenario.setpoint_deg", "beyond N1"),
     ("heat_center_K = 73.0", "heat_center_K = -5.0", "hysteresis.heat_center_K", "allowed [0"),
 ])

@@ -49,3 +49,25 @@ def test_no_finite_bound_is_reported_as_such():
     d = D(0.05, kd=1e-9, kp=1.0)
     assert math.isinf(d.ultimate_bound)
     assert any("no finite bound" in n for n in d.notes)
+
+
+@pytest.mark.parametrize("J,rho,k", [(1e-6, 2e-3, 1.54), (1e-6, 2e-4, 1.54), (1e-6, 2e-3, 0.5),
+                                     (1e-6, 5e-3, 1.54), (2e-6, 2e-3, 1.0)])
+def test_rate_bound_is_the_l1_norm_of_the_rate_impulse_response(J, rho, k):
+    """N2 = "rig": against a numerical L1 norm (scipy's impulse response of s/(J s^2 +
+    rho s + k)) and against the worst input itself, a torque switching at g's sign
+    changes, integrated by scipy's lsim."""
+    import numpy as np
+    from scipy import signal
+    from firmware_model.design import rate_bound
+    n2 = rate_bound(J=J, rho=rho, k_theta=k, torque_max=1.0)
+    sys_ = signal.lti([1.0, 0.0], [J, rho, k])
+    decay = rho / (2 * J) if rho / (2 * J) < math.sqrt(k / J) else \
+        rho / (2 * J) - math.sqrt((rho / (2 * J)) ** 2 - k / J)
+    t = np.linspace(0.0, 30.0 / decay, 200001)
+    _, g = signal.impulse(sys_, T=t)
+    assert n2 == pytest.approx(np.trapezoid(np.abs(g), t), rel=2e-3)
+    u = np.sign(g[::-1])                          # the worst torque for the rate at t[-1]
+    _, y, _ = signal.lsim(sys_, u, t)
+    assert abs(y[-1]) == pytest.approx(n2, rel=2e-3)
+    assert np.abs(y).max() <= n2 * (1 + 1e-6)

@@ -38,7 +38,9 @@ def test_comments_state_the_same_data_id_as_the_attribute():
 def test_physical_ranges_and_resolutions_meet_the_requirements():
     enc = {s.name: s for s in P.codec("EncoderReport").layouts}
     assert enc["angle"].scale <= 1 / 65536 and enc["angle"].minimum <= -0.6 <= 0.6 <= enc["angle"].maximum
-    assert enc["rate"].minimum <= -50 and enc["rate"].maximum >= 50
+    # N2 = "rig" of the benches is about 414 rad/s (docs/model.md): the report must carry it
+    assert enc["rate"].minimum <= -450 and enc["rate"].maximum >= 450
+    assert enc["rate"].scale <= 0.02       # below the encoder's own step, one count per 1 ms tick (0.096 rad/s)
     cmd = {s.name: s for s in P.codec("HeaterCommand").layouts}
     assert (cmd["duty_pos"].minimum, cmd["duty_pos"].maximum) == (0, 1) == \
            (cmd["duty_neg"].minimum, cmd["duty_neg"].maximum)

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from drivers.errors import ConfigError
-from firmware_model.design import Assumption2, Design, design
+from firmware_model.dbc_facts import RANGE
+from firmware_model.design import Assumption2, Design, design, rate_bound
 from firmware_model.firmware import Firmware
 from firmware_model.reference import SETPOINT, SINE, Reference
 from firmware_model.sliding_mode import ControllerGains, SlidingModeLaw
@@ -43,6 +44,34 @@ def plant_params(cfg: BenchConfig) -> PlantParams:
     return PlantParams(p.pulley_radius_m, p.inertia_kg_m2, p.viscous_friction_Nms_per_rad,
                        p.stiffness_N_per_m, p.contraction_force_N, p.cold_resistance_force_N,
                        p.stroke_rad, t.cooling_rate_per_s, t.heating_gain_K_per_J)
+
+
+def max_rate_rad_s(cfg: BenchConfig) -> float:
+    """N2 of Assumption 2 (the design's and the supervisor's): the number given, or for
+    ``"rig"`` the largest rate this rig can show from rest (docs/model.md, "N1, N2"): the
+    pulley's BIBO bound under the largest torque its wires, cold-wire resistance and
+    disturbance can make, r (k_c/2 max|h_pos - h_neg| + F_d + max|f_a|), plus what the
+    encoder's backward difference adds (one count, and 6 sigma of noise on each of its
+    two samples, per sample period)."""
+    c = cfg.controller
+    if c.max_rate_deg_s != "rig":
+        return math.radians(c.max_rate_deg_s)
+    p, t, sn = cfg.plant, cfg.thermal, cfg.sensor
+    hy = hysteresis(cfg)
+    t_top = t.heating_gain_K_per_J * cfg.heater.max_power_W / t.cooling_rate_per_s  # eq. (3)
+    h_max = float(hy.weights.sum()) + hy.m * t_top
+    f_a = max([c.disturbance_bound_N] + [abs(f) for _a, _b, f in cfg.scenario.disturbance])
+    torque = p.pulley_radius_m * (p.contraction_force_N * h_max + p.cold_resistance_force_N + f_a)
+    n2 = rate_bound(J=p.inertia_kg_m2, rho=p.viscous_friction_Nms_per_rad,
+                    k_theta=p.stiffness_N_per_m * p.pulley_radius_m ** 2, torque_max=torque)
+    dt = 1.0 / max(c.rate_Hz, cfg.rig.rate_Hz)
+    n2 += (2 * math.pi / sn.counts_per_rev + 12 * math.radians(sn.angle_noise_deg)) / dt
+    top = RANGE["EncoderReport.rate"][1]
+    if not n2 < top:
+        raise ConfigError(cfg.path, "controller.max_rate_deg_s",
+                          f'"rig" gives N2 = {n2:.4g} rad/s, not below what an EncoderReport '
+                          f"carries ({top:g} rad/s): this rig can outrun its report; give N2")
+    return n2
 
 
 def controller_dt(cfg: BenchConfig) -> float:
@@ -102,7 +131,7 @@ def bench(cfg: BenchConfig) -> Bench:
                Gamma_Nm=prm.pulley_radius_m * c.disturbance_bound_N, J=prm.inertia_kg_m2,
                lam=c.lambda_per_s, eps=c.epsilon_rad_s,
                bounds=Assumption2(M1, M2, M3, math.radians(c.max_angle_deg),
-                                  math.radians(c.max_rate_deg_s)),
+                                  max_rate_rad_s(cfg)),
                mu_margin=c.mu_margin, kp=c.kp_W, kd=c.kd_W_s, a=prm.cooling_rate_per_s,
                b2=prm.heating_gain_K_per_J, K_m=ab.K_m, K_M=ab.K_M, xi_M=ab.xi_M,
                U=None if c.U == "design" else float(c.U))
@@ -156,7 +185,7 @@ def supervisor(cfg: BenchConfig) -> Supervisor:
     return Supervisor(SupervisorLimits(
         dt_s=controller_dt(cfg), stale_after_s=cfg.runner.watchdog_s,
         e2e_error_tolerance=cfg.safety.e2e_error_tolerance, e2e_window_s=cfg.safety.e2e_window_s,
-        max_angle_rad=math.radians(c.max_angle_deg), max_rate_rad_s=math.radians(c.max_rate_deg_s),
+        max_angle_rad=math.radians(c.max_angle_deg), max_rate_rad_s=max_rate_rad_s(cfg),
         p_max_W=cfg.heater.max_power_W, cooling_rate_per_s=th.cooling_rate_per_s,
         heating_gain_K_per_J=th.heating_gain_K_per_J, derate_start_K=cfg.safety.derate_start_K,
         temp_limit_K=th.temp_limit_K, max_duty_slew_per_s=cfg.safety.max_duty_slew_per_s))

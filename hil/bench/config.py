@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from drivers.errors import ConfigError
+from firmware_model.dbc_facts import RANGE
 from hil.bench import schema
 from hil.bench.schema import (ControllerSection, HeaterSection, HysteresisSection,  # noqa: F401
                               PlantSection, RigSection, RunnerSection, SafetySection,
@@ -89,6 +90,10 @@ def _check(path: str, section: str, cls, table: dict):
             if not (v == "design" or (_accepts((float,), v) and 0 < v <= U_MAX)):
                 raise ConfigError(path, key, f"must be \"design\" or a finite number in "
                                   f"(0, {U_MAX:g}], got {v!r}")
+        elif name == "max_rate_deg_s" and cls is schema.ControllerSection:
+            if not (v == "rig" or (_accepts((float,), v) and math.isfinite(v) and v > 0)):
+                raise ConfigError(path, key, "must be \"rig\" (the bound the rig's mechanics "
+                                  f"allow, docs/model.md) or a number > 0 [deg/s], got {v!r}")
         elif not _accepts(kinds[name], v):
             allowed = " or ".join(TYPE_NAMES[k] for k in kinds[name] if k is not type(None))
             raise ConfigError(path, key, f"must be of type {allowed}, got {type(v).__name__} {v!r}")
@@ -150,8 +155,8 @@ def _check_acceptance(path: str, table) -> dict:
 
 
 # what the EncoderReport can carry (drivers/sma_rig.dbc): bounds beyond it would be unseeable
-REPORT_ANGLE_MAX_DEG = math.degrees(0.6)
-REPORT_RATE_MAX_DEG_S = math.degrees(50.0)
+REPORT_ANGLE_MAX_DEG = math.degrees(RANGE["EncoderReport.angle"][1])
+REPORT_RATE_MAX_DEG_S = math.degrees(RANGE["EncoderReport.rate"][1])
 
 
 def _check_combinations(path: str, s: dict) -> None:
@@ -169,9 +174,10 @@ def _check_combinations(path: str, s: dict) -> None:
     if c.max_angle_deg > REPORT_ANGLE_MAX_DEG:
         raise ConfigError(path, "controller.max_angle_deg", f"N1 = {c.max_angle_deg} deg exceeds what "
                           f"an EncoderReport carries ({REPORT_ANGLE_MAX_DEG:.1f} deg)")
-    if c.max_rate_deg_s > REPORT_RATE_MAX_DEG_S + 1e-9:
-        raise ConfigError(path, "controller.max_rate_deg_s", f"N2 = {c.max_rate_deg_s} deg/s exceeds "
-                          f"what an EncoderReport carries ({REPORT_RATE_MAX_DEG_S:.0f} deg/s)")
+    # strictly inside: a reading the rig clipped to the report's range must trip
+    if c.max_rate_deg_s != "rig" and not c.max_rate_deg_s < REPORT_RATE_MAX_DEG_S:
+        raise ConfigError(path, "controller.max_rate_deg_s", f"N2 = {c.max_rate_deg_s} deg/s is not "
+                          f"below what an EncoderReport carries ({REPORT_RATE_MAX_DEG_S:.0f} deg/s)")
     if s["scenario"].kind == "setpoint" and abs(s["scenario"].setpoint_deg) > c.max_angle_deg:
         raise ConfigError(path, "scenario.setpoint_deg", f"{s['scenario'].setpoint_deg} deg is "
                           f"beyond N1 = controller.max_angle_deg ({c.max_angle_deg} deg)")

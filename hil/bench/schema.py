@@ -83,7 +83,8 @@ class ControllerSection:
     params: dict = spec({}, doc="the law's own parameters ([controller.params])")
     rate_Hz: float = spec(1000.0, lo=1, hi=1e5)
     max_angle_deg: float = spec(17.0, lo=0, lo_open=True, hi=180, doc="N1")
-    max_rate_deg_s: float = spec(2864.0, lo=0, lo_open=True, hi=1e6, doc="N2")
+    max_rate_deg_s: float | str = spec("rig", doc='N2: "rig" (the largest rate the rig\'s '
+                                       'mechanics allow, docs/model.md) or a number [deg/s]')
     # the paper's law (controller.law = "paper"): required by it, unused by other laws
     lambda_per_s: float | None = spec(None, lo=0, lo_open=True, hi=1e5)
     epsilon_rad_s: float | None = spec(None, lo=0, lo_open=True, hi=1e5)
