@@ -105,6 +105,22 @@ def design(*, b1, alpha_M, beta, eta, F_d, Gamma_Nm, J, lam, eps, bounds: Assump
                   violations=tuple(check_pd(kp, kd, a, b2, K_m)), notes=tuple(notes))
 
 
+def epsilon_for_band(*, lam: float, U_over_b1: float, kp: float, p_max: float,
+                     band_rad: float) -> float:
+    """The boundary layer eps of (19) from a proportional band: the position error at
+    rest (theta' = 0, so z = lam e and u' = 0) at which the heater reaches full power,
+    k_p (U/b1) tanh(lam band / eps) = P_max.  Inside the band the law is proportional
+    (power grows with the error); eps far below it makes (19) a relay whose band is
+    narrower than the measurement and the hysteresis can resolve (docs/model.md)."""
+    amp = kp * U_over_b1
+    if not (lam > 0 and band_rad > 0 and p_max > 0):
+        raise ValueError("epsilon_for_band needs lam, band and P_max > 0")
+    if not amp > p_max:
+        raise ValueError(f"k_p U/b1 = {amp:.4g} W never reaches P_max = {p_max:.4g} W: the heater "
+                         "never saturates, so there is no band; give epsilon_rad_s instead")
+    return lam * band_rad / math.atanh(p_max / amp)
+
+
 def rate_bound(*, J: float, rho: float, k_theta: float, torque_max: float) -> float:
     """N2 of Assumption 2 from the rig: the largest |theta'| the pulley of eq. (2) can
     reach from rest under any torque bounded by ``torque_max`` [rad/s].

@@ -112,6 +112,17 @@ def cmd_faults(args) -> int:
     return faults_cmd.run(args, cfg, bench)
 
 
+def cmd_compare(args) -> int:
+    _outputs(args, json="json")
+    from hil.app import compare
+    compare.check_plot_dir(args.plots)
+    laws = compare.parse_laws(args.laws)
+    case_list = compare.cases(args.targets)
+    extra = _overrides(args)
+    compare.validate(case_list, laws, extra)
+    return compare.cmd_compare(args, laws, case_list, extra)
+
+
 def cmd_bench_plant(args) -> int:
     _outputs(args, json="json")
     args.steps = _number(args.steps, "--steps", 1000, 1e8, False, integer=True)
@@ -258,6 +269,20 @@ def build_parser() -> argparse.ArgumentParser:
              "time, heater power and wire temperature; standard errors from the least-squares "
              "covariance (docs/identify.md).")):
         add_args(_command(sub, name, run_fn, bench=None, help=help_, description=desc))
+
+    c = _command(
+        sub, "compare", cmd_compare, ("json", "set"), bench=None,
+        help="several control laws on the same scenarios, offline: one table, overlaid plots",
+        description="Run every law of --laws on every scenario of the targets (benches, or "
+                    "scenario families such as families/paper_rig, which stand for their "
+                    "members) with the same plant and supervisor; print the verdict, then "
+                    "one table of every figure. A law other than a bench's own runs with its "
+                    "default parameters.")
+    c.add_argument("targets", nargs="+", metavar="BENCH",
+                   help="packaged bench, bench file, or scenario family (name or file)")
+    c.add_argument("--laws", default="paper,pid,relay",
+                   help="comma-separated registered laws (default: %(default)s)")
+    c.add_argument("--plots", metavar="DIR", help="write one PNG per scenario into DIR")
 
     b = _command(sub, "bench-plant", cmd_bench_plant, ("json", "set"), bench="paper_setpoint",
                  help="benchmark: plant step cost and offline real-time factor")

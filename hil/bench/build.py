@@ -14,7 +14,7 @@ from pathlib import Path
 
 from drivers.errors import ConfigError
 from firmware_model.dbc_facts import RANGE
-from firmware_model.design import Assumption2, Design, design, rate_bound
+from firmware_model.design import Assumption2, Design, design, epsilon_for_band, rate_bound
 from firmware_model.firmware import Firmware
 from firmware_model.reference import SETPOINT, SINE, Reference
 from firmware_model.sliding_mode import ControllerGains, SlidingModeLaw
@@ -106,7 +106,7 @@ class Bench:
     gains: ControllerGains | None
 
 
-PAPER_KEYS = ("lambda_per_s", "epsilon_rad_s", "kp_W", "kd_W_s")
+PAPER_KEYS = ("lambda_per_s", "kp_W", "kd_W_s")
 
 
 def bench(cfg: BenchConfig) -> Bench:
@@ -124,23 +124,38 @@ def bench(cfg: BenchConfig) -> Bench:
         if getattr(c, key) is None:
             raise ConfigError(cfg.path, f"controller.{key}",
                               'missing; required by controller.law = "paper"')
+    if (c.epsilon_rad_s is None) == (c.proportional_band_deg is None):
+        raise ConfigError(cfg.path, "controller.epsilon_rad_s", "give exactly one of "
+                          "epsilon_rad_s and proportional_band_deg (the rule that sizes it)")
     ab = hysteresis(cfg).affine_bounds()
     M1, M2, M3 = reference(cfg).bounds()
-    d = design(b1=prm.b1, alpha_M=prm.alpha * (1 + c.friction_uncertainty), beta=prm.beta,
-               eta=prm.eta, F_d=prm.cold_resistance_force_N,
-               Gamma_Nm=prm.pulley_radius_m * c.disturbance_bound_N, J=prm.inertia_kg_m2,
-               lam=c.lambda_per_s, eps=c.epsilon_rad_s,
-               bounds=Assumption2(M1, M2, M3, math.radians(c.max_angle_deg),
-                                  max_rate_rad_s(cfg)),
-               mu_margin=c.mu_margin, kp=c.kp_W, kd=c.kd_W_s, a=prm.cooling_rate_per_s,
-               b2=prm.heating_gain_K_per_J, K_m=ab.K_m, K_M=ab.K_M, xi_M=ab.xi_M,
-               U=None if c.U == "design" else float(c.U))
+
+    def design_with(eps: float) -> Design:
+        return design(
+            b1=prm.b1, alpha_M=prm.alpha * (1 + c.friction_uncertainty), beta=prm.beta,
+            eta=prm.eta, F_d=prm.cold_resistance_force_N,
+            Gamma_Nm=prm.pulley_radius_m * c.disturbance_bound_N, J=prm.inertia_kg_m2,
+            lam=c.lambda_per_s, eps=eps,
+            bounds=Assumption2(M1, M2, M3, math.radians(c.max_angle_deg), max_rate_rad_s(cfg)),
+            mu_margin=c.mu_margin, kp=c.kp_W, kd=c.kd_W_s, a=prm.cooling_rate_per_s,
+            b2=prm.heating_gain_K_per_J, K_m=ab.K_m, K_M=ab.K_M, xi_M=ab.xi_M,
+            U=None if c.U == "design" else float(c.U))
+
+    eps = c.epsilon_rad_s
+    if eps is None:                # U/b1 does not depend on eps: design once for it
+        try:
+            eps = epsilon_for_band(lam=c.lambda_per_s, U_over_b1=design_with(1.0).U_over_b1,
+                                   kp=c.kp_W, p_max=cfg.heater.max_power_W,
+                                   band_rad=math.radians(c.proportional_band_deg))
+        except ValueError as err:
+            raise ConfigError(cfg.path, "controller.proportional_band_deg", str(err)) from err
+    d = design_with(eps)
     if d.violations and not c.allow_condition_31_violation:
         raise ConfigError(cfg.path, "controller.kd_W_s" if "k_d" in d.violations[0]
                           else "controller.kp_W",
                           d.violations[0] + " (set controller.allow_condition_31_violation = true"
                           " to run anyway)")
-    gains = ControllerGains(controller_dt(cfg), c.lambda_per_s, c.epsilon_rad_s, d.U_over_b1,
+    gains = ControllerGains(controller_dt(cfg), c.lambda_per_s, eps, d.U_over_b1,
                             c.kp_W, c.kd_W_s, c.deriv_cutoff_Hz, cfg.heater.max_power_W)
     return Bench(cfg, prm, ab, d, gains)
 

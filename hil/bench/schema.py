@@ -87,7 +87,11 @@ class ControllerSection:
                                        'mechanics allow, docs/model.md) or a number [deg/s]')
     # the paper's law (controller.law = "paper"): required by it, unused by other laws
     lambda_per_s: float | None = spec(None, lo=0, lo_open=True, hi=1e5)
-    epsilon_rad_s: float | None = spec(None, lo=0, lo_open=True, hi=1e5)
+    epsilon_rad_s: float | None = spec(None, lo=0, lo_open=True, hi=1e5,
+                                       doc="boundary layer of (19); or give proportional_band_deg")
+    proportional_band_deg: float | None = spec(
+        None, lo=0, lo_open=True, hi=90, doc="sizes epsilon: the position error at rest at which "
+        "the heater reaches full power (docs/model.md)")
     U: float | str = spec("design", doc='"design" (eqs. 20-21) or a number in (0, 1e6]')
     mu_margin: float = spec(0.1, lo=0, hi=1e3)
     kp_W: float | None = spec(None, lo=0, hi=1e6)

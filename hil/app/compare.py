@@ -1,0 +1,197 @@
+"""``sma-hil compare``: several control laws on the same plant and scenarios, offline.
+
+Each target is a bench (name or file) or a scenario family (``families/paper_rig``, a
+file with ``[[scenario]]`` tables: hil/bench/family.py), which stands for its members.
+Every law of ``--laws`` runs every scenario through ``sma-hil sim``'s simulator, with the
+same firmware supervisor around it.  A law other than the bench's own runs with its
+defaults (``controller.law = NAME``, ``controller.params = {}``); the bench's own law
+keeps the bench's gains.
+
+Held when every run latched no supervisor fault and met its bench's ``[acceptance]``
+bounds; the verdict is printed first, then one table (every figure of every law on every
+scenario), then the outputs: ``--json`` (rows, verdict, the command of each run),
+``--plots DIR`` (one PNG per scenario, every law's angle over the reference).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from drivers.errors import ConfigError
+from firmware_model.dbc_facts import ControllerFault as F
+from hil.app import report, verdict as vd
+from hil.bench import benches, config, family as fam
+
+COLUMNS = (  # (figure, heading, scale, format)
+    ("rise_time_s", "rise ms", 1e3, ".3g"), ("settling_time_s", "settle ms", 1e3, ".3g"),
+    ("overshoot_pct", "os %", 1, ".3g"), ("steady_state_error_deg", "sse deg", 1, ".2g"),
+    ("disturbance_peak_deg", "dist deg", 1, ".3g"),
+    ("tracking_error_max_pct", "sine max %", 1, ".3g"),
+    ("tracking_error_rms_pct", "rms %", 1, ".3g"), ("amplitude_ratio", "amp", 1, ".3g"),
+    ("phase_lag_deg", "lag deg", 1, ".3g"), ("max_wire_temp_K", "Tmax K", 1, ".1f"),
+    ("energy_J", "J", 1, ".3g"))
+
+
+@dataclass(frozen=True)
+class Case:
+    scenario: str          # the label in the table
+    bench: str             # the bench file
+    overrides: tuple       # the scenario's --set texts
+
+
+def parse_laws(text: str) -> list[str]:
+    from hil.bench import registry
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    known = registry.available(registry.LAWS)
+    for n in names:
+        if n not in known:
+            raise ConfigError("--laws", n, "not a registered law; registered: "
+                              + ", ".join(sorted(known)))
+    if not names or len(set(names)) != len(names):
+        raise ConfigError("--laws", text, "a comma-separated list of distinct law names")
+    return names
+
+
+def check_plot_dir(path: str | None) -> None:
+    if path is None:
+        return
+    p = Path(path).expanduser()
+    if p.exists() and not p.is_dir():
+        raise ConfigError("--plots", path, "exists and is not a directory")
+    parent = p if p.is_dir() else p.parent
+    if not parent.is_dir():
+        raise ConfigError("--plots", path, f"directory {str(parent)!r} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError("--plots", path, "not writable")
+
+
+def cases(targets: list[str]) -> list[Case]:
+    """Every scenario the targets stand for, in order; each loaded once (errors now)."""
+    out = []
+    for t in targets:
+        path = fam.resolve(t)
+        if path is not None:
+            f = fam.load(path)
+            out += [Case(m.name, m.bench, m.overrides) for m in f.members]
+            continue
+        b = benches.resolve(t)
+        config.load(b)
+        out.append(Case(Path(b).stem, b, ()))
+    labels = [c.scenario for c in out]
+    if len(set(labels)) != len(labels):      # two targets with members of one name
+        out = [Case(f"{Path(c.bench).stem}: {c.scenario}", c.bench, c.overrides) for c in out]
+    return out
+
+
+def law_overrides(cfg_law: str, law: str) -> list[str]:
+    return [] if law == cfg_law else [f"controller.law={json.dumps(law)}", "controller.params={}"]
+
+
+def _runs(case_list: list[Case], laws: list[str], extra: list[str]):
+    """(case, law, --set texts, config) of every run, each loaded (so validated)."""
+    for c in case_list:
+        own = config.load(c.bench, list(c.overrides) + extra).controller.law
+        for law in laws:
+            sets = list(c.overrides) + law_overrides(own, law) + extra
+            yield c, law, sets, config.load(c.bench, sets)
+
+
+def validate(case_list: list[Case], laws: list[str], extra: list[str]) -> None:
+    """Every combination loads and builds its firmware (its law's parameters, the
+    paper's design): exit 2 before any run otherwise."""
+    from hil.bench import build
+    for *_, cfg in _runs(case_list, laws, extra):
+        build.firmware(cfg)
+
+
+def run_all(case_list: list[Case], laws: list[str], extra: list[str]) -> list[dict]:
+    from hil.runtime import offline
+    rows = []
+    for c, law, sets, cfg in _runs(case_list, laws, extra):
+        res = offline.simulate(cfg)
+        m = res.metrics
+        fault = F(m["supervisor_first_fault"]).name
+        v = vd.Verdict(f"{law} on {c.scenario}")
+        vd.check_faults(v, fault, None, None)
+        vd.check_acceptance(v, cfg.acceptance, m)
+        rows.append({"scenario": c.scenario, "law": law, "held": v.held, "reasons": v.reasons,
+                     "figures": {k: m.get(k) for k, *_ in COLUMNS}, "fault": fault,
+                     "command": "sma-hil sim " + c.bench + "".join(f" --set '{s}'" for s in sets),
+                     "_series": {k: res.series[k] for k in ("t_s", "theta_rad", "theta_d_rad")}})
+    return rows
+
+
+def _cell(v, scale, fmt) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float) and not math.isfinite(v):
+        return str(v)
+    return f"{v * scale:{fmt}}"
+
+
+def table(rows: list[dict]) -> list[str]:
+    head = ["scenario", "law"] + [h for _, h, *_ in COLUMNS] + ["fault"]
+    body = [[r["scenario"], r["law"]] + [_cell(r["figures"][k], s, f) for k, _, s, f in COLUMNS]
+            + [r["fault"]] for r in rows]
+    widths = [max(len(x[i]) for x in [head] + body) for i in range(len(head))]
+    fmt = lambda cells: "  ".join(c.ljust(w) if i < 2 else c.rjust(w)   # noqa: E731
+                                  for i, (c, w) in enumerate(zip(cells, widths)))
+    return [fmt(head)] + [fmt(b) for b in body]
+
+
+def plot(rows: list[dict], directory: str) -> list[str]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    os.makedirs(directory, exist_ok=True)
+    out = []
+    for scen in dict.fromkeys(r["scenario"] for r in rows):
+        mine = [r for r in rows if r["scenario"] == scen]
+        fig, ax = plt.subplots(figsize=(8, 3.2), constrained_layout=True)
+        s0 = mine[0]["_series"]
+        ax.plot(s0["t_s"], np.degrees(s0["theta_d_rad"]), "k--", lw=1, label="reference")
+        for i, r in enumerate(mine):
+            s = r["_series"]
+            ax.plot(s["t_s"], np.degrees(s["theta_rad"]), f"C{i}", lw=1.1, label=r["law"])
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("flap angle [deg]")
+        ax.set_title(scen)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+        name = re.sub(r"[^A-Za-z0-9.+-]+", "_", scen).strip("_") or "scenario"
+        path = str(Path(directory) / f"{name}.png")
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        out.append(path)
+    return out
+
+
+def cmd_compare(args, laws: list[str], case_list: list[Case], extra: list[str]) -> int:
+    rows = run_all(case_list, laws, extra)
+    failed = [r for r in rows if not r["held"]]
+    n = len(rows)
+    head = (f"HELD: compare: {n} runs ({len(laws)} laws x {len(case_list)} scenarios), no fault, "
+            "every acceptance bound met" if not failed else
+            f"NOT HELD: compare: {len(failed)} of {n} runs did not hold; first: "
+            f"{failed[0]['law']} on {failed[0]['scenario']}: {failed[0]['reasons'][0]}")
+    lines = [head] + table(rows)
+    outputs = []
+    if args.plots:
+        outputs += plot(rows, args.plots)
+    if args.json:
+        report.write_json(args.json, {
+            "verdict": {"held": not failed, "headline": head}, "laws": laws,
+            "scenarios": [c.scenario for c in case_list],
+            "rows": [{k: v for k, v in r.items() if k != "_series"} for r in rows]})
+        outputs.append(args.json)
+    if outputs:
+        lines.append("outputs   " + (", ".join(outputs) if len(outputs) < 4 else
+                                     f"{args.plots} ({len(outputs) - bool(args.json)} plots)"
+                                     + (f", {args.json}" if args.json else "")))
+    print("\n".join(lines))
+    return vd.EXIT_HELD if not failed else vd.EXIT_NOT_HELD

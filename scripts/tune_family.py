@@ -1,0 +1,245 @@
+#!/usr/bin/env python3
+"""Tune a law's gains for a scenario family: seeded random search, then local refinement.
+
+    .venv/bin/python scripts/tune_family.py --law paper --seed 1
+    .venv/bin/python scripts/tune_family.py --law pid --seed 1 --json docs/data/tune_pid.json
+
+Every candidate runs on every member of the family (default: the paper-scale rig's,
+bench_configs/families/paper_rig.toml).  Candidates are ranked by
+(acceptance violations, mean badness over the members):
+
+- acceptance violations: a supervisor fault or a wire at its temperature limit on any
+  member, and each of the set-point members of 5 and 10 deg (either sign) that does not
+  settle or overshoots more than 10 % (issue 13's acceptance);
+- badness (hil/measure/claims.py): per member, sum of log(max(figure/target, 1)) over
+  settling < 100 ms, overshoot < 10 %, sse < 0.5 deg (set-points), disturbance peak < 1 deg,
+  sine rms error < 3 %: 0 where the paper's targets are met.
+
+Search: ``--samples`` draws log-uniform over each law's ranges (``SPACES``), then
+``--rounds`` rounds of ``--per-round`` log-normal perturbations around the best four
+(spread halving each round).  Every draw comes from numpy's Generator seeded with
+(seed, round): the same command gives the same candidates and, the simulator being
+deterministic, the same result.  Prints the verdict first (HELD: the best candidate
+meets the acceptance), the best gains as bench lines, and its figures per member; exit
+status 0 held, 1 not held, 2 bad input.  Offline only; uses 2 worker processes.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from multiprocessing import Pool
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from drivers.errors import ConfigError  # noqa: E402
+from hil.bench import family as fam  # noqa: E402
+from hil.measure import claims  # noqa: E402
+
+# (key, low, high, log?) per law; keys are bench keys (controller.*) or law params
+SPACES = {
+    "paper": [("controller.lambda_per_s", 5.0, 400.0, True),
+              ("controller.proportional_band_deg", 0.05, 5.0, True),
+              ("controller.kp_W", 2.0, 200.0, True),
+              ("controller.kd_W_s", 0.04, 2.0, True),
+              ("controller.deriv_cutoff_Hz", 3.0, 300.0, True)],
+    "pid": [("controller.params.kp_per_deg", 0.005, 2.0, True),
+            ("controller.params.ki_per_deg_s", 0.01, 50.0, True),
+            ("controller.params.kd_s_per_deg", 1e-5, 0.05, True),
+            ("controller.params.deriv_filter_Hz", 5.0, 300.0, True),
+            ("controller.params.ff_gain", 0.0, 1.2, False)],
+    "relay": [("controller.params.lambda_per_s", 2.0, 400.0, True),
+              ("controller.params.deadband_deg", 0.005, 1.0, True),
+              ("controller.params.on_duty", 0.2, 1.0, False),
+              ("controller.params.hold_duty", 0.0, 0.8, False)],
+}
+ACCEPT_SETPOINTS_DEG = (5.0, 10.0)
+FIGURES = ("rise_time_s", "settling_time_s", "overshoot_pct", "steady_state_error_deg",
+           "disturbance_peak_deg", "tracking_error_max_pct", "tracking_error_rms_pct",
+           "amplitude_ratio", "phase_lag_deg", "max_wire_temp_K")
+
+
+def constrain(law: str, v: dict) -> dict:
+    """Keep a candidate inside what the law accepts (the paper's (31): k_p > a k_d)."""
+    if law == "paper":
+        v["controller.kp_W"] = max(v["controller.kp_W"], 20.0 * v["controller.kd_W_s"])
+    return v
+
+
+def draw(rng, space, n: int) -> list[dict]:
+    out = []
+    for _ in range(n):
+        v = {}
+        for key, lo, hi, log in space:
+            v[key] = float(math.exp(rng.uniform(math.log(lo), math.log(hi))) if log
+                           else rng.uniform(lo, hi))
+        out.append(v)
+    return out
+
+
+def perturb(rng, space, base: dict, spread: float, n: int) -> list[dict]:
+    out = []
+    for _ in range(n):
+        v = {}
+        for key, lo, hi, log in space:
+            x = base[key] * math.exp(spread * rng.standard_normal()) if log \
+                else base[key] + spread * (hi - lo) * rng.standard_normal()
+            v[key] = float(min(max(x, lo), hi))
+        out.append(v)
+    return out
+
+
+def overrides(law: str, v: dict) -> list[str]:
+    return [f"controller.law={json.dumps(law)}"] + [f"{k}={x!r}" for k, x in v.items()]
+
+
+_FAMILY = None
+
+
+def _member_figures(args):
+    law, v, i = args
+    from hil.runtime import offline
+    global _FAMILY
+    if _FAMILY is None:
+        raise RuntimeError("worker not initialised")
+    m = _FAMILY.members[i]
+    try:
+        r = offline.simulate(m.load(overrides(law, v)))
+    except ConfigError as err:
+        return {"invalid": f"{err.key}: {err.problem}"}
+    met = r.metrics
+    out = {k: met.get(k) for k in FIGURES}
+    out.update(scenario=met["scenario"], disturbance_peaks=met["disturbance_peaks"],
+               fault=int(met["supervisor_first_fault"]), temp_limit_K=met["temp_limit_K"])
+    return out
+
+
+def _init(path: str) -> None:
+    global _FAMILY
+    _FAMILY = fam.load(path)
+    _memo_affine_bounds()
+
+
+def _memo_affine_bounds() -> None:
+    """The KP bounds sweep (~90 ms) is most of a short run's cost and a pure function of
+    the operator, which a gain search never changes: remember it per operator."""
+    from hil.physics.hysteresis import KPHysteresis
+    plain, memo = KPHysteresis.affine_bounds, {}
+
+    def cached(self, points: int = 400):
+        key = (self.levels, self.t_min_K, self.t_max_K, self.m, self.weights.tobytes(), points)
+        if key not in memo:
+            memo[key] = plain(self, points)
+        return memo[key]
+    KPHysteresis.affine_bounds = cached
+
+
+def verdict(f: fam.Family, rows: list[dict]) -> tuple[list[str], float]:
+    """(acceptance violations, mean badness) of one candidate's member figures."""
+    bad, scores = [], []
+    for m, r in zip(f.members, rows):
+        if "invalid" in r:
+            bad.append(f"{m.name}: invalid ({r['invalid']})")
+            scores.append(50.0)
+            continue
+        if r["fault"]:
+            bad.append(f"{m.name}: supervisor fault {r['fault']}")
+        if r["max_wire_temp_K"] is not None and r["max_wire_temp_K"] >= r["temp_limit_K"]:
+            bad.append(f"{m.name}: wire at {r['max_wire_temp_K']:.1f} K")
+        cfg_sp = _setpoint(m)
+        if cfg_sp is not None and abs(cfg_sp) in ACCEPT_SETPOINTS_DEG and not r["disturbance_peaks"]:
+            if r["settling_time_s"] is None:
+                bad.append(f"{m.name}: does not settle")
+            elif r["overshoot_pct"] > claims.OVERSHOOT_MAX_PCT:
+                bad.append(f"{m.name}: overshoot {r['overshoot_pct']:.1f} %")
+        scores.append(claims.badness(r))
+    return bad, float(np.mean(scores))
+
+
+def _setpoint(m: fam.Member):
+    kind = sp = None
+    for o in m.overrides:
+        k, _, v = o.partition("=")
+        if k == "scenario.kind":
+            kind = json.loads(v)
+        elif k == "scenario.setpoint_deg":
+            sp = float(v)
+    return sp if kind == "setpoint" else None
+
+
+def evaluate(pool, f: fam.Family, law: str, cands: list[dict]) -> list[dict]:
+    n = len(f.members)
+    jobs = [(law, v, i) for v in cands for i in range(n)]
+    figs = pool.map(_member_figures, jobs, chunksize=max(1, len(jobs) // 64))
+    out = []
+    for j, v in enumerate(cands):
+        rows = figs[j * n:(j + 1) * n]
+        bad, score = verdict(f, rows)
+        out.append({"params": v, "violations": bad, "badness": score, "members": rows})
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--law", required=True, choices=sorted(SPACES))
+    ap.add_argument("--family", default="paper_rig", help="family name or file (default %(default)s)")
+    ap.add_argument("--samples", type=int, default=160)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--per-round", type=int, default=32)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--json", help="write every candidate and the best as JSON")
+    args = ap.parse_args(argv)
+    if min(args.samples, args.per_round) < 1 or args.rounds < 0 or args.workers < 1:
+        print("tune_family: --samples, --per-round, --workers >= 1 and --rounds >= 0", file=sys.stderr)
+        return 2
+    path = fam.resolve(args.family)
+    if path is None:
+        print(f"tune_family: {args.family}: not a family file or packaged family", file=sys.stderr)
+        return 2
+    try:
+        f = fam.load(path)
+    except ConfigError as err:
+        print(f"tune_family: configuration error: {err}", file=sys.stderr)
+        return 2
+    space = SPACES[args.law]
+    key = lambda r: (len(r["violations"]), r["badness"])  # noqa: E731
+    with Pool(args.workers, initializer=_init, initargs=(path,)) as pool:
+        rng = np.random.default_rng([args.seed, 0])
+        every = evaluate(pool, f, args.law, [constrain(args.law, v) for v in draw(rng, space, args.samples)])
+        spread = 0.5
+        for rnd in range(1, args.rounds + 1):
+            rng = np.random.default_rng([args.seed, rnd])
+            best = sorted(every, key=key)[:4]
+            cands = [constrain(args.law, v) for b in best
+                     for v in perturb(rng, space, b["params"], spread, args.per_round // 4)]
+            every += evaluate(pool, f, args.law, cands)
+            spread /= 2
+    every.sort(key=key)
+    top = every[0]
+    held = not top["violations"]
+    print(("HELD" if held else "NOT HELD") + f": {args.law} on {path}: best of {len(every)} candidates "
+          + ("meets the acceptance on every member" if held else
+             f"violates {len(top['violations'])}: " + "; ".join(top["violations"][:3]))
+          + f"; mean badness {top['badness']:.3f}")
+    for k, x in top["params"].items():
+        print(f"  {k} = {x:.4g}")
+    for m, r in zip(f.members, top["members"]):
+        print(f"  {m.name:<34} " + " ".join(
+            f"{k}={r[k]:.3g}" for k in FIGURES if isinstance(r.get(k), float)))
+    if args.json:
+        Path(args.json).write_text(json.dumps(
+            {"law": args.law, "family": path, "seed": args.seed, "samples": args.samples,
+             "rounds": args.rounds, "per_round": args.per_round, "held": held,
+             "best": top, "candidates": every}, indent=1) + "\n")
+    return 0 if held else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
