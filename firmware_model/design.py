@@ -121,6 +121,16 @@ def epsilon_for_band(*, lam: float, U_over_b1: float, kp: float, p_max: float,
     return lam * band_rad / math.atanh(p_max / amp)
 
 
+RELAY_QUANTA = 10     # a proportional band narrower than this many rate quanta is a relay
+
+
+def saturation_z(*, eps: float, U_over_b1: float, kp: float, p_max: float) -> float:
+    """|z| at which the heater saturates at rest (u' = 0): k_p (U/b1) tanh(z/eps) = P_max;
+    infinite when k_p U/b1 <= P_max (the law never asks for full power through u)."""
+    amp = kp * U_over_b1
+    return eps * math.atanh(p_max / amp) if amp > p_max else math.inf
+
+
 def rate_bound(*, J: float, rho: float, k_theta: float, torque_max: float) -> float:
     """N2 of Assumption 2 from the rig: the largest |theta'| the pulley of eq. (2) can
     reach from rest under any torque bounded by ``torque_max`` [rad/s].

@@ -9,11 +9,20 @@ bench_configs/families/paper_rig.toml).  Candidates are ranked by
 (acceptance violations, mean badness over the members):
 
 - acceptance violations: a supervisor fault or a wire at its temperature limit on any
-  member, and each of the set-point members of 5 and 10 deg (either sign) that does not
-  settle or overshoots more than 10 % (issue 13's acceptance);
+  member; a set-point member without disturbance still swinging more than 0.1 deg peak
+  to peak over the last 20 % of its record (a sustained limit cycle); and each of the
+  set-point members of 5 and 10 deg (either sign) that does not settle or overshoots
+  more than 10 % (issue 13's acceptance);
 - badness (hil/measure/claims.py): per member, sum of log(max(figure/target, 1)) over
   settling < 100 ms, overshoot < 10 %, sse < 0.5 deg (set-points), disturbance peak < 1 deg,
   sine rms error < 3 %: 0 where the paper's targets are met.
+
+Every candidate runs every member in each of ``VARIANTS`` (nominal, the plant step
+halved, the rig slightly off): violations count in any variant, badness is the mean over
+variants.  A closed loop this close to a relay is sensitive to sub-tick timing, so gains
+tuned on one exact simulation are tuned to it; these variants are the cheapest
+stand-in for the rig's own spread.  Set-point members that mirror another (opposite
+sign, all else equal) are run once: the rig and the laws are antisymmetric.
 
 Search: ``--samples`` draws log-uniform over each law's ranges (``SPACES``), then
 ``--rounds`` rounds of ``--per-round`` log-normal perturbations around the best four
@@ -58,16 +67,29 @@ SPACES = {
               ("controller.params.on_duty", 0.2, 1.0, False),
               ("controller.params.hold_duty", 0.0, 0.8, False)],
 }
+# every candidate runs every member in each variant: the nominal rig, the plant step
+# halved, the rig a little off (5 % faster cooling, 3 % softer, 3 % less heater power);
+# a gain set whose figures hold only in one of them is tuned to the simulator, not the rig
+VARIANTS = (("nominal", {}),
+            ("plant step / 2", {"sim.plant_dt_s": 0.5}),
+            ("rig off", {"thermal.cooling_rate_per_s": 1.05, "plant.stiffness_N_per_m": 0.97,
+                         "heater.max_power_W": 0.97}))
 ACCEPT_SETPOINTS_DEG = (5.0, 10.0)
+LIMIT_CYCLE_PP_DEG = 0.1     # a set-point member still swinging this much at the end cycles
 FIGURES = ("rise_time_s", "settling_time_s", "overshoot_pct", "steady_state_error_deg",
            "disturbance_peak_deg", "tracking_error_max_pct", "tracking_error_rms_pct",
            "amplitude_ratio", "phase_lag_deg", "max_wire_temp_K")
 
 
-def constrain(law: str, v: dict) -> dict:
-    """Keep a candidate inside what the law accepts (the paper's (31): k_p > a k_d)."""
+def constrain(law: str, v: dict, rate_quantum: float) -> dict:
+    """Keep a candidate inside what the law accepts and the rules say: the paper's (31),
+    k_p > a k_d; its proportional band no narrower than RELAY_QUANTA rate quanta (the
+    boundary-layer rule, docs/model.md), at rest z = lambda e."""
     if law == "paper":
+        from firmware_model.design import RELAY_QUANTA
         v["controller.kp_W"] = max(v["controller.kp_W"], 20.0 * v["controller.kd_W_s"])
+        floor = math.degrees(RELAY_QUANTA * rate_quantum / v["controller.lambda_per_s"])
+        v["controller.proportional_band_deg"] = max(v["controller.proportional_band_deg"], floor)
     return v
 
 
@@ -101,19 +123,34 @@ def overrides(law: str, v: dict) -> list[str]:
 _FAMILY = None
 
 
+def variant_sets(cfg, factors: dict) -> list[str]:
+    """``factors`` (key: multiplier) as --set texts from the member's own values."""
+    out = []
+    for key, f in factors.items():
+        sec, name = key.split(".")
+        out.append(f"{key}={getattr(getattr(cfg, sec), name) * f!r}")
+    return out
+
+
 def _member_figures(args):
-    law, v, i = args
+    law, v, i, k = args
     from hil.runtime import offline
     global _FAMILY
     if _FAMILY is None:
         raise RuntimeError("worker not initialised")
     m = _FAMILY.members[i]
     try:
-        r = offline.simulate(m.load(overrides(law, v)))
+        sets = overrides(law, v)
+        if VARIANTS[k][1]:
+            sets += variant_sets(m.load(sets), VARIANTS[k][1])
+        r = offline.simulate(m.load(sets))
     except ConfigError as err:
         return {"invalid": f"{err.key}: {err.problem}"}
     met = r.metrics
     out = {k: met.get(k) for k in FIGURES}
+    th = r.series["theta_rad"]
+    tail = th[int(len(th) * 0.8):]           # the last 20 % of the record
+    out["tail_pp_deg"] = float(math.degrees(tail.max() - tail.min())) if len(tail) else None
     out.update(scenario=met["scenario"], disturbance_peaks=met["disturbance_peaks"],
                fault=int(met["supervisor_first_fault"]), temp_limit_K=met["temp_limit_K"])
     return out
@@ -152,6 +189,8 @@ def verdict(f: fam.Family, rows: list[dict]) -> tuple[list[str], float]:
         if r["max_wire_temp_K"] is not None and r["max_wire_temp_K"] >= r["temp_limit_K"]:
             bad.append(f"{m.name}: wire at {r['max_wire_temp_K']:.1f} K")
         cfg_sp = _setpoint(m)
+        if cfg_sp is not None and not r["disturbance_peaks"] and r["tail_pp_deg"] > LIMIT_CYCLE_PP_DEG:
+            bad.append(f"{m.name}: limit cycle, {r['tail_pp_deg']:.2f} deg peak to peak at the end")
         if cfg_sp is not None and abs(cfg_sp) in ACCEPT_SETPOINTS_DEG and not r["disturbance_peaks"]:
             if r["settling_time_s"] is None:
                 bad.append(f"{m.name}: does not settle")
@@ -172,15 +211,41 @@ def _setpoint(m: fam.Member):
     return sp if kind == "setpoint" else None
 
 
+def mirrors(f: fam.Family) -> dict[int, int]:
+    """Member i -> member j it mirrors (a set-point of the opposite sign, all else equal).
+    The rig and this project's laws are antisymmetric (the two wires alike, the split by
+    sign; tests/test_compare.py checks it), so a mirror's figures are its twin's."""
+    key = {}
+    for i, m in enumerate(f.members):
+        sp = _setpoint(m)
+        rest = tuple(o for o in m.overrides if not o.startswith("scenario.setpoint_deg="))
+        if sp is not None and not any(o.startswith("scenario.disturbance=[[") for o in m.overrides):
+            key[i] = (rest, sp)
+    out = {}
+    for i, (rest, sp) in key.items():
+        for j, (rest2, sp2) in key.items():
+            if j < i and rest == rest2 and sp2 == -sp and j not in out:
+                out[i] = j
+    return out
+
+
 def evaluate(pool, f: fam.Family, law: str, cands: list[dict]) -> list[dict]:
-    n = len(f.members)
-    jobs = [(law, v, i) for v in cands for i in range(n)]
-    figs = pool.map(_member_figures, jobs, chunksize=max(1, len(jobs) // 64))
+    n, nv = len(f.members), len(VARIANTS)
+    twin = mirrors(f)
+    own = [i for i in range(n) if i not in twin]
+    jobs = [(law, v, i, k) for v in cands for i in own for k in range(nv)]
+    figs = iter(pool.map(_member_figures, jobs, chunksize=max(1, len(jobs) // 64)))
     out = []
-    for j, v in enumerate(cands):
-        rows = figs[j * n:(j + 1) * n]
-        bad, score = verdict(f, rows)
-        out.append({"params": v, "violations": bad, "badness": score, "members": rows})
+    for v in cands:
+        got = {(i, k): next(figs) for i in own for k in range(nv)}
+        per = [[got[twin.get(i, i), k] for i in range(n)] for k in range(nv)]
+        bad, scores = [], []
+        for k, rows in enumerate(per):
+            b, sc = verdict(f, rows)
+            bad += [f"{x} ({VARIANTS[k][0]})" for x in b]
+            scores.append(sc)
+        out.append({"params": v, "violations": bad, "badness": float(np.mean(scores)),
+                    "badness_per_variant": scores, "members": per[0], "variants": per})
     return out
 
 
@@ -209,15 +274,18 @@ def main(argv=None) -> int:
         print(f"tune_family: configuration error: {err}", file=sys.stderr)
         return 2
     space = SPACES[args.law]
+    from hil.bench import build
+    q = build.rate_quantum(f.members[0].load())
+    fix = lambda v: constrain(args.law, v, q)  # noqa: E731
     key = lambda r: (len(r["violations"]), r["badness"])  # noqa: E731
     with Pool(args.workers, initializer=_init, initargs=(path,)) as pool:
         rng = np.random.default_rng([args.seed, 0])
-        every = evaluate(pool, f, args.law, [constrain(args.law, v) for v in draw(rng, space, args.samples)])
+        every = evaluate(pool, f, args.law, [fix(v) for v in draw(rng, space, args.samples)])
         spread = 0.5
         for rnd in range(1, args.rounds + 1):
             rng = np.random.default_rng([args.seed, rnd])
             best = sorted(every, key=key)[:4]
-            cands = [constrain(args.law, v) for b in best
+            cands = [fix(v) for b in best
                      for v in perturb(rng, space, b["params"], spread, args.per_round // 4)]
             every += evaluate(pool, f, args.law, cands)
             spread /= 2

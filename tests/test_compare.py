@@ -124,3 +124,33 @@ def test_every_preset_runs_with_each_baseline(law):
                                                   "scenario.duration_s=0.05"])
         m = offline.simulate(cfg).metrics
         assert math.isfinite(m["max_wire_temp_K"]) and m["max_wire_temp_K"] < m["temp_limit_K"], name
+
+
+def test_a_family_may_take_another_familys_scenarios(tmp_path):
+    base = small_family(tmp_path)
+    other = tmp_path / "other.toml"
+    other.write_text(f'bench = "{ROOT / "bench_configs" / "paper_literal_gains.toml"}"\n'
+                     f'set = ["controller.kp_W=3.0"]\nscenarios_from = "{base.name}"\n')
+    f = fam.load(other)
+    assert f.names() == ["step 5", "sine 5 Hz"]
+    c = f.members[0].load()
+    assert c.controller.kp_W == 3.0 and c.controller.epsilon_rad_s == 0.05
+    assert c.scenario.setpoint_deg == 5.0
+    assert fam.resolve("paper_rig_old_gains") is not None
+
+
+@pytest.mark.parametrize("law", ["paper", "pid", "relay"])
+def test_the_rig_and_the_laws_are_antisymmetric(law):
+    """A set-point and its mirror give mirrored runs, bit for bit: the tuning runs only
+    one of each pair (scripts/tune_family.py, mirrors)."""
+    from hil.runtime import offline
+    runs = []
+    for sp in (5.0, -5.0):
+        cfg = config.load(PAPER, [f'controller.law="{law}"', "controller.params={}",
+                                  f"scenario.setpoint_deg={sp}", "scenario.disturbance=[]",
+                                  "scenario.duration_s=0.12"])
+        runs.append(offline.simulate(cfg).series)
+    for k in ("theta_rad", "temp_pos_K", "duty_pos"):
+        other = {"theta_rad": "theta_rad", "temp_pos_K": "temp_neg_K", "duty_pos": "duty_neg"}[k]
+        sign = -1.0 if k == "theta_rad" else 1.0
+        assert (runs[0][k] == sign * runs[1][other]).all(), k

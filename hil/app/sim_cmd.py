@@ -49,7 +49,8 @@ def cmd_sim(args, cfg, bench: str) -> int:
     lines = summary.verdict_lines(v.as_dict())
     lines.append(f"bench     {bench}: {cfg.description}" if cfg.description else f"bench     {bench}")
     if d is not None:                      # the paper's law: its design, eqs. (20)-(35)
-        lines.append(f"design    U/b1 {d.U_over_b1:.4g}, (31) "
+        g = res.bench.gains
+        lines.append(f"design    U/b1 {d.U_over_b1:.4g}, eps {g.epsilon_rad_s:.4g} rad/s, (31) "
                      f"{'satisfied' if not d.violations else 'VIOLATED'}, ultimate bound (35) "
                      f"{d.ultimate_bound:.4g}" + (f"; {len(d.violations) + len(d.notes)} notes "
                                                   "(--verbose)" if d.violations or d.notes else ""))

@@ -20,9 +20,10 @@ from hil.bench import build, registry
 PER_DEG = 180.0 / math.pi          # a gain per degree, per radian
 
 # tuned on bench_configs/families/paper_rig.toml (docs/model.md, "Baselines")
-PID_DEFAULTS = {"kp_per_deg": 0.2, "ki_per_deg_s": 2.0, "kd_s_per_deg": 0.002,
-                "deriv_filter_Hz": 50.0, "integral_max": 1.0, "ff_gain": 0.0}
-RELAY_DEFAULTS = {"lambda_per_s": 50.0, "deadband_deg": 0.1, "on_duty": 1.0, "hold_duty": 0.0}
+PID_DEFAULTS = {"kp_per_deg": 0.2846, "ki_per_deg_s": 0.01703, "kd_s_per_deg": 0.01252,
+                "deriv_filter_Hz": 267.4, "integral_max": 1.0, "ff_gain": 1.005}
+RELAY_DEFAULTS = {"lambda_per_s": 211.5, "deadband_deg": 0.007226, "on_duty": 0.8211,
+                  "hold_duty": 0.792}
 
 
 def _params(given: dict, defaults: dict) -> dict:

@@ -8,13 +8,15 @@ the paper's law and this project's plant are registered like a user's would be
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 from drivers.errors import ConfigError
 from firmware_model.dbc_facts import RANGE
-from firmware_model.design import Assumption2, Design, design, epsilon_for_band, rate_bound
+from firmware_model.design import (RELAY_QUANTA, Assumption2, Design, design, epsilon_for_band,
+                                   rate_bound, saturation_z)
 from firmware_model.firmware import Firmware
 from firmware_model.reference import SETPOINT, SINE, Reference
 from firmware_model.sliding_mode import ControllerGains, SlidingModeLaw
@@ -72,6 +74,11 @@ def max_rate_rad_s(cfg: BenchConfig) -> float:
                           f'"rig" gives N2 = {n2:.4g} rad/s, not below what an EncoderReport '
                           f"carries ({top:g} rad/s): this rig can outrun its report; give N2")
     return n2
+
+
+def rate_quantum(cfg: BenchConfig) -> float:
+    """The measured rate's resolution [rad/s]: one encoder count per sample period."""
+    return 2 * math.pi / cfg.sensor.counts_per_rev * max(cfg.controller.rate_Hz, cfg.rig.rate_Hz)
 
 
 def controller_dt(cfg: BenchConfig) -> float:
@@ -150,6 +157,12 @@ def bench(cfg: BenchConfig) -> Bench:
         except ValueError as err:
             raise ConfigError(cfg.path, "controller.proportional_band_deg", str(err)) from err
     d = design_with(eps)
+    z_sat = saturation_z(eps=eps, U_over_b1=d.U_over_b1, kp=c.kp_W, p_max=cfg.heater.max_power_W)
+    quanta = z_sat / rate_quantum(cfg)
+    if quanta < RELAY_QUANTA:
+        d = dataclasses.replace(d, notes=d.notes + (
+            f"the heater saturates at |z| = {z_sat:.3g} rad/s, {quanta:.2g} rate quanta: below "
+            f"{RELAY_QUANTA}, the law is a relay (docs/model.md, 'Boundary layer')",))
     if d.violations and not c.allow_condition_31_violation:
         raise ConfigError(cfg.path, "controller.kd_W_s" if "k_d" in d.violations[0]
                           else "controller.kp_W",

@@ -8,6 +8,7 @@ member, and ``scripts/tune_family.py`` scores gains over all of them::
     description = "paper-scale rig: set-points, settled disturbances, sines"
     bench = "paper_setpoint"          # packaged name or a path (next to this file first)
     set = ["sim.plant_dt_s=5e-5"]     # optional: applied to every member, like --set
+    scenarios_from = "paper_rig.toml" # optional, instead of [[scenario]]: another family's
 
     [[scenario]]
     name = "step +5"                  # unique; what tables and plots call it
@@ -33,7 +34,7 @@ from pathlib import Path
 from drivers.errors import ConfigError
 from hil.bench import benches, config
 
-TOP_KEYS = ("description", "bench", "set", "scenario")
+TOP_KEYS = ("description", "bench", "set", "scenario", "scenarios_from")
 
 
 @dataclass(frozen=True)
@@ -79,14 +80,16 @@ def resolve(name_or_path: str) -> str | None:
 
 
 def is_family(path: str) -> bool:
-    """A TOML file with a top-level ``[[scenario]]`` array (a bench has one [scenario])."""
+    """A TOML file with a top-level ``[[scenario]]`` array (a bench has one [scenario])
+    or ``scenarios_from``."""
     p = Path(path)
     if p.suffix != ".toml" or not p.is_file():
         return False
     try:
-        return isinstance(tomllib.loads(p.read_text()).get("scenario"), list)
+        raw = tomllib.loads(p.read_text())
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
         return False
+    return isinstance(raw.get("scenario"), list) or "scenarios_from" in raw
 
 
 def _strings(path: str, key: str, v) -> tuple[str, ...]:
@@ -124,6 +127,15 @@ def load(path: str | Path) -> Family:
     bench = os.path.normpath(beside) if beside.is_file() else benches.resolve(raw["bench"])
     common = _strings(where, "set", raw.get("set", []))
     rows = raw.get("scenario")
+    if "scenarios_from" in raw:                # the same scenarios on another rig or gains
+        if rows is not None or not isinstance(raw["scenarios_from"], str):
+            raise ConfigError(where, "scenarios_from", "a family file next to this one, "
+                              "instead of [[scenario]] tables")
+        other = p.parent / raw["scenarios_from"]
+        try:
+            rows = tomllib.loads(other.read_text()).get("scenario")
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
+            raise ConfigError(where, "scenarios_from", f"{other}: {err}") from err
     if not isinstance(rows, list) or not rows or not all(isinstance(r, dict) for r in rows):
         raise ConfigError(where, "scenario", "must be a non-empty array of tables ([[scenario]])")
     members, seen = [], set()
