@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -22,6 +23,35 @@ def sma(*args, cwd, **kw):
 def popen(*args, cwd):
     return subprocess.Popen([sys.executable, "-m", "hil", *map(str, args)], cwd=cwd,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+class Running:
+    """``sma-hil run`` as a child whose stderr is collected as it comes, so that a test
+    acts once the loop runs (its first progress line), not after a guessed sleep: on a
+    loaded machine start-up alone can take longer than the sleep did."""
+
+    def __init__(self, *args, cwd):
+        self.p = popen("run", *args, cwd=cwd)
+        self.err = bytearray()
+        fd = self.p.stderr.fileno()
+        self._reader = threading.Thread(target=self._read, args=(fd,), daemon=True)
+        self._reader.start()
+
+    def _read(self, fd):
+        while chunk := os.read(fd, 4096):
+            self.err += chunk
+
+    def wait_running(self, timeout_s: float = 60.0) -> None:
+        end = time.monotonic() + timeout_s
+        while b"t =    1 s" not in self.err:
+            assert self.p.poll() is None and time.monotonic() < end, bytes(self.err)
+            time.sleep(0.05)
+
+    def finish(self, timeout_s: float = 30.0) -> tuple[str, str]:
+        out = self.p.stdout.read()
+        self.p.wait(timeout_s)
+        self._reader.join(timeout_s)
+        return out, self.err.decode()
 
 
 def alive(pid: int) -> bool:
@@ -167,28 +197,43 @@ def test_an_interrupt_before_the_first_report_is_clean(tmp_path):
 
 
 def test_a_killed_run_leaves_no_rig_and_no_directory(tmp_path):
-    before = set(Path("/tmp").glob("sma-hil-run-*"))
-    p = popen("run", "--duration", "30", "--quiet", cwd=tmp_path)
-    time.sleep(3.0)
-    rigs = children(p.pid)
-    assert rigs, "the rig child was not running"
-    p.send_signal(signal.SIGKILL)
-    p.wait(10)
+    r = Running("--duration", "30", cwd=tmp_path)
+    r.wait_running()
+    (rig,) = children(r.p.pid)
+    cmd = Path(f"/proc/{rig}/cmdline").read_text().split("\0")
+    workdir = Path(cmd[cmd.index("--workdir") + 1])       # this run's own directory
+    assert workdir.is_dir()
+    r.p.send_signal(signal.SIGKILL)
+    r.p.wait(10)
     time.sleep(2.0)
-    assert not [c for c in rigs if alive(c)]
-    assert set(Path("/tmp").glob("sma-hil-run-*")) <= before
+    assert not alive(rig)
+    assert not workdir.exists()
 
 
 def test_a_killed_rig_ends_the_run_within_two_seconds_with_its_results(tmp_path):
-    p = popen("run", "--duration", "30", "--json", "x.json", cwd=tmp_path)
-    time.sleep(3.0)
-    (rig,) = children(p.pid)
+    r = Running("--duration", "30", "--json", "x.json", cwd=tmp_path)
+    r.wait_running()
+    (rig,) = children(r.p.pid)
     os.kill(rig, signal.SIGKILL)
     t0 = time.monotonic()
-    out, err = p.communicate(timeout=30)
-    assert time.monotonic() - t0 < 2.0 and p.returncode == 1, out + err
+    out, err = r.finish()
+    assert time.monotonic() - t0 < 2.0 and r.p.returncode == 1, out + err
     m = json.loads((tmp_path / "x.json").read_text())
     assert "virtual rig died (killed by SIGKILL)" in m["verdict"]["reasons"][0]
+
+
+def test_a_rig_killed_while_starting_still_ends_in_a_verdict(tmp_path):
+    r = Running("--duration", "30", "--json", "x.json", cwd=tmp_path)
+    end = time.monotonic() + 60
+    while not (kids := children(r.p.pid)):
+        assert time.monotonic() < end and r.p.poll() is None, bytes(r.err)
+        time.sleep(0.01)
+    os.kill(kids[0], signal.SIGKILL)      # before its READY: it is still importing
+    out, err = r.finish()
+    assert r.p.returncode == 1 and "Traceback" not in err, out + err
+    assert out.startswith("NOT HELD") and "virtual rig died" in out.splitlines()[0]
+    m = json.loads((tmp_path / "x.json").read_text())
+    assert "virtual rig died while starting (killed by SIGKILL)" in m["verdict"]["reasons"][0]
 
 
 def test_a_standalone_rig_stopped_by_sigint_exits_130_with_its_results(tmp_path):

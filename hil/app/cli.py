@@ -284,6 +284,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated registered laws (default: %(default)s)")
     c.add_argument("--plots", metavar="DIR", help="write one PNG per scenario into DIR")
 
+    from hil.campaign import cli as _camp     # argparse only; dask/pyarrow load in run
+    _camp.add_arguments(_command(
+        sub, "campaign", _camp.run, bench=None,
+        help="Monte-Carlo draws and sweeps over any bench key, on Dask",
+        description="Run one offline simulation per sample of a campaign spec (distributions "
+                    "of bench keys, an optional grid) on a local Dask cluster or --scheduler; "
+                    "write one Parquet row per sample and print the pass rate, the worst "
+                    "samples with the command that reproduces each, and Spearman "
+                    "sensitivities (docs/campaign.md). Exit 1 if a sample raised or the "
+                    "pass rate is below --min-pass-rate."))
+
     b = _command(sub, "bench-plant", cmd_bench_plant, ("json", "set"), bench="paper_setpoint",
                  help="benchmark: plant step cost and offline real-time factor")
     b.add_argument("--levels", default="20", help="KP grid size K (default %(default)s)")
