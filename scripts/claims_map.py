@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
-"""Where do the paper's claims hold?  A sweep of the rig's physics with heatmaps.
+"""Where do the paper's claims hold?  A sweep of the rig's physics with heatmaps, run
+with the campaign engine (``sma-hil campaign``, docs/campaign.md).
 
     .venv/bin/python scripts/claims_map.py --gains docs/data/tune_paper.json \
-        --parquet docs/data/claims_map.parquet --plots docs/img
+        --work claims_work --parquet docs/data/claims_map.parquet --plots docs/img
 
 Axes: the hysteresis gap (the KP weights' heating and cooling centres apart, heating
 centre fixed at 73 K; the gap measured on the operator's major loop is recorded too),
@@ -12,16 +13,22 @@ finer KP grid (``--levels``, 2 K between levels by default, so that a 2 K gap is
 resolved).  At each point the paper's law runs the three claim scenarios
 (hil/measure/claims.py) with each of ``--candidates`` gain sets: the best of the family
 tuning (``--gains``, a scripts/tune_family.py JSON) and seeded log-normal perturbations
-of the best, k_p and k_d scaled with P_max / 5 W (the band rule then sizes eps at each
-point).  A claim holds at a point when one of the gain sets meets it; ``joint`` when one
+of the best (the band rule sizes eps at each point).  A claim holds at a point when one of the gain sets meets it; ``joint`` when one
 gain set meets all three.  So the map is a lower bound on where a claim can hold.
 
 Every point runs at each of ``--controller-rates`` (default 1 kHz, the bridge's, and 10
 kHz, offline only), with the duty slew limit at one full scale per tick and a plant step
-of at most a tenth of the period.  Writes one Parquet row per (point, candidate, scenario) with the command
-that reproduces it, and heatmaps per claim.  Prints the verdict first: HELD when every
-run ran without an error (a claim failing is a finding, not a failure of the command);
-exit 1 otherwise, 2 on bad input.  Needs pyarrow (pip install -e '.[campaign]').
+of at most a tenth of the period.
+
+One campaign spec per (controller rate, gain set, scenario) is written into ``--work``
+(a grid over the four axes, ``samples = 0``), each runnable alone with
+``sma-hil campaign``, its Parquet beside it; all of them run on one local Dask cluster.
+The combined ``--parquet`` has one row per (point, gain set, scenario, rate) with the
+figure, whether the claim holds, and the spec that ran it (``sma-hil campaign`` prints
+any sample's command); then heatmaps per claim.  Prints the verdict first: HELD when every
+run ran (a claim failing is a finding, not a failure of the command; a run the bench
+refused or that raised leaves a hole in the map); exit 1 otherwise, 2 on bad input.  Needs the campaign extra
+(pip install -e '.[campaign]').
 """
 from __future__ import annotations
 
@@ -30,13 +37,13 @@ import itertools
 import json
 import math
 import sys
-from multiprocessing import Pool
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
 
 from drivers.errors import ConfigError  # noqa: E402
 from hil.bench import benches, config  # noqa: E402
@@ -67,7 +74,9 @@ def floats(text: str) -> list[float]:
 
 
 def candidates(path: str, n: int, seed: int) -> list[dict]:
-    """The family tuning's best distinct gain sets, then perturbations of the best."""
+    """The family tuning's best distinct gain sets, then perturbations of the best.
+    The gains are not rescaled with P_max: the band rule (docs/model.md) makes the
+    law's duty a function of z / z_band whatever P_max is."""
     data = json.loads(Path(path).read_text())
     if data.get("law") != "paper":
         raise ValueError(f"{path}: a tuning of the paper law is needed, got {data.get('law')!r}")
@@ -86,56 +95,57 @@ def candidates(path: str, n: int, seed: int) -> list[dict]:
     return out
 
 
-def point_overrides(gap, a, p, ks, rate, levels, cand, scenario) -> list[str]:
-    s = [f"hysteresis.levels={levels}", f"hysteresis.cool_center_K={HEAT_CENTER_K - gap!r}",
-         f"hysteresis.heat_center_K={HEAT_CENTER_K!r}", f"thermal.cooling_rate_per_s={a!r}",
-         f"heater.max_power_W={p!r}", f"plant.stiffness_N_per_m={ks!r}",
+def fixed_sets(rate, levels, cand, scenario) -> list[str]:
+    """Everything but the grid's axes: the finer KP grid, the gains, the scenario, the
+    controller rate with its slew limit and plant step."""
+    s = [f"hysteresis.levels={levels}", f"hysteresis.heat_center_K={HEAT_CENTER_K!r}",
          "controller.allow_condition_31_violation=true"]
-    scale = p / 5.0
-    for k, v in cand.items():
-        s.append(f"{k}={v * scale if k in ('controller.kp_W', 'controller.kd_W_s') else v!r}")
+    s += [f"{k}={v!r}" for k, v in cand.items()]
     s += SCENARIOS[scenario]
     # the duty may move full scale in one tick at any rate (the slew limit is a limiter)
     s += [f"controller.rate_Hz={rate!r}", f"rig.rate_Hz={rate!r}",
-          f"safety.max_duty_slew_per_s={rate!r}",
-          f"sim.plant_dt_s={min(5e-5, 0.1 / rate)!r}"]
+          f"safety.max_duty_slew_per_s={rate!r}", f"sim.plant_dt_s={min(5e-5, 0.1 / rate)!r}"]
     return s
 
 
-def run_one(job):
-    from hil.bench import build
-    from hil.runtime import offline
-    bench, key, sets = job
-    row = dict(key, command="sma-hil sim " + bench + "".join(f" --set '{s}'" for s in sets))
-    try:
-        cfg = config.load(bench, sets)
-        m = offline.simulate(cfg).metrics
-    except ConfigError as err:
-        return dict(row, status="invalid", error=f"{err.key}: {err.problem}")
-    except Exception as err:          # noqa: BLE001 - recorded, and the verdict says so
-        return dict(row, status="error", error=f"{type(err).__name__}: {err}")
-    b = build.bench(cfg)
-    ab = b.bounds
+def grid(gaps, rates, powers, stiff) -> dict:
+    return {"hysteresis.cool_center_K": [HEAT_CENTER_K - g for g in gaps],
+            "thermal.cooling_rate_per_s": rates, "heater.max_power_W": powers,
+            "plant.stiffness_N_per_m": stiff}
+
+
+def combined(rows, key, levels) -> list[dict]:
+    """The campaign's rows as the map's: one per point, with the claim's verdict."""
+    out = []
     scen = key["scenario"]
-    return dict(row, status="ok", error="", figure=m.get(FIGURE[scen]),
-                holds=bool(claims.holds(scen, m)), condition_31=not b.design.violations,
-                gap_measured_K=gap_of(cfg), band_K_lo=ab.band_K[0], band_K_hi=ab.band_K[1],
-                fault=int(m["supervisor_first_fault"]), max_wire_temp_K=m["max_wire_temp_K"],
-                tracking_error_rms_pct=m.get("tracking_error_rms_pct"),
-                overshoot_pct=m.get("overshoot_pct"),
-                steady_state_error_deg=m.get("steady_state_error_deg"))
+    for r in rows:
+        gap = HEAT_CENTER_K - r["hysteresis.cool_center_K"]
+        fig = r.get(FIGURE[scen]) if r["status"] == "ok" else None
+        out.append(dict(key, gap_K=round(gap, 9), a_per_s=r["thermal.cooling_rate_per_s"],
+                        P_W=r["heater.max_power_W"], k_s=r["plant.stiffness_N_per_m"],
+                        gap_measured_K=gap_of(levels, gap), status=r["status"],
+                        error=r["error"] or "", figure=fig,
+                        holds=fig is not None and fig < TARGET[scen],
+                        fault=r["supervisor_first_fault"], max_wire_temp_K=r["max_wire_temp_K"],
+                        tracking_error_rms_pct=r["tracking_error_rms_pct"],
+                        overshoot_pct=r["overshoot_pct"],
+                        steady_state_error_deg=r["steady_state_error_deg"]))
+    return out
 
 
 _GAPS: dict = {}
 
 
-def gap_of(cfg) -> float:
-    """The major loop's gap: T at half transformation heating minus cooling."""
-    from hil.bench import build
-    h = cfg.hysteresis
-    key = (h.levels, h.heat_center_K, h.cool_center_K, h.sigma_K)
+def gap_of(levels: int, gap: float) -> float:
+    """The major loop's gap on the operator the bench builds: T at half transformation
+    heating minus cooling (the Gaussian is cut at the diagonal s_lo <= s_hi, so a small
+    nominal gap comes out wider)."""
+    key = (levels, gap)
     if key not in _GAPS:
-        hy = build.hysteresis(cfg)
+        from hil.physics.hysteresis import KPHysteresis
+        base = config.load(benches.resolve("paper_setpoint")).hysteresis
+        hy = KPHysteresis.gaussian(levels, base.t_min_K, base.t_max_K, HEAT_CENTER_K,
+                                   HEAT_CENTER_K - gap, base.sigma_K, base.linear_per_K)
         ts = np.linspace(hy.t_min_K - hy.a_K, hy.t_max_K + 2 * hy.a_K, 2001)
         up = np.array([hy.update(t) for t in ts])
         down = np.array([hy.update(t) for t in ts[::-1]])[::-1]
@@ -225,58 +235,68 @@ def main(argv=None) -> int:
     ap.add_argument("--rates", default="15,30,60,120", help="a [1/s] (default %(default)s)")
     ap.add_argument("--powers", default="5,10,20,40", help="P_max [W] (default %(default)s)")
     ap.add_argument("--stiffness", default="3850", help="k_s [N/m] (default %(default)s)")
-    ap.add_argument("--levels", type=int, default=36, help="KP grid (default %(default)s: 2 K)")
-    ap.add_argument("--candidates", type=int, default=8)
-    ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--controller-rates", default="1000,10000",
                     help="controller (and rig) rates [Hz] (default %(default)s)")
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--levels", type=int, default=36, help="KP grid (default %(default)s: 2 K)")
+    ap.add_argument("--candidates", type=int, default=6)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=None, help="Dask workers (default: the cores)")
+    ap.add_argument("--work", required=True, help="directory for the campaign specs and their rows")
     ap.add_argument("--parquet", required=True)
     ap.add_argument("--plots", help="directory for the heatmaps")
     args = ap.parse_args(argv)
     try:
+        import distributed  # noqa: F401
         import pyarrow as pa
         import pyarrow.parquet as pq
     except ImportError:
-        print("claims_map: needs pyarrow: pip install -e '.[campaign]'", file=sys.stderr)
+        print("claims_map: needs the campaign extra: pip install -e '.[campaign]'", file=sys.stderr)
         return 2
+    from campaign_runs import Cluster, spec_text
     try:
         gaps, rates, powers, stiff, hzs = (floats(x) for x in (
             args.gaps, args.rates, args.powers, args.stiffness, args.controller_rates))
         cands = candidates(args.gains, args.candidates, args.seed)
-        bench = benches.resolve("paper_setpoint")
-        for hz in hzs:
-            config.load(bench, point_overrides(gaps[0], rates[0], powers[0], stiff[0], hz,
-                                               args.levels, cands[0], "sine_10hz"))
+        work = Path(args.work)
+        work.mkdir(parents=True, exist_ok=True)
+        specs = []
+        for hz, (ci, cand), scen in itertools.product(hzs, enumerate(cands), SCENARIOS):
+            path = work / f"claims_{scen}_{hz:g}Hz_gains{ci}.toml"
+            path.write_text(spec_text(
+                bench="paper_setpoint", seed=args.seed, samples=0,
+                sets=fixed_sets(hz, args.levels, cand, scen), grid=grid(gaps, rates, powers, stiff),
+                description=f"claims map: {scen}, controller {hz:g} Hz, gain set {ci}"))
+            specs.append((path, dict(rate_Hz=hz, candidate=ci, scenario=scen,
+                                     **{k.split(".")[-1]: v for k, v in cand.items()})))
+        from hil.campaign import spec as spec_mod
+        for path, _ in specs:
+            spec_mod.load(str(path))           # every spec checked before any sample runs
     except (ValueError, OSError, KeyError, ConfigError) as err:
         print(f"claims_map: {err}", file=sys.stderr)
         return 2
-    jobs = []
-    for g, a, p, ks, hz in itertools.product(gaps, rates, powers, stiff, hzs):
-        for ci, cand in enumerate(cands):
-            for scen in SCENARIOS:
-                key = dict(gap_K=g, a_per_s=a, P_W=p, k_s=ks, rate_Hz=hz, candidate=ci,
-                           scenario=scen, **{k.split(".")[-1]: v for k, v in cand.items()})
-                jobs.append((bench, key, point_overrides(g, a, p, ks, hz, args.levels, cand, scen)))
-    with Pool(args.workers) as pool:
-        rows = pool.map(run_one, jobs, chunksize=4)
+    rows = []
+    with Cluster(args.workers) as cl:
+        for path, key in specs:
+            rows += [dict(r, spec=path.name) for r in combined(cl.run(path), key, args.levels)]
     cols = sorted({k for r in rows for k in r})
     table = pa.table({c: [r.get(c) for r in rows] for c in cols})
     meta = {"command": " ".join(["scripts/claims_map.py"] + (argv if argv is not None else sys.argv[1:])),
-            "gains": args.gains, "seed": str(args.seed)}
+            "gains": args.gains, "seed": str(args.seed),
+            "specs": "one campaign spec per (rate, gain set, scenario), column 'spec'"}
     table = table.replace_schema_metadata({k.encode(): v.encode() for k, v in meta.items()})
     pq.write_table(table, args.parquet)
-    outputs = [args.parquet]
+    outputs = [args.parquet, f"{work}/ ({len(specs)} specs and their Parquet)"]
     if args.plots:
         Path(args.plots).mkdir(parents=True, exist_ok=True)
         outputs += heatmaps(rows, Path(args.plots), gaps, rates, powers, stiff, hzs)
-    bad = [r for r in rows if r["status"] != "ok"]
+    bad = [r for r in rows if r["status"] != "ok"]        # a map with holes is not a map
     best, joint = summarise(rows)
     npts = len(gaps) * len(rates) * len(powers) * len(stiff) * len(hzs)
-    print(("HELD" if not bad else "NOT HELD") + f": claims map, {len(rows)} runs over {npts} points"
-          + ("" if not bad else f"; {len(bad)} did not run: {bad[0]['error']}"))
+    print(("HELD" if not bad else "NOT HELD") + f": claims map, {len(rows)} runs over {npts} "
+          "points (rig x controller rate)"
+          + ("" if not bad else f"; {len(bad)} did not run ({bad[0]['status']}): {bad[0]['error']}"))
     for c in SCENARIOS:
-        n = sum(1 for (pt, cl), (_v, h) in best.items() if cl == c and h)
+        n = sum(1 for (_pt, cl), (_v, h) in best.items() if cl == c and h)
         print(f"  {c:<12} holds at {n} of {npts} points")
     print(f"  {'joint':<12} holds at {sum(joint.values())} of {npts} points")
     print("outputs   " + ", ".join(outputs))

@@ -88,7 +88,8 @@ def constrain(law: str, v: dict, rate_quantum: float) -> dict:
     if law == "paper":
         from firmware_model.design import RELAY_QUANTA
         v["controller.kp_W"] = max(v["controller.kp_W"], 20.0 * v["controller.kd_W_s"])
-        floor = math.degrees(RELAY_QUANTA * rate_quantum / v["controller.lambda_per_s"])
+        # a hair above the floor, so that the band rounded to 4 digits in a bench stays on it
+        floor = 1.0005 * math.degrees(RELAY_QUANTA * rate_quantum / v["controller.lambda_per_s"])
         v["controller.proportional_band_deg"] = max(v["controller.proportional_band_deg"], floor)
     return v
 

@@ -20,10 +20,10 @@ from hil.bench import build, registry
 PER_DEG = 180.0 / math.pi          # a gain per degree, per radian
 
 # tuned on bench_configs/families/paper_rig.toml (docs/model.md, "Baselines")
-PID_DEFAULTS = {"kp_per_deg": 0.2846, "ki_per_deg_s": 0.01703, "kd_s_per_deg": 0.01252,
-                "deriv_filter_Hz": 267.4, "integral_max": 1.0, "ff_gain": 1.005}
-RELAY_DEFAULTS = {"lambda_per_s": 211.5, "deadband_deg": 0.007226, "on_duty": 0.8211,
-                  "hold_duty": 0.792}
+PID_DEFAULTS = {"kp_per_deg": 0.1347, "ki_per_deg_s": 0.03452, "kd_s_per_deg": 0.0003092,
+                "deriv_filter_Hz": 65.38, "integral_max": 1.0, "ff_gain": 0.9939}
+RELAY_DEFAULTS = {"lambda_per_s": 130.6, "deadband_deg": 0.007274, "on_duty": 0.8186,
+                  "hold_duty": 0.3076}
 
 
 def _params(given: dict, defaults: dict) -> dict:
