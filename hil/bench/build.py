@@ -32,8 +32,12 @@ from hil.physics.sensor import Encoder
 def hysteresis(cfg: BenchConfig) -> KPHysteresis:
     h = cfg.hysteresis
     if h.weights == "gaussian":
-        return KPHysteresis.gaussian(h.levels, h.t_min_K, h.t_max_K, h.heat_center_K,
-                                     h.cool_center_K, h.sigma_K, h.linear_per_K)
+        try:
+            return KPHysteresis.gaussian(h.levels, h.t_min_K, h.t_max_K, h.heat_center_K,
+                                         h.cool_center_K, h.sigma_K, h.linear_per_K)
+        except ValueError as err:       # centres so far off the grid that no weight is left
+            raise ConfigError(cfg.path, "hysteresis.heat_center_K, hysteresis.cool_center_K",
+                              f"{err} (grid {h.t_min_K:g}..{h.t_max_K:g} K)") from err
     path = Path(cfg.file).parent / h.weights
     try:
         w = KPHysteresis.load_weights(path, h.levels)
@@ -192,7 +196,7 @@ def bench(cfg: BenchConfig) -> Bench:
             f"the heater saturates at |z| = {z_sat:.3g} rad/s, {quanta:.2g} rate quanta: below "
             f"{RELAY_QUANTA}, the law is a relay (docs/model.md, 'Boundary layer')",))
     if d.violations and not c.allow_condition_31_violation:
-        raise ConfigError(cfg.path, "controller.kd_W_s" if "k_d" in d.violations[0]
+        raise ConfigError(cfg.path, "controller.kd_W_s" if d.violations[0].startswith("k_d")
                           else "controller.kp_W",
                           d.violations[0] + " (set controller.allow_condition_31_violation = true"
                           " to run anyway)")
@@ -251,10 +255,3 @@ def firmware(cfg: BenchConfig, b: Bench | None = None) -> Firmware:
     """The firmware of this bench: its law, its reference, the supervisor; booted (IDLE)."""
     return Firmware(law(cfg, b), supervisor(cfg), reference(cfg))
 
-
-def disturbance_force_N(rows, t_s: float) -> float:
-    """The scenario's aerodynamic force at ``t_s`` ([start_s, end_s, force_N] rows)."""
-    for start, end, force in rows:
-        if start <= t_s < end:
-            return force
-    return 0.0
