@@ -52,7 +52,7 @@ from hil.measure import claims  # noqa: E402
 
 # (key, low, high, log?) per law; keys are bench keys (controller.*) or law params
 SPACES = {
-    "paper": [("controller.lambda_per_s", 5.0, 400.0, True),
+    "paper": [("controller.lambda_per_s", 5.0, 5000.0, True),
               ("controller.proportional_band_deg", 0.05, 5.0, True),
               ("controller.kp_W", 2.0, 200.0, True),
               ("controller.kd_W_s", 0.04, 2.0, True),
@@ -286,8 +286,11 @@ def main(argv=None) -> int:
         for rnd in range(1, args.rounds + 1):
             rng = np.random.default_rng([args.seed, rnd])
             best = sorted(every, key=key)[:4]
-            cands = [fix(v) for b in best
-                     for v in perturb(rng, space, b["params"], spread, args.per_round // 4)]
+            # --per-round in all, shared over the best (fewer than 4 when few were drawn)
+            share = [args.per_round // len(best) + (j < args.per_round % len(best))
+                     for j in range(len(best))]
+            cands = [fix(v) for b, n in zip(best, share)
+                     for v in perturb(rng, space, b["params"], spread, n)]
             every += evaluate(pool, f, args.law, cands)
             spread /= 2
     every.sort(key=key)

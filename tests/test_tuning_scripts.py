@@ -81,10 +81,16 @@ def test_claims_map_writes_its_parquet_and_heatmaps(tmp_path):
                        "controller.deriv_cutoff_Hz": 5.0}, "violations": [], "badness": 1.0}
     gains.write_text(json.dumps({"law": "paper", "candidates": [best]}))
     out = tmp_path / "m.parquet"
+    pytest.importorskip("distributed")
     r = script("claims_map.py", "--gains", gains, "--gaps", "4,26", "--rates", "15", "--powers", "5",
-               "--candidates", 2, "--controller-rates", 1000, "--parquet", out, "--plots", tmp_path / "img")
+               "--candidates", 2, "--controller-rates", 1000, "--work", tmp_path / "work",
+               "--parquet", out, "--plots", tmp_path / "img", "--workers", 1)
     assert r.returncode == 0, r.stdout + r.stderr
     assert r.stdout.startswith("HELD: claims map, 12 runs over 2 points")
+    specs = sorted((tmp_path / "work").glob("*.toml"))
+    assert len(specs) == 6            # 2 gain sets x 3 scenarios, each a campaign spec
+    from hil.campaign import spec as spec_mod
+    assert spec_mod.load(str(specs[0])).rows == 2           # the grid: 2 gaps
     t = pq.read_table(out).to_pylist()
     assert len(t) == 12 and {x["scenario"] for x in t} == {"settling", "disturbance", "sine_10hz"}
     assert all(x["status"] == "ok" for x in t)

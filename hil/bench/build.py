@@ -109,8 +109,13 @@ def max_rate_rad_s(cfg: BenchConfig) -> float:
 
 
 def rate_quantum(cfg: BenchConfig) -> float:
-    """The measured rate's resolution [rad/s]: one encoder count per sample period."""
-    return 2 * math.pi / cfg.sensor.counts_per_rev * max(cfg.controller.rate_Hz, cfg.rig.rate_Hz)
+    """The measured rate's resolution [rad/s]: the smallest step of what the law reads,
+    one encoder count over one sample period through the rig MCU's low-pass (backward
+    Euler at sensor.rate_filter_Hz, hil/physics/sensor.py: a new count moves its output
+    by dt / (tau + dt) of a raw step)."""
+    dt = 1.0 / max(cfg.controller.rate_Hz, cfg.rig.rate_Hz)
+    tau = 1.0 / (2 * math.pi * cfg.sensor.rate_filter_Hz)
+    return dt / (tau + dt) * 2 * math.pi / cfg.sensor.counts_per_rev / dt
 
 
 def controller_dt(cfg: BenchConfig) -> float:
