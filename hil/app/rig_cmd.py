@@ -15,6 +15,7 @@ import numpy as np
 
 from drivers.bus import claim, open_bus
 from drivers.protocol import load_protocol
+from firmware_model.dbc_facts import RigFault, RigState
 from hil.app import summary, verdict as vd
 from hil.runtime.loops import Memory, StopFlag, run_rig
 from hil.app.report import write_json
@@ -34,11 +35,16 @@ def cmd_rig(args, cfg, bench: str) -> int:
     bus_cfg, _ = claim(cfg.bus, join=args.join)
     cfg = dataclasses.replace(cfg, bus=bus_cfg)
     bus, fault_clock = open_bus(cfg.bus), None
-    if any(f.kind in BUS_KINDS for f in faults):
+    # faults injected while it runs (--control-stdin) need the bus wrapper from the start
+    if args.control_stdin or any(f.kind in BUS_KINDS for f in faults):
         fault_clock = FaultClock()
         bus = FaultyBus(bus, faults, fault_clock, proto)        # the rig's side of the wire
     stop = StopFlag().install(*(() if args.parent_pid is None else (PARENT_DIED,)))
     node = RigNode(cfg, proto, bus, faults=faults, fault_clock=fault_clock)
+    control = None
+    if args.control_stdin:
+        from hil.nodes.rig_control import LiveFaults, StdinControl
+        control = StdinControl(LiveFaults(node, bus)).poll
     clock = loop_clock(cfg)
     if cfg.rig.clock_skew_ppm:
         from hil.runtime.clock_skew import SkewedClock
@@ -48,8 +54,17 @@ def cmd_rig(args, cfg, bench: str) -> int:
     mem = Memory()
     silence_ns = None if args.exit_when_silent is None else int(args.exit_when_silent * 1e9)
 
+    live = None
+    if args.live:                   # the console's figures (hil.app.live: never blocks)
+        from hil.app.live import LiveWriter
+        live = LiveWriter(sys.stdout.fileno())
+
     def watch(now_ns):              # once a second
         mem.sample()
+        if live is not None:
+            live.write({"state": RigState(node.state).name, "fault": RigFault(node.fault).name,
+                        "latency": live.window(node.latency), "commands_applied":
+                        node.mcu.commands_applied, "stale_commands": node.stale_commands})
         if orphaned(args.parent_pid):
             return "orphaned: the parent process died"
         if silence_ns is not None:
@@ -62,7 +77,8 @@ def cmd_rig(args, cfg, bench: str) -> int:
         def ready():
             print(f"READY rig on {cfg.bus.describe()} at {cfg.rig.rate_Hz:g} Hz"
                   f"{'; ' + rt.describe() if rt else ''}", flush=True)
-        sched = run_rig(node, bus, clock, stop, args.duration, on_start=ready, watch=watch)
+        sched = run_rig(node, bus, clock, stop, args.duration, on_start=ready, watch=watch,
+                        control=control)
     finally:
         if rt:
             restore(rt)

@@ -99,6 +99,17 @@ class LatencyRecorder:
             return self._buf[: self.count].copy()
         return np.concatenate((self._buf[self._i :], self._buf[: self._i]))
 
+    def last_ns(self, n: int) -> np.ndarray:
+        """The newest ``n`` values (at most the retained ones), oldest first (a copy of
+        just those: cheap enough for a live figure once a second beside the loop)."""
+        n = min(n, self.count, self._cap)
+        if n <= 0:
+            return self._buf[:0].copy()
+        i = self._i
+        if n <= i:
+            return self._buf[i - n:i].copy()
+        return np.concatenate((self._buf[self._cap - (n - i):], self._buf[:i]))
+
     def summary(self) -> dict:
         """count, retained, min/p50/p99/p99.9/max/mean in µs (None when empty).
 
@@ -123,6 +134,19 @@ class LatencyRecorder:
             out[f"{key}_us"] = float(val) / 1e3
         out["max_us"] = self._max / 1e3
         out["mean_us"] = self._sum / self.count / 1e3
+        return out
+
+    def histogram_summary(self) -> dict:
+        """count, percentiles, max and mean in µs from the whole-run histogram alone
+        (nearest rank, within ``HIST_REL_ERROR``): cheap enough to answer a query from
+        inside a running loop, where :meth:`summary` would sort the ring."""
+        out: dict = {"count": self.count, "percentiles": None, "max_us": None, "mean_us": None,
+                     **{f"{k}_us": None for k, _ in PERCENTILES}}
+        if self.count:
+            qs = hist_percentiles(self._hist, [q for _, q in PERCENTILES])
+            out.update({f"{k}_us": float(v) / 1e3 for (k, _), v in zip(PERCENTILES, qs)})
+            out.update(percentiles=f"histogram (within {HIST_REL_ERROR:.1%})",
+                       max_us=self._max / 1e3, mean_us=self._sum / self.count / 1e3)
         return out
 
     def histogram(self, bins: int | np.ndarray = 100) -> tuple[np.ndarray, np.ndarray]:
