@@ -17,8 +17,9 @@ of the best (the band rule sizes eps at each point).  A claim holds at a point w
 gain set meets all three.  So the map is a lower bound on where a claim can hold.
 
 Every point runs at each of ``--controller-rates`` (default 1 kHz, the bridge's, and 10
-kHz, offline only), with the duty slew limit at one full scale per tick and a plant step
-of at most a tenth of the period.
+kHz, offline only), with the duty slew limit at one full scale per tick, a plant step
+of at most a tenth of the period, and the command applied the bridge's 0.2 ms late
+(sim.actuation_delay_s's default) or one period late when the period is shorter.
 
 One campaign spec per (controller rate, gain set, scenario) is written into ``--work``
 (a grid over the four axes, ``samples = 0``), each runnable alone with
@@ -46,7 +47,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
 from drivers.errors import ConfigError  # noqa: E402
-from hil.bench import benches, config  # noqa: E402
+from hil.bench import benches, config, schema  # noqa: E402
 from hil.measure import claims  # noqa: E402
 
 HEAT_CENTER_K = 73.0
@@ -102,9 +103,13 @@ def fixed_sets(rate, levels, cand, scenario) -> list[str]:
          "controller.allow_condition_31_violation=true"]
     s += [f"{k}={v!r}" for k, v in cand.items()]
     s += SCENARIOS[scenario]
-    # the duty may move full scale in one tick at any rate (the slew limit is a limiter)
+    # the duty may move full scale in one tick at any rate (the slew limit is a limiter);
+    # the command arrives the bridge's 0.2 ms late (the default), or one period late when
+    # the period is shorter: the most the offline loop holds
+    delay = min(schema.SimSection.__dataclass_fields__["actuation_delay_s"].default, 1.0 / rate)
     s += [f"controller.rate_Hz={rate!r}", f"rig.rate_Hz={rate!r}",
-          f"safety.max_duty_slew_per_s={rate!r}", f"sim.plant_dt_s={min(5e-5, 0.1 / rate)!r}"]
+          f"safety.max_duty_slew_per_s={rate!r}", f"sim.plant_dt_s={min(5e-5, 0.1 / rate)!r}",
+          f"sim.actuation_delay_s={delay!r}"]
     return s
 
 

@@ -26,7 +26,8 @@ sign, all else equal) are run once: the rig and the laws are antisymmetric.
 
 Search: ``--samples`` draws log-uniform over each law's ranges (``SPACES``), then
 ``--rounds`` rounds of ``--per-round`` log-normal perturbations around the best four
-(spread halving each round).  Every draw comes from numpy's Generator seeded with
+(spread halving each round); ``--start`` adds a previous run's best 16, run again, to the
+draws, so a search can be continued.  Every draw comes from numpy's Generator seeded with
 (seed, round): the same command gives the same candidates and, the simulator being
 deterministic, the same result.  Prints the verdict first (HELD: the best candidate
 meets the acceptance), the best gains as bench lines, and its figures per member; exit
@@ -37,6 +38,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from multiprocessing import Pool
 from pathlib import Path
@@ -250,6 +252,14 @@ def evaluate(pool, f: fam.Family, law: str, cands: list[dict]) -> list[dict]:
     return out
 
 
+def slim(ranked: list[dict]) -> list[dict]:
+    """The candidates as written: gains, violations and badness (all a --start or the
+    claims map reads); the member figures are the best's alone ("best"): a thousand
+    candidates' figures are tens of MB."""
+    return [{k: r[k] for k in ("params", "violations", "badness", "badness_per_variant")}
+            for r in ranked]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -260,11 +270,27 @@ def main(argv=None) -> int:
     ap.add_argument("--per-round", type=int, default=32)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--start", help="a previous run's --json: its best 16 candidates are run "
+                    "again (not trusted) beside the --samples draws, and the rounds refine them")
     ap.add_argument("--json", help="write every candidate and the best as JSON")
     args = ap.parse_args(argv)
-    if min(args.samples, args.per_round) < 1 or args.rounds < 0 or args.workers < 1:
-        print("tune_family: --samples, --per-round, --workers >= 1 and --rounds >= 0", file=sys.stderr)
+    if min(args.per_round, args.workers) < 1 or min(args.rounds, args.samples) < 0 \
+            or args.samples + (args.start is not None) < 1:
+        print("tune_family: --per-round, --workers >= 1, --rounds >= 0, --samples >= 1 "
+              "(>= 0 with --start)", file=sys.stderr)
         return 2
+    start = []
+    if args.start is not None:
+        try:
+            prev = json.loads(Path(args.start).read_text())
+            if prev.get("law") != args.law:
+                raise ValueError(f"a tuning of {prev.get('law')!r}, not of {args.law!r}")
+            keys = {k for k, *_ in SPACES[args.law]}
+            ranked = sorted(prev["candidates"], key=lambda r: (len(r["violations"]), r["badness"]))
+            start = [{k: float(r["params"][k]) for k in keys} for r in ranked[:16]]
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            print(f"tune_family: --start {args.start}: {err}", file=sys.stderr)
+            return 2
     path = fam.resolve(args.family)
     if path is None:
         print(f"tune_family: {args.family}: not a family file or packaged family", file=sys.stderr)
@@ -281,7 +307,7 @@ def main(argv=None) -> int:
     key = lambda r: (len(r["violations"]), r["badness"])  # noqa: E731
     with Pool(args.workers, initializer=_init, initargs=(path,)) as pool:
         rng = np.random.default_rng([args.seed, 0])
-        every = evaluate(pool, f, args.law, [fix(v) for v in draw(rng, space, args.samples)])
+        every = evaluate(pool, f, args.law, [fix(v) for v in start + draw(rng, space, args.samples)])
         spread = 0.5
         for rnd in range(1, args.rounds + 1):
             rng = np.random.default_rng([args.seed, rnd])
@@ -307,9 +333,12 @@ def main(argv=None) -> int:
             f"{k}={r[k]:.3g}" for k in FIGURES if isinstance(r.get(k), float)))
     if args.json:
         Path(args.json).write_text(json.dumps(
-            {"law": args.law, "family": path, "seed": args.seed, "samples": args.samples,
-             "rounds": args.rounds, "per_round": args.per_round, "held": held,
-             "best": top, "candidates": every}, indent=1) + "\n")
+            {"law": args.law, "family": os.path.relpath(path, ROOT), "seed": args.seed, "samples": args.samples,
+             "rounds": args.rounds, "per_round": args.per_round, "start": args.start,
+             "command": " ".join(["scripts/tune_family.py"] + (argv if argv is not None
+                                                                else sys.argv[1:])),
+             "held": held,
+             "best": top, "candidates": slim(every)}, indent=1) + "\n")
     return 0 if held else 1
 
 

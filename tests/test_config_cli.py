@@ -22,15 +22,15 @@ def variant(tmp_path, old, new):
 
 
 @pytest.mark.parametrize("old,new,key,allowed", [
-    ("lambda_per_s = 244.0", "lamda_per_s = 244.0", "controller.lamda_per_s", "allowed: "),
-    ("lambda_per_s = 244.0", 'lambda_per_s = "fast"', "controller.lambda_per_s", "type float"),
-    ("lambda_per_s = 244.0", "lambda_per_s = -1.0", "controller.lambda_per_s", "allowed (0"),
+    ("lambda_per_s = 2704.0", "lamda_per_s = 2704.0", "controller.lamda_per_s", "allowed: "),
+    ("lambda_per_s = 2704.0", 'lambda_per_s = "fast"', "controller.lambda_per_s", "type float"),
+    ("lambda_per_s = 2704.0", "lambda_per_s = -1.0", "controller.lambda_per_s", "allowed (0"),
     ('kind = "setpoint"', 'kind = "step"', "scenario.kind", "setpoint, sine"),
     ("levels = 20", "levels = 2.5", "hysteresis.levels", "type int"),
     ("[sim]", "[simulation]", "simulation", "unknown section"),
     ("disturbance = [[0.05, 0.10, 3.0]", "disturbance = [[0.10, 0.05, 3.0]", "scenario.disturbance[0]", "start_s < end_s"),
-    ("kd_W_s = 0.06222 ", "kd_W_s = 0.001 ", "controller.kd_W_s", "violates (31)"),
-    ("kp_W = 32.31 ", "kp_W = 0.5 ", "controller.kp_W: k_p", "violates (31)"),
+    ("kd_W_s = 0.4312 ", "kd_W_s = 0.001 ", "controller.kd_W_s", "violates (31)"),
+    ("kp_W = 73.10 ", "kp_W = 0.5 ", "controller.kp_W: k_p", "violates (31)"),
     ("heat_center_K = 73.0", "heat_center_K = 400.0", "hysteresis.heat_center_K", "weights vanish"),
     ('max_rate_deg_s = "rig"', "max_rate_deg_s = 40000.0", "controller.max_rate_deg_s", "EncoderReport"),
     ('max_rate_deg_s = "rig"', 'max_rate_deg_s = "fast"', "controller.max_rate_deg_s", 'must be "rig"'),

@@ -72,7 +72,7 @@ def test_actuation_delay_holds_the_previous_duties_that_long(delay_s):
     assert np.array_equal(_replay(cfg, res.series, round(delay_s / cfg.sim.plant_dt_s)),
                           res.series["theta_rad"])
     if delay_s:      # and it is not the undelayed loop
-        undelayed = offline.simulate(config.load(BENCH)).series["theta_rad"]
+        undelayed = offline.simulate(config.load(BENCH, ["sim.actuation_delay_s=0.0"])).series["theta_rad"]
         assert np.abs(undelayed - res.series["theta_rad"]).max() > 1e-4
 
 

@@ -51,7 +51,8 @@ def test_tuning_is_reproducible_for_a_seed_and_says_its_verdict_first(tmp_path, 
         outs.append(json.loads(out.read_text()))
     assert outs[0]["best"] == outs[1]["best"]
     assert len(outs[0]["candidates"]) == 3 + 4
-    assert all(len(c["members"]) == 2 for c in outs[0]["candidates"])
+    assert len(outs[0]["best"]["members"]) == 2
+    assert outs[0]["best"]["params"] == outs[0]["candidates"][0]["params"]
 
 
 def test_tuning_refuses_a_bad_family(tmp_path):

@@ -116,10 +116,13 @@ class ScenarioSection:
 @dataclass(frozen=True, kw_only=True)
 class SimSection:
     plant_dt_s: float = spec(1e-5, lo=0, lo_open=True, hi=0.01)
-    actuation_delay_s: float = spec(0.0, lo=0, hi=0.01, doc=(
+    # 0.2 ms: the bridge's report -> command as its rig sees it (sma-hil run virtual_rig,
+    # round trip p50 177-253 us over three 5 s runs, docs/model.md) and the lock-step
+    # runner's transport (2 x 100 us), so offline figures are the bridge's by default
+    actuation_delay_s: float = spec(2e-4, lo=0, hi=0.01, doc=(
         "offline: the previous duties stay on this long into each tick before the new ones "
-        "apply (a rig applies a command when it arrives); a whole number of plant steps, at "
-        "most one controller period; 0: at once"))
+        "apply (a rig applies a command when it arrives; default: the bridge's round trip); "
+        "a whole number of plant steps, at most one controller period; 0: at once"))
 
 
 @dataclass(frozen=True, kw_only=True)
