@@ -15,6 +15,7 @@ point (docs/api.md).
 """
 from __future__ import annotations
 
+import math
 from typing import Mapping, Protocol, runtime_checkable
 
 
@@ -33,3 +34,14 @@ class ControlLaw(Protocol):
 
     def telemetry(self) -> Mapping[str, float]:
         """Internal terms by name, for logs."""
+
+
+def refuse_non_finite(law, *inputs: float) -> bool:
+    """The rule every law here follows: a non-finite input drives neither wire and sets
+    ``law.input_fault`` (True returned: skip the step); finite inputs clear it."""
+    if math.isfinite(sum(inputs)):              # NaN or inf anywhere makes the sum so
+        law.input_fault = False
+        return False
+    law.duty_pos = law.duty_neg = 0.0
+    law.input_fault = True
+    return True

@@ -29,6 +29,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from firmware_model.law import refuse_non_finite
+
 
 @dataclass(frozen=True)
 class PidGains:
@@ -92,11 +94,8 @@ class PidLaw:
 
     def step(self, theta: float, omega: float, theta_d: float, theta_d_dot: float,
              theta_d_ddot: float) -> None:
-        if not math.isfinite(theta + omega + theta_d + theta_d_dot + theta_d_ddot):
-            self.duty_pos = self.duty_neg = 0.0
-            self.input_fault = True
+        if refuse_non_finite(self, theta, omega, theta_d, theta_d_dot, theta_d_ddot):
             return
-        self.input_fault = False
         g = self.g
         if self._primed:
             self.omega_f = self._a * self.omega_f + self._b * omega

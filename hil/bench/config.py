@@ -203,18 +203,24 @@ def check_realtime(cfg: BenchConfig) -> None:
                           "the controller answers every encoder report")
 
 
-def load(path: str | Path, overrides: Iterable[str] = ()) -> BenchConfig:
-    """The bench file, with ``overrides`` ("section.key=value", value in TOML syntax,
-    e.g. from ``--set``) applied before validation: one check for file and command line."""
+def read_toml(path: str | Path) -> dict:
+    """A TOML file's tables; a missing, unreadable or invalid file is a ConfigError."""
     p = Path(path)
     try:
-        raw = tomllib.loads(p.read_text())
+        return tomllib.loads(p.read_text())
     except FileNotFoundError as err:
         raise ConfigError(str(p), "(file)", "no such file") from err
     except (OSError, UnicodeDecodeError) as err:
         raise ConfigError(str(p), "(file)", f"cannot read: {err}") from err
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(str(p), "(syntax)", f"not valid TOML: {err}") from err
+
+
+def load(path: str | Path, overrides: Iterable[str] = ()) -> BenchConfig:
+    """The bench file, with ``overrides`` ("section.key=value", value in TOML syntax,
+    e.g. from ``--set``) applied before validation: one check for file and command line."""
+    p = Path(path)
+    raw = read_toml(p)
     overrides = list(overrides)
     for text in overrides:
         _override(raw, str(p), text)

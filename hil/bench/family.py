@@ -107,14 +107,7 @@ def load(path: str | Path) -> Family:
     """The family, every member loaded once (so a bad value fails here, before any work)."""
     p = Path(path)
     where = str(p)
-    try:
-        raw = tomllib.loads(p.read_text())
-    except FileNotFoundError as err:
-        raise ConfigError(where, "(file)", "no such file") from err
-    except (OSError, UnicodeDecodeError) as err:
-        raise ConfigError(where, "(file)", f"cannot read: {err}") from err
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(where, "(syntax)", f"not valid TOML: {err}") from err
+    raw = config.read_toml(p)
     for key in raw:
         if key not in TOP_KEYS:
             raise ConfigError(where, key, f"unknown key; allowed: {', '.join(TOP_KEYS)}")
