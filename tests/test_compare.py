@@ -115,14 +115,20 @@ def test_compare_refuses_bad_input_before_any_run(capsys, args, needle):
 
 
 @pytest.mark.parametrize("law", ["pid", "relay"])
-def test_every_preset_runs_with_each_baseline(law):
+def test_every_preset_runs_with_each_baseline(law, tmp_path, capsys):
     """Issue 14's acceptance: sma-hil sim with controller.law set to each baseline runs
     every preset (briefly: it must run and keep the wires safe, not perform)."""
-    from hil.runtime import offline
-    for name in benches.names():
-        cfg = config.load(benches.resolve(name), [f'controller.law="{law}"', "controller.params={}",
-                                                  "scenario.duration_s=0.05"])
-        m = offline.simulate(cfg).metrics
+    names = benches.names()
+    assert len(names) >= 10                          # every packaged bench, not a few
+    for name in names:
+        out = tmp_path / f"{name}.json"
+        rc = cli.main(["sim", name, "--json", str(out), "--set", f'controller.law="{law}"',
+                       "--set", "controller.params={}", "--set", "scenario.duration_s=0.05"])
+        first = capsys.readouterr().out.splitlines()[0]
+        # it ran and decided (a preset's [acceptance] is the paper law's, so 1 is allowed)
+        assert rc in (0, 1) and first.startswith("HELD" if rc == 0 else "NOT HELD"), (name, first)
+        m = json.loads(out.read_text())
+        assert m["supervisor_first_fault"] == "NONE", name
         assert math.isfinite(m["max_wire_temp_K"]) and m["max_wire_temp_K"] < m["temp_limit_K"], name
 
 

@@ -5,7 +5,8 @@ offline timing (sim.actuation_delay_s, the bridge's), settles and overshoots at 
 figures are recomputed here from the angle record by the definitions of
 hil/measure/metrics.py (2 % band that stays; excursion beyond the target in % of the
 step), so neither the metrics code nor the tuning grades itself.  The presets of the
-paper-scale rig carry the gains of the committed family tuning (docs/data/tune_paper.json).
+paper-scale rig carry the gains of the committed family tuning (docs/data/tune_paper.json),
+and the baselines' defaults theirs (tune_pid.json, tune_relay.json).
 """
 import json
 import math
@@ -61,3 +62,13 @@ def test_paper_rig_presets_carry_the_committed_tuning():
         ctl = tomllib.loads(Path(benches.resolve(name)).read_text())["controller"]
         for k in GAINS:           # the bench lines carry 4 significant digits
             assert ctl[k] == pytest.approx(best["params"][f"controller.{k}"], rel=6e-4), (name, k)
+
+
+@pytest.mark.parametrize("law", ["pid", "relay"])
+def test_baseline_defaults_are_the_committed_tuning(law):
+    from hil.bench import baselines
+    data = json.loads((ROOT / "docs" / "data" / f"tune_{law}.json").read_text())
+    assert data["held"] and not data["best"]["violations"]       # every variant, every member
+    defaults = baselines.PID_DEFAULTS if law == "pid" else baselines.RELAY_DEFAULTS
+    for key, v in data["best"]["params"].items():
+        assert defaults[key.removeprefix("controller.params.")] == pytest.approx(v, rel=6e-4), key

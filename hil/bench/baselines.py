@@ -19,11 +19,13 @@ from hil.bench import build, registry
 
 PER_DEG = 180.0 / math.pi          # a gain per degree, per radian
 
-# tuned on bench_configs/families/paper_rig.toml (docs/model.md, "Baselines")
-PID_DEFAULTS = {"kp_per_deg": 0.1347, "ki_per_deg_s": 0.03452, "kd_s_per_deg": 0.0003092,
-                "deriv_filter_Hz": 65.38, "integral_max": 1.0, "ff_gain": 0.9939}
-RELAY_DEFAULTS = {"lambda_per_s": 130.6, "deadband_deg": 0.007274, "on_duty": 0.8186,
-                  "hold_duty": 0.3076}
+# tuned on bench_configs/families/paper_rig.toml at the default offline timing (0.2 ms),
+# docs/data/tune_pid.json and tune_relay.json (docs/model.md, "Baselines"); integral_max
+# is not tuned: the integral may carry the whole duty
+PID_DEFAULTS = {"kp_per_deg": 0.1666, "ki_per_deg_s": 1.091, "kd_s_per_deg": 0.001266,
+                "deriv_filter_Hz": 11.94, "integral_max": 1.0, "ff_gain": 0.8264}
+RELAY_DEFAULTS = {"lambda_per_s": 72.4, "deadband_deg": 0.01616, "on_duty": 0.9298,
+                  "hold_duty": 0.1732}
 
 
 def _params(given: dict, defaults: dict) -> dict:
