@@ -152,7 +152,7 @@ GRID = """
 bench = "paper_setpoint"
 samples = 2
 seed = 9
-set = ["scenario.duration_s=0.1"]
+set = ["scenario.duration_s=0.1", "controller.kd_W_s=0.1"]   # (31): k_p > a k_d ~ 1.5 W
 [grid]
 "hysteresis.heat_center_K" = [73.0, 400.0]   # 400 K: no Gaussian weight left on the grid: invalid
 "controller.kp_W" = [1.0, 2.0]               # 1 W: condition (31) fails, the bench refuses it

@@ -52,7 +52,16 @@ def test_each_fault_latches_what_this_table_says(fault, expected, expect):
     row = fm.run_lockstep_fault(BASE, fault, expected, expect)
     assert (row.controller_fault, row.rig_fault) == LATCHED[(fault.kind, fault.direction)], row
     assert row.passed, row
-    assert row.peak_wire_temp_K < BASE.thermal.temp_limit_K + 1.0
+    # the rig reads the wire once a period, so a working rig lets it pass its limit by up
+    # to one period of the fastest heating there: b P_max + a * mag (the injected driver's
+    # extra, mag K of steady rise) - a T_limit = 2000 + 2250 - 1800 K/s, 2.45 K in 1 ms;
+    # otherwise (full duty at most) 0.2 K, and 1 K is kept
+    th = BASE.thermal
+    past = 1.0
+    if fault.kind == "over_temperature":
+        past = (th.heating_gain_K_per_J * BASE.heater.max_power_W + th.cooling_rate_per_s
+                * (fault.mag - th.temp_limit_K)) / BASE.rig.rate_Hz
+    assert row.peak_wire_temp_K < th.temp_limit_K + past
     assert row.frames_recorded == row.frames_counted
     if LATCHED[(fault.kind, fault.direction)] != NO_FAULT:
         assert row.heaters_off_after_s is not None

@@ -142,6 +142,18 @@ def run_lockstep_fault(base, fault: Fault, expected: str, expect: str) -> Row:
         cb.shutdown()
 
 
+def _one_period_of_heat(cfg, fault) -> float:
+    """How far past its limit a wire may get with a rig that works: the rig reads it once
+    a period, so by one period of the fastest heating there (full duty, plus an injected
+    driver's extra power) less the cooling at the limit; at least 1 K."""
+    th = cfg.thermal
+    extra_W = th.cooling_rate_per_s / th.heating_gain_K_per_J * fault.mag \
+        if fault.kind == "over_temperature" else 0.0
+    rate = th.heating_gain_K_per_J * (cfg.heater.max_power_W + extra_W) \
+        - th.cooling_rate_per_s * th.temp_limit_K
+    return max(1.0, rate / cfg.rig.rate_Hz)
+
+
 def _row(cfg, fault, expected, expect, rig, ctl, rec, seen) -> Row:
     r, c = rig.series_dict(), ctl.series_dict()
     ok = np.isfinite(r["t_s"])
@@ -166,7 +178,7 @@ def _row(cfg, fault, expected, expect, rig, ctl, rec, seen) -> Row:
     problems = []
     if root != expect:
         problems.append(f"latched {why}, expected {expect or 'no fault'}")
-    if peak >= cfg.thermal.temp_limit_K + 1.0:
+    if peak >= cfg.thermal.temp_limit_K + _one_period_of_heat(cfg, fault):
         problems.append(f"peak wire temperature {peak:.1f} K past the limit")
     if rig.heater_on_after_timeout:
         problems.append("a heater was on while the rig was not armed")
