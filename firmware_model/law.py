@@ -45,3 +45,13 @@ def refuse_non_finite(law, *inputs: float) -> bool:
     law.duty_pos = law.duty_neg = 0.0
     law.input_fault = True
     return True
+
+
+def check_gains(gains, positive=(), non_negative=()) -> None:
+    """Each named field of ``gains`` a finite number, > 0 or >= 0 (ValueError naming it)."""
+    for names, ok, what in ((positive, lambda v: v > 0, "> 0"),
+                            (non_negative, lambda v: v >= 0, ">= 0")):
+        for name in names:
+            v = getattr(gains, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and ok(v)):
+                raise ValueError(f"{name} must be a finite number {what}, got {v!r}")

@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from firmware_model.law import refuse_non_finite
+from firmware_model.law import check_gains, refuse_non_finite
 
 
 @dataclass(frozen=True)
@@ -44,14 +44,8 @@ class PidGains:
     hold_table: tuple = ()        # ((theta_rad, duty), ...) for theta >= 0, increasing theta
 
     def __post_init__(self):
-        for name in ("dt_s", "deriv_filter_Hz"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-        for name in ("kp_per_rad", "ki_per_rad_s", "kd_s_per_rad", "integral_max", "ff_gain"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        check_gains(self, ("dt_s", "deriv_filter_Hz"),
+                    ("kp_per_rad", "ki_per_rad_s", "kd_s_per_rad", "integral_max", "ff_gain"))
         th = [p[0] for p in self.hold_table]
         if self.ff_gain > 0 and (len(th) < 2 or any(b <= a for a, b in zip(th, th[1:]))):
             raise ValueError("feed-forward needs a hold table of >= 2 points, theta increasing")

@@ -22,10 +22,9 @@ Firmware form, like sliding_mode.py; a non-finite input drives neither wire.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-from firmware_model.law import refuse_non_finite
+from firmware_model.law import check_gains, refuse_non_finite
 
 
 @dataclass(frozen=True)
@@ -36,14 +35,7 @@ class RelayGains:
     hold_duty: float
 
     def __post_init__(self):
-        for name in ("lambda_per_s", "on_duty"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-        for name in ("deadband_rad", "hold_duty"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        check_gains(self, ("lambda_per_s", "on_duty"), ("deadband_rad", "hold_duty"))
         if self.on_duty > 1 or self.hold_duty > 1:
             raise ValueError(f"duties are in [0, 1]: on_duty {self.on_duty}, hold_duty {self.hold_duty}")
 

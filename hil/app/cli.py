@@ -20,6 +20,11 @@ from hil.app.commands import (cmd_bench_plant, cmd_benches, cmd_compare, cmd_con
                               cmd_schema, cmd_send_reference, cmd_sim)
 from hil.measure.endurance import DEFAULT_MAX_RSS_GROWTH_MB     # a plain module: nothing heavy
 
+COMPARE_DESCRIPTION = (
+    "Run every law of --laws on every scenario of the targets (benches, or scenario families "
+    "such as families/paper_rig, which stand for their members) with the same plant and "
+    "supervisor; print the verdict, then one table of every figure. A law other than a "
+    "bench's own runs with its default parameters.")
 SET_HELP = ("override one bench value before validation, VALUE in TOML syntax "
             "(e.g. --set rig.command_timeout_s=0.1); repeatable")
 BENCH_HELP = ("bench: a packaged bench by name (sma-hil benches lists them) or a TOML file "
@@ -207,11 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
     c = _command(
         sub, "compare", cmd_compare, ("json", "set"), bench=None,
         help="several control laws on the same scenarios, offline: one table, overlaid plots",
-        description="Run every law of --laws on every scenario of the targets (benches, or "
-                    "scenario families such as families/paper_rig, which stand for their "
-                    "members) with the same plant and supervisor; print the verdict, then "
-                    "one table of every figure. A law other than a bench's own runs with its "
-                    "default parameters.")
+        description=COMPARE_DESCRIPTION)
     c.add_argument("targets", nargs="+", metavar="BENCH",
                    help="packaged bench, bench file, or scenario family (name or file)")
     c.add_argument("--laws", default="paper,pid,relay",
