@@ -103,3 +103,60 @@ def design(*, b1, alpha_M, beta, eta, F_d, Gamma_Nm, J, lam, eps, bounds: Assump
                   U_literal=U_lit, z_eps=z_eps, z_b=z_b, ultimate_bound=ub,
                   kd_min_W_s=3.0 / (2.0 * b2 * K_m), kp_min_W=a * kd,
                   violations=tuple(check_pd(kp, kd, a, b2, K_m)), notes=tuple(notes))
+
+
+def epsilon_for_band(*, lam: float, U_over_b1: float, kp: float, p_max: float,
+                     band_rad: float) -> float:
+    """The boundary layer eps of (19) from a proportional band: the position error at
+    rest (theta' = 0, so z = lam e and u' = 0) at which the heater reaches full power,
+    k_p (U/b1) tanh(lam band / eps) = P_max.  Inside the band the law is proportional
+    (power grows with the error); eps far below it makes (19) a relay whose band is
+    narrower than the measurement and the hysteresis can resolve (docs/model.md)."""
+    amp = kp * U_over_b1
+    if not (lam > 0 and band_rad > 0 and p_max > 0):
+        raise ValueError("epsilon_for_band needs lam, band and P_max > 0")
+    if not amp > p_max:
+        raise ValueError(f"k_p U/b1 = {amp:.4g} W never reaches P_max = {p_max:.4g} W: the heater "
+                         "never saturates, so there is no band; give epsilon_rad_s instead")
+    return lam * band_rad / math.atanh(p_max / amp)
+
+
+RELAY_QUANTA = 10     # a proportional band narrower than this many rate quanta is a relay
+
+
+def saturation_z(*, eps: float, U_over_b1: float, kp: float, p_max: float) -> float:
+    """|z| at which the heater saturates at rest (u' = 0): k_p (U/b1) tanh(z/eps) = P_max;
+    infinite when k_p U/b1 <= P_max (the law never asks for full power through u)."""
+    amp = kp * U_over_b1
+    return eps * math.atanh(p_max / amp) if amp > p_max else math.inf
+
+
+def rate_bound(*, J: float, rho: float, k_theta: float, torque_max: float) -> float:
+    """N2 of Assumption 2 from the rig: the largest |theta'| the pulley of eq. (2) can
+    reach from rest under any torque bounded by ``torque_max`` [rad/s].
+
+    The mechanics are linear, J th'' + rho th' + k_theta th = tau(t), so th'(t) is the
+    convolution of tau with the impulse response g of th'/tau = s/(J s^2 + rho s + k_theta),
+    and |th'| <= torque_max * ||g||_1 (BIBO; attained by a torque switching at g's sign
+    changes).  ||g||_1 is the total variation of the rate's step response
+    v(t) = e^(-sigma t) sin(wd t)/(J wd): twice the sum of its extrema, in closed form.
+    Whatever the wires' temperatures, hysteresis and disturbance do within their bounds,
+    a healthy rig stays inside it, so a rate beyond it is a sensor or mechanical fault."""
+    if not (J > 0 and rho >= 0 and k_theta > 0 and torque_max >= 0):
+        raise ValueError("rate_bound needs J > 0, rho >= 0, k_theta > 0, torque_max >= 0")
+    wn = math.sqrt(k_theta / J)
+    sigma = rho / (2.0 * J)
+    if sigma < wn:                               # under-damped: extrema at wd t = phi + k pi
+        wd = math.sqrt(wn * wn - sigma * sigma)
+        phi = math.atan2(wd, sigma)
+        first = math.exp(-sigma * phi / wd) / (J * wn)          # |v| at the first extremum
+        l1 = 2.0 * first / (1.0 - math.exp(-sigma * math.pi / wd)) if sigma > 0 else math.inf
+    else:                                        # (critically) over-damped: one peak
+        s1 = -sigma + math.sqrt(max(sigma * sigma - wn * wn, 0.0))
+        s2 = -sigma - math.sqrt(max(sigma * sigma - wn * wn, 0.0))
+        if s1 == s2:
+            l1 = 2.0 / (J * wn * math.e)
+        else:
+            tp = math.log(s2 / s1) / (s1 - s2)
+            l1 = 2.0 * (math.exp(s1 * tp) - math.exp(s2 * tp)) / (J * (s1 - s2))
+    return torque_max * l1

@@ -15,6 +15,7 @@ point (docs/api.md).
 """
 from __future__ import annotations
 
+import math
 from typing import Mapping, Protocol, runtime_checkable
 
 
@@ -33,3 +34,24 @@ class ControlLaw(Protocol):
 
     def telemetry(self) -> Mapping[str, float]:
         """Internal terms by name, for logs."""
+
+
+def refuse_non_finite(law, *inputs: float) -> bool:
+    """The rule every law here follows: a non-finite input drives neither wire and sets
+    ``law.input_fault`` (True returned: skip the step); finite inputs clear it."""
+    if math.isfinite(sum(inputs)):              # NaN or inf anywhere makes the sum so
+        law.input_fault = False
+        return False
+    law.duty_pos = law.duty_neg = 0.0
+    law.input_fault = True
+    return True
+
+
+def check_gains(gains, positive=(), non_negative=()) -> None:
+    """Each named field of ``gains`` a finite number, > 0 or >= 0 (ValueError naming it)."""
+    for names, ok, what in ((positive, lambda v: v > 0, "> 0"),
+                            (non_negative, lambda v: v >= 0, ">= 0")):
+        for name in names:
+            v = getattr(gains, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and ok(v)):
+                raise ValueError(f"{name} must be a finite number {what}, got {v!r}")

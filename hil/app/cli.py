@@ -15,11 +15,16 @@ import os
 import sys
 
 from drivers.errors import ConfigError, SmaHilError
-from hil.app.commands import (cmd_bench_plant, cmd_benches, cmd_console, cmd_controller,
-                              cmd_faults, cmd_latency, cmd_rig, cmd_run, cmd_schema,
-                              cmd_send_reference, cmd_sim)
+from hil.app.commands import (cmd_bench_plant, cmd_benches, cmd_compare, cmd_console,
+                              cmd_controller, cmd_faults, cmd_latency, cmd_rig, cmd_run,
+                              cmd_schema, cmd_send_reference, cmd_sim)
 from hil.measure.endurance import DEFAULT_MAX_RSS_GROWTH_MB     # a plain module: nothing heavy
 
+COMPARE_DESCRIPTION = (
+    "Run every law of --laws on every scenario of the targets (benches, or scenario families "
+    "such as families/paper_rig, which stand for their members) with the same plant and "
+    "supervisor; print the verdict, then one table of every figure. A law other than a "
+    "bench's own runs with its default parameters.")
 SET_HELP = ("override one bench value before validation, VALUE in TOML syntax "
             "(e.g. --set rig.command_timeout_s=0.1); repeatable")
 BENCH_HELP = ("bench: a packaged bench by name (sma-hil benches lists them) or a TOML file "
@@ -203,6 +208,16 @@ def build_parser() -> argparse.ArgumentParser:
              "time, heater power and wire temperature; standard errors from the least-squares "
              "covariance (docs/identify.md).")):
         add_args(_command(sub, name, run_fn, bench=None, help=help_, description=desc))
+
+    c = _command(
+        sub, "compare", cmd_compare, ("json", "set"), bench=None,
+        help="several control laws on the same scenarios, offline: one table, overlaid plots",
+        description=COMPARE_DESCRIPTION)
+    c.add_argument("targets", nargs="+", metavar="BENCH",
+                   help="packaged bench, bench file, or scenario family (name or file)")
+    c.add_argument("--laws", default="paper,pid,relay",
+                   help="comma-separated registered laws (default: %(default)s)")
+    c.add_argument("--plots", metavar="DIR", help="write one PNG per scenario into DIR")
 
     from hil.campaign import cli as _camp     # argparse only; dask/pyarrow load in run
     _camp.add_arguments(_command(

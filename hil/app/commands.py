@@ -141,6 +141,17 @@ def cmd_faults(args) -> int:
     return faults_cmd.run(args, cfg, bench)
 
 
+def cmd_compare(args) -> int:
+    _outputs(args, json="json")
+    from hil.app import compare
+    compare.check_plot_dir(args.plots)
+    laws = compare.parse_laws(args.laws)
+    case_list = compare.cases(args.targets)
+    extra = _overrides(args)
+    compare.validate(case_list, laws, extra)
+    return compare.cmd_compare(args, laws, case_list, extra)
+
+
 def cmd_bench_plant(args) -> int:
     _outputs(args, json="json")
     args.steps = _number(args.steps, "--steps", 1000, 1e8, False, integer=True)

@@ -8,6 +8,7 @@ the paper's law and this project's plant are registered like a user's would be
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass
@@ -15,8 +16,9 @@ from pathlib import Path
 
 from drivers.errors import ConfigError
 from firmware_model.bus_reference import LATCH, RAMP, BusReference
-from firmware_model.dbc_facts import CYCLE_S
-from firmware_model.design import Assumption2, Design, design
+from firmware_model.dbc_facts import CYCLE_S, RANGE
+from firmware_model.design import (RELAY_QUANTA, Assumption2, Design, design, epsilon_for_band,
+                                   rate_bound, saturation_z)
 from firmware_model.firmware import Firmware
 from firmware_model.reference import SETPOINT, SINE, Reference
 from firmware_model.sliding_mode import ControllerGains, SlidingModeLaw
@@ -79,6 +81,44 @@ def plant_params(cfg: BenchConfig) -> PlantParams:
                        p.stroke_rad, t.cooling_rate_per_s, t.heating_gain_K_per_J)
 
 
+def max_rate_rad_s(cfg: BenchConfig) -> float:
+    """N2 of Assumption 2 (the design's and the supervisor's): the number given, or for
+    ``"rig"`` the largest rate this rig can show from rest (docs/model.md, "N1, N2"): the
+    pulley's BIBO bound under the largest torque its wires, cold-wire resistance and
+    disturbance can make, r (k_c/2 max|h_pos - h_neg| + F_d + max|f_a|), plus what the
+    encoder's backward difference adds (one count, and 6 sigma of noise on each of its
+    two samples, per sample period)."""
+    c = cfg.controller
+    if c.max_rate_deg_s != "rig":
+        return math.radians(c.max_rate_deg_s)
+    p, t, sn = cfg.plant, cfg.thermal, cfg.sensor
+    hy = hysteresis(cfg)
+    t_top = t.heating_gain_K_per_J * cfg.heater.max_power_W / t.cooling_rate_per_s  # eq. (3)
+    h_max = float(hy.weights.sum()) + hy.m * t_top
+    f_a = max([c.disturbance_bound_N] + [abs(f) for _a, _b, f in cfg.scenario.disturbance])
+    torque = p.pulley_radius_m * (p.contraction_force_N * h_max + p.cold_resistance_force_N + f_a)
+    n2 = rate_bound(J=p.inertia_kg_m2, rho=p.viscous_friction_Nms_per_rad,
+                    k_theta=p.stiffness_N_per_m * p.pulley_radius_m ** 2, torque_max=torque)
+    dt = 1.0 / max(c.rate_Hz, cfg.rig.rate_Hz)
+    n2 += (2 * math.pi / sn.counts_per_rev + 12 * math.radians(sn.angle_noise_deg)) / dt
+    top = RANGE["EncoderReport.rate"][1]
+    if not n2 < top:
+        raise ConfigError(cfg.path, "controller.max_rate_deg_s",
+                          f'"rig" gives N2 = {n2:.4g} rad/s, not below what an EncoderReport '
+                          f"carries ({top:g} rad/s): this rig can outrun its report; give N2")
+    return n2
+
+
+def rate_quantum(cfg: BenchConfig) -> float:
+    """The measured rate's resolution [rad/s]: the smallest step of what the law reads,
+    one encoder count over one sample period through the rig MCU's low-pass (backward
+    Euler at sensor.rate_filter_Hz, hil/physics/sensor.py: a new count moves its output
+    by dt / (tau + dt) of a raw step)."""
+    dt = 1.0 / max(cfg.controller.rate_Hz, cfg.rig.rate_Hz)
+    tau = 1.0 / (2 * math.pi * cfg.sensor.rate_filter_Hz)
+    return dt / (tau + dt) * 2 * math.pi / cfg.sensor.counts_per_rev / dt
+
+
 def controller_dt(cfg: BenchConfig) -> float:
     return 1.0 / cfg.controller.rate_Hz
 
@@ -136,7 +176,7 @@ class Bench:
     gains: ControllerGains | None
 
 
-PAPER_KEYS = ("lambda_per_s", "epsilon_rad_s", "kp_W", "kd_W_s")
+PAPER_KEYS = ("lambda_per_s", "kp_W", "kd_W_s")
 
 
 def bench(cfg: BenchConfig) -> Bench:
@@ -154,23 +194,44 @@ def bench(cfg: BenchConfig) -> Bench:
         if getattr(c, key) is None:
             raise ConfigError(cfg.path, f"controller.{key}",
                               'missing; required by controller.law = "paper"')
+    if (c.epsilon_rad_s is None) == (c.proportional_band_deg is None):
+        raise ConfigError(cfg.path, "controller.epsilon_rad_s", "give exactly one of "
+                          "epsilon_rad_s and proportional_band_deg (the rule that sizes it)")
     ab = affine_bounds(cfg)
     M1, M2, M3 = reference(cfg).bounds()
-    d = design(b1=prm.b1, alpha_M=prm.alpha * (1 + c.friction_uncertainty), beta=prm.beta,
-               eta=prm.eta, F_d=prm.cold_resistance_force_N,
-               Gamma_Nm=prm.pulley_radius_m * c.disturbance_bound_N, J=prm.inertia_kg_m2,
-               lam=c.lambda_per_s, eps=c.epsilon_rad_s,
-               bounds=Assumption2(M1, M2, M3, math.radians(c.max_angle_deg),
-                                  math.radians(c.max_rate_deg_s)),
-               mu_margin=c.mu_margin, kp=c.kp_W, kd=c.kd_W_s, a=prm.cooling_rate_per_s,
-               b2=prm.heating_gain_K_per_J, K_m=ab.K_m, K_M=ab.K_M, xi_M=ab.xi_M,
-               U=None if c.U == "design" else float(c.U))
+
+    def design_with(eps: float) -> Design:
+        return design(
+            b1=prm.b1, alpha_M=prm.alpha * (1 + c.friction_uncertainty), beta=prm.beta,
+            eta=prm.eta, F_d=prm.cold_resistance_force_N,
+            Gamma_Nm=prm.pulley_radius_m * c.disturbance_bound_N, J=prm.inertia_kg_m2,
+            lam=c.lambda_per_s, eps=eps,
+            bounds=Assumption2(M1, M2, M3, math.radians(c.max_angle_deg), max_rate_rad_s(cfg)),
+            mu_margin=c.mu_margin, kp=c.kp_W, kd=c.kd_W_s, a=prm.cooling_rate_per_s,
+            b2=prm.heating_gain_K_per_J, K_m=ab.K_m, K_M=ab.K_M, xi_M=ab.xi_M,
+            U=None if c.U == "design" else float(c.U))
+
+    eps = c.epsilon_rad_s
+    if eps is None:                # U/b1 does not depend on eps: design once for it
+        try:
+            eps = epsilon_for_band(lam=c.lambda_per_s, U_over_b1=design_with(1.0).U_over_b1,
+                                   kp=c.kp_W, p_max=cfg.heater.max_power_W,
+                                   band_rad=math.radians(c.proportional_band_deg))
+        except ValueError as err:
+            raise ConfigError(cfg.path, "controller.proportional_band_deg", str(err)) from err
+    d = design_with(eps)
+    z_sat = saturation_z(eps=eps, U_over_b1=d.U_over_b1, kp=c.kp_W, p_max=cfg.heater.max_power_W)
+    quanta = z_sat / rate_quantum(cfg)
+    if quanta < RELAY_QUANTA:
+        d = dataclasses.replace(d, notes=d.notes + (
+            f"the heater saturates at |z| = {z_sat:.3g} rad/s, {quanta:.2g} rate quanta: below "
+            f"{RELAY_QUANTA}, the law is a relay (docs/model.md, 'Boundary layer')",))
     if d.violations and not c.allow_condition_31_violation:
         raise ConfigError(cfg.path, "controller.kd_W_s" if d.violations[0].startswith("k_d")
                           else "controller.kp_W",
                           d.violations[0] + " (set controller.allow_condition_31_violation = true"
                           " to run anyway)")
-    gains = ControllerGains(controller_dt(cfg), c.lambda_per_s, c.epsilon_rad_s, d.U_over_b1,
+    gains = ControllerGains(controller_dt(cfg), c.lambda_per_s, eps, d.U_over_b1,
                             c.kp_W, c.kd_W_s, c.deriv_cutoff_Hz, cfg.heater.max_power_W)
     return Bench(cfg, prm, ab, d, gains)
 
@@ -215,7 +276,7 @@ def supervisor(cfg: BenchConfig) -> Supervisor:
     return Supervisor(SupervisorLimits(
         dt_s=controller_dt(cfg), stale_after_s=cfg.runner.watchdog_s,
         e2e_error_tolerance=cfg.safety.e2e_error_tolerance, e2e_window_s=cfg.safety.e2e_window_s,
-        max_angle_rad=math.radians(c.max_angle_deg), max_rate_rad_s=math.radians(c.max_rate_deg_s),
+        max_angle_rad=math.radians(c.max_angle_deg), max_rate_rad_s=max_rate_rad_s(cfg),
         p_max_W=cfg.heater.max_power_W, cooling_rate_per_s=th.cooling_rate_per_s,
         heating_gain_K_per_J=th.heating_gain_K_per_J, derate_start_K=cfg.safety.derate_start_K,
         temp_limit_K=th.temp_limit_K, max_duty_slew_per_s=cfg.safety.max_duty_slew_per_s))

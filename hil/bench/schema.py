@@ -83,10 +83,15 @@ class ControllerSection:
     params: dict = spec({}, doc="the law's own parameters ([controller.params])")
     rate_Hz: float = spec(1000.0, lo=1, hi=1e5)
     max_angle_deg: float = spec(17.0, lo=0, lo_open=True, hi=180, doc="N1")
-    max_rate_deg_s: float = spec(2864.0, lo=0, lo_open=True, hi=1e6, doc="N2")
+    max_rate_deg_s: float | str = spec("rig", doc='N2: "rig" (the largest rate the rig\'s '
+                                       'mechanics allow, docs/model.md) or a number [deg/s]')
     # the paper's law (controller.law = "paper"): required by it, unused by other laws
     lambda_per_s: float | None = spec(None, lo=0, lo_open=True, hi=1e5)
-    epsilon_rad_s: float | None = spec(None, lo=0, lo_open=True, hi=1e5)
+    epsilon_rad_s: float | None = spec(None, lo=0, lo_open=True, hi=1e5,
+                                       doc="boundary layer of (19); or give proportional_band_deg")
+    proportional_band_deg: float | None = spec(
+        None, lo=0, lo_open=True, hi=90, doc="sizes epsilon: the position error at rest at which "
+        "the heater reaches full power (docs/model.md)")
     U: float | str = spec("design", doc='"design" (eqs. 20-21) or a number in (0, 1e6]')
     mu_margin: float = spec(0.1, lo=0, hi=1e3)
     kp_W: float | None = spec(None, lo=0, hi=1e6)
@@ -111,10 +116,13 @@ class ScenarioSection:
 @dataclass(frozen=True, kw_only=True)
 class SimSection:
     plant_dt_s: float = spec(1e-5, lo=0, lo_open=True, hi=0.01)
-    actuation_delay_s: float = spec(0.0, lo=0, hi=0.01, doc=(
+    # 0.2 ms: the bridge's report -> command as its rig sees it (sma-hil run virtual_rig,
+    # round trip p50 177-253 us over three 5 s runs, docs/model.md) and the lock-step
+    # runner's transport (2 x 100 us), so offline figures are the bridge's by default
+    actuation_delay_s: float = spec(2e-4, lo=0, hi=0.01, doc=(
         "offline: the previous duties stay on this long into each tick before the new ones "
-        "apply (a rig applies a command when it arrives); a whole number of plant steps, at "
-        "most one controller period; 0: at once"))
+        "apply (a rig applies a command when it arrives; default: the bridge's round trip); "
+        "a whole number of plant steps, at most one controller period; 0: at once"))
 
 
 @dataclass(frozen=True, kw_only=True)
