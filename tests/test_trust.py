@@ -252,3 +252,14 @@ def test_a_reader_that_goes_away_ends_the_command_without_a_traceback(tmp_path):
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     p.stdout.close()          # the reader gone (like `| head` done) before the output is written
     assert p.wait(60) == 141 and p.stderr.read() == b""
+
+
+def test_a_reader_gone_before_the_summary_costs_no_output_file(tmp_path):
+    # `sma-hil sim --json m.json | head -1`: the files are written before the summary
+    p = subprocess.Popen([sys.executable, "-m", "hil", "sim", "--duration", "0.05", "--json",
+                          "m.json", "--csv", "m.csv"], cwd=tmp_path,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.close()
+    assert p.wait(120) == 141 and p.stderr.read() == b""
+    assert json.loads((tmp_path / "m.json").read_text())["verdict"]["held"]
+    assert (tmp_path / "m.csv").read_text().count("\n") > 10

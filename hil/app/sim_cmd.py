@@ -59,14 +59,12 @@ def cmd_sim(args, cfg, bench: str) -> int:
                  f"at {m['real_time_factor']:.3g}x real time ({m['cpu_time_factor']:.3g}x per CPU "
                  f"second, {'compiled' if m['compiled_loop'] else 'Python'} loop)"
                  + (f"; series every {m['series_stride']} ticks" if m["series_stride"] > 1 else ""))
-    print("\n".join(lines))
     if args.verbose and d is not None:
-        print(report.table(design_rows(res.bench), f"design for {bench}"))
-        for n in d.violations + d.notes:
-            print(f"  note: {n}")
+        lines.append(report.table(design_rows(res.bench), f"design for {bench}"))
+        lines.extend(f"  note: {n}" for n in d.violations + d.notes)
     if args.verbose:
-        print(report.table({k: x for k, x in m.items() if not isinstance(x, (list, dict))},
-                           "closed loop (offline)"))
+        lines.append(report.table({k: x for k, x in m.items() if not isinstance(x, (list, dict))},
+                                  "closed loop (offline)"))
     for key, enum in (("supervisor_state", S), ("supervisor_first_fault", F),
                       ("supervisor_fault", F)):
         m[key] = enum(m[key]).name
@@ -80,6 +78,8 @@ def cmd_sim(args, cfg, bench: str) -> int:
     if args.plot:
         from hil.app import plot
         plot.plot_run(res.series, args.plot, title=cfg.description or bench)
+    # printed last: a reader that goes away (| head) must not cost the files
+    print("\n".join(lines))
     return vd.exit_status(None, v)
 
 
