@@ -106,14 +106,17 @@ class RigNode(NodeBase):
         self.measure(now_ns)
         self.publish(now_ns)
 
-    def measure(self, now_ns: int) -> None:
+    def measure(self, now_ns: int, drained_ns: int | None = None) -> None:
         """Advance the plant to now, apply the rig's safety, take the encoder's sample and
-        encode its report (``publish`` sends it)."""
+        encode its report (``publish`` sends it).  ``drained_ns``: the instant by which
+        every frame that had arrived was handled (the loop's drain began); the command and
+        status timeouts are judged there, so a stall of this process after the drain is
+        not read as the controller's silence."""
         self._advance(now_ns)
         st = self.hw.state
         if self.fault_clock is not None:
             self.fault_clock.set(now_ns, self.hw.t_s(now_ns))
-        self.mcu.check(now_ns, st[2], st[3])
+        self.mcu.check(now_ns if drained_ns is None else min(drained_ns, now_ns), st[2], st[3])
         angle, rate, report = self.hw.sample(now_ns)
         self._sample_ns, self._report = now_ns, None
         if report:

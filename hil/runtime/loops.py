@@ -111,11 +111,15 @@ def run_rig(node, bus, clock, stop: StopFlag, duration_s: float | None = None,
         # rig's safety checks: a stall of the rig's own process (an MCU's CAN interrupt
         # would not stall) must not read as the controller's silence.  Nothing queued:
         # one non-blocking recv.
+        # The timeouts are judged at the instant the drain began: whatever had arrived by
+        # then was taken, even if this process is preempted after the drain (a stall of
+        # 20 ms there latched a false CMD_TIMEOUT with three benches on two vCPUs).
+        drained = clock.now_ns()
         take_queued(node, bus, clock, now + period)
         if measure is None:
             node.tick(clock.now_ns())
         else:                    # the report's latency runs from when it goes out
-            measure(clock.now_ns())
+            measure(clock.now_ns(), drained)
             node.publish(clock.now_ns())
         listen(node, bus, clock, sched.deadline_ns + period - MARGIN_NS)
     if sched.ended is None:
