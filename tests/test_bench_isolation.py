@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from drivers.protocol import load_protocol
+from tests.helpers.procs import tree
 
 NOBODY = 65534
 
@@ -21,20 +22,6 @@ def run(*args, cwd):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def tree(pid: int) -> list[int]:
-    """``pid`` and its descendants."""
-    out, todo = [], [pid]
-    while todo:
-        p = todo.pop()
-        out.append(p)
-        for d in Path("/proc").iterdir():
-            if d.name.isdigit():
-                try:
-                    if int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == p:
-                        todo.append(int(d.name))
-                except (OSError, IndexError, ValueError):
-                    pass
-    return out
 
 
 def started(p) -> list[int]:

@@ -22,6 +22,7 @@ import pytest
 pytest.importorskip("textual")
 
 from drivers.protocol import load_protocol          # noqa: E402
+from tests.helpers.procs import children
 
 ROOT = Path(__file__).resolve().parent.parent
 PROTO = load_protocol()
@@ -89,16 +90,6 @@ class Sniffer:
             self.bus.shutdown()
 
 
-def children(pid):
-    out = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                if int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
-                    out.append(int(d.name))
-            except (OSError, IndexError, ValueError):
-                pass
-    return out
 
 
 def wait_for(cond, timeout_s, what):

@@ -16,19 +16,12 @@ from drivers.local_dir import runtime_dir, unique_channel
 from hil.app.fault_process import DRIFT_SETTINGS
 from hil.runtime.rigproc import RigProcess, RunDir
 from hil.testing.spec import BenchError
+from tests.helpers.procs import running
 
 ROOT = Path(__file__).resolve().parent.parent
 BENCH = ROOT / "bench_configs" / "virtual_rig.toml"
 
 
-def running(pid: int) -> bool:
-    """Alive and not a zombie (a killed parent's children are reaped by whoever adopts
-    them, maybe late)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except (FileNotFoundError, ProcessLookupError):
-        return False
 
 
 def gone_within(pids, seconds: float) -> bool:

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.helpers.procs import children, running
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -54,25 +56,8 @@ class Running:
         return out, self.err.decode()
 
 
-def alive(pid: int) -> bool:
-    """Running (a zombie waiting for its reaper is not alive)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
-def children(pid: int) -> list[int]:
-    out = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                if int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
-                    out.append(int(d.name))
-            except (OSError, IndexError, ValueError):
-                pass
-    return out
 
 
 def test_the_default_run_holds_from_an_empty_directory_and_says_so_briefly(tmp_path):
@@ -206,7 +191,7 @@ def test_a_killed_run_leaves_no_rig_and_no_directory(tmp_path):
     r.p.send_signal(signal.SIGKILL)
     r.p.wait(10)
     time.sleep(2.0)
-    assert not alive(rig)
+    assert not running(rig)
     assert not workdir.exists()
 
 

@@ -31,6 +31,7 @@ from pathlib import Path
 
 from drivers.bus import claim, open_bus
 from drivers.errors import SmaHilError, TransportError
+from drivers.local_dir import pid_alive
 from hil.runtime.rigproc import RigProcess, RunDir
 
 BUS_REFERENCE = 'reference.source="bus"'
@@ -285,7 +286,7 @@ class Session:
             out["controller_stats"] = _read_json(Path(self.workdir or ".", "controller.json"))
             if self._workdir is not None:
                 self._workdir.__exit__(None, None, None)
-        out["left"] = [p for p in self.pids() if _alive(p)]
+        out["left"] = [p for p in self.pids() if pid_alive(p)]   # zombies count
         return out
 
 
@@ -320,10 +321,5 @@ def _read_json(path: Path):
         return json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-
-
-def _alive(pid: int) -> bool:
-    """Still a process (a zombie counts: it was not waited for)."""
-    return Path(f"/proc/{pid}").exists()
 
 
