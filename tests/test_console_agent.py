@@ -129,3 +129,18 @@ def test_a_scenario_beyond_the_reference_limits_is_not_played():
     assert "reaches 7 deg" in p.playable()
     p = Player(config.load(BENCH / "virtual_rig.toml"))
     assert p.playable() is None and p.frame(0) is None                  # nothing to send
+
+
+def test_a_scenario_whose_rate_the_controller_would_refuse_is_not_played():
+    # the oracle is the controller's own reference: would it take the frames at all?
+    from hil.bench import build
+    cfg = config.load(BENCH / "paper_sine_10hz.toml", ["scenario.freq_Hz=20.0"])
+    ref = build.bus_reference(cfg)
+    p = Player(cfg)
+    p.scenario_t0 = 0
+    assert not ref.frame(*p.frame(0))             # the controller refuses the first frame
+    assert "rate reaches" in p.playable() and "reference.max_rate_deg_s" in p.playable()
+    cfg = config.load(BENCH / "paper_sine_10hz.toml")
+    p = Player(cfg)
+    p.scenario_t0 = 0
+    assert build.bus_reference(cfg).frame(*p.frame(0)) and p.playable() is None

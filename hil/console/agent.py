@@ -52,6 +52,7 @@ class Player:
 
     def __init__(self, cfg):
         self.scn, self.max_deg = cfg.scenario, cfg.reference.max_angle_deg
+        self.max_rate_deg_s = cfg.reference.max_rate_deg_s
         self.setpoint_deg = None         # the operator's; None: not sending
         self.scenario_t0 = None          # ns, while the scenario plays
 
@@ -82,6 +83,12 @@ class Player:
         if peak > self.max_deg:
             return (f"the scenario reaches {peak:g} deg, beyond reference.max_angle_deg = "
                     f"{self.max_deg:g}: the controller would refuse its frames")
+        # the frames' rate too (BusReference.frame refuses |rate| > M2, as the angle)
+        rate = 0.0 if s.kind == "setpoint" else 2 * math.pi * s.freq_Hz * abs(s.amplitude_deg)
+        if rate > self.max_rate_deg_s:
+            return (f"the scenario's rate reaches {rate:.4g} deg/s, beyond "
+                    f"reference.max_rate_deg_s = {self.max_rate_deg_s:g}: the controller "
+                    "would refuse its frames")
         return None
 
 
