@@ -161,22 +161,7 @@ def _member_figures(args):
 
 def _init(path: str) -> None:
     global _FAMILY
-    _FAMILY = fam.load(path)
-    _memo_affine_bounds()
-
-
-def _memo_affine_bounds() -> None:
-    """The KP bounds sweep (~90 ms) is most of a short run's cost and a pure function of
-    the operator, which a gain search never changes: remember it per operator."""
-    from hil.physics.hysteresis import KPHysteresis
-    plain, memo = KPHysteresis.affine_bounds, {}
-
-    def cached(self, points: int = 400):
-        key = (self.levels, self.t_min_K, self.t_max_K, self.m, self.weights.tobytes(), points)
-        if key not in memo:
-            memo[key] = plain(self, points)
-        return memo[key]
-    KPHysteresis.affine_bounds = cached
+    _FAMILY = fam.load(path)      # the operator's bounds: cached by hil.bench.build
 
 
 def verdict(f: fam.Family, rows: list[dict]) -> tuple[list[str], float]:

@@ -77,7 +77,7 @@ def test_a_batch_whose_bench_is_missing_records_every_sample():
 
 def test_the_bounds_cache_returns_the_uncached_bounds_and_follows_its_weights_file(tmp_path):
     cfg = config.load(benches.resolve("paper_setpoint"), [])
-    build._BOUNDS.clear()
+    build._FACTS.clear()
     assert build.affine_bounds(cfg) == build.hysteresis(cfg).affine_bounds()
     assert build.affine_bounds(cfg) is build.affine_bounds(
         config.load(benches.resolve("paper_setpoint"), ["thermal.cooling_rate_per_s=12.0"]))
@@ -99,12 +99,12 @@ def test_the_bounds_cache_returns_the_uncached_bounds_and_follows_its_weights_fi
     os.utime(w, ns=(os.stat(w).st_atime_ns, os.stat(w).st_mtime_ns + 10 ** 9))
     after = build.affine_bounds(cfg)
     assert after == build.hysteresis(cfg).affine_bounds() and after != before
-    assert len(build._BOUNDS) <= build._BOUNDS_MAX
+    assert len(build._FACTS) <= build._FACTS_MAX
 
 
 def test_the_design_is_the_same_with_the_cache():
     cfg = config.load(benches.resolve("paper_setpoint"), [])
-    build._BOUNDS.clear()
+    build._FACTS.clear()
     cold, warm = build.bench(cfg), build.bench(cfg)
     assert dataclasses.asdict(cold.design) == dataclasses.asdict(warm.design)
 

@@ -47,31 +47,47 @@ def hysteresis(cfg: BenchConfig) -> KPHysteresis:
         raise ConfigError(cfg.path, "hysteresis.weights", str(err)) from err
 
 
-_BOUNDS: dict = {}        # (hysteresis section, weights file stamp) -> AffineBounds
-_BOUNDS_MAX = 64
+_FACTS: dict = {}         # (hysteresis section, weights file stamp) -> _OperatorFacts
+_FACTS_MAX = 64
 
 
-def affine_bounds(cfg: BenchConfig) -> AffineBounds:
-    """The operator's bounds (eqs. 8-10), cached: the sweep costs ~30 ms, almost all of a
-    design, and depends only on the [hysteresis] section and its weights file, which a
-    campaign varying other keys designs thousands of times.  A file's key carries its
-    path, mtime and size, so an edited file is swept again."""
+@dataclass(frozen=True)
+class _OperatorFacts:
+    bounds: AffineBounds      # eqs. (8)-(10)
+    weight_sum: float         # sum(theta): the kernels' part of max |h|
+    m: float                  # the linear term
+
+
+def _facts_of(hy: KPHysteresis) -> _OperatorFacts:
+    return _OperatorFacts(hy.affine_bounds(), float(hy.weights.sum()), hy.m)
+
+
+def _operator_facts(cfg: BenchConfig) -> _OperatorFacts:
+    """What the design and N2 need of the operator, cached: building and sweeping it
+    costs ~30 ms, almost all of a design, and depends only on the [hysteresis] section and
+    its weights file, which a campaign varying other keys designs thousands of times.  A
+    file's key carries its path, mtime and size, so an edited file is read again."""
     h, stamp = cfg.hysteresis, None
     if h.weights != "gaussian":
         path = Path(cfg.file).parent / h.weights
         try:
             st = os.stat(path)
         except OSError:
-            return hysteresis(cfg).affine_bounds()     # raises the ConfigError naming the key
+            return _facts_of(hysteresis(cfg))          # raises the ConfigError naming the key
         stamp = (str(path.resolve()), st.st_mtime_ns, st.st_size)
     key = (h, stamp)
-    ab = _BOUNDS.get(key)
-    if ab is None:
-        ab = hysteresis(cfg).affine_bounds()
-        if len(_BOUNDS) >= _BOUNDS_MAX:
-            _BOUNDS.pop(next(iter(_BOUNDS)))           # the oldest entry
-        _BOUNDS[key] = ab
-    return ab
+    facts = _FACTS.get(key)
+    if facts is None:
+        facts = _facts_of(hysteresis(cfg))
+        if len(_FACTS) >= _FACTS_MAX:
+            _FACTS.pop(next(iter(_FACTS)))             # the oldest entry
+        _FACTS[key] = facts
+    return facts
+
+
+def affine_bounds(cfg: BenchConfig) -> AffineBounds:
+    """The operator's bounds (eqs. 8-10), cached (``_operator_facts``)."""
+    return _operator_facts(cfg).bounds
 
 
 def plant_params(cfg: BenchConfig) -> PlantParams:
@@ -92,9 +108,9 @@ def max_rate_rad_s(cfg: BenchConfig) -> float:
     if c.max_rate_deg_s != "rig":
         return math.radians(c.max_rate_deg_s)
     p, t, sn = cfg.plant, cfg.thermal, cfg.sensor
-    hy = hysteresis(cfg)
+    op = _operator_facts(cfg)
     t_top = t.heating_gain_K_per_J * cfg.heater.max_power_W / t.cooling_rate_per_s  # eq. (3)
-    h_max = float(hy.weights.sum()) + hy.m * t_top
+    h_max = op.weight_sum + op.m * t_top
     f_a = max([c.disturbance_bound_N] + [abs(f) for _a, _b, f in cfg.scenario.disturbance])
     torque = p.pulley_radius_m * (p.contraction_force_N * h_max + p.cold_resistance_force_N + f_a)
     n2 = rate_bound(J=p.inertia_kg_m2, rho=p.viscous_friction_Nms_per_rad,

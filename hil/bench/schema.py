@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import types
+import functools
 import typing
 from dataclasses import dataclass, field
 from firmware_model.dbc_facts import RX_TIMEOUT_S
@@ -193,8 +194,10 @@ SECTIONS = {"plant": PlantSection, "thermal": ThermalSection, "hysteresis": Hyst
             "runner": RunnerSection, "safety": SafetySection, "reference": ReferenceSection}
 
 
+@functools.cache
 def kinds(cls) -> dict[str, tuple[type, ...]]:
-    """Each field's accepted Python types (from its annotation; None for optional)."""
+    """Each field's accepted Python types (from its annotation; None for optional).
+    Cached: the sections are fixed, and resolving annotations was most of a load."""
     out = {}
     for name, t in typing.get_type_hints(cls).items():
         union = typing.get_origin(t) in (typing.Union, types.UnionType)
