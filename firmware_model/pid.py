@@ -26,6 +26,7 @@ non-finite input drives neither wire and leaves the state untouched.
 """
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -51,21 +52,26 @@ class PidGains:
             raise ValueError("feed-forward needs a hold table of >= 2 points, theta increasing")
 
 
-def table_lookup(table, x: float) -> float:
-    """Linear interpolation in ((x, y), ...), held constant beyond both ends."""
-    if x <= table[0][0]:
+def table_lookup(table, x: float, xs=None) -> float:
+    """Linear interpolation in ((x, y), ...), held constant beyond both ends.  ``xs``: the
+    table's x column, made once by a caller that looks up every tick (a bisection, no
+    allocation)."""
+    if xs is None:
+        xs = [p[0] for p in table]
+    if x <= xs[0]:
         return table[0][1]
-    for (x0, y0), (x1, y1) in zip(table, table[1:]):
-        if x <= x1:
-            return y0 + (y1 - y0) * (x - x0) / (x1 - x0)
-    return table[-1][1]
+    i = bisect.bisect_left(xs, x)            # the first x_i >= x; i >= 1 here
+    if i == len(xs):
+        return table[-1][1]
+    (x0, y0), (x1, y1) = table[i - 1], table[i]
+    return y0 + (y1 - y0) * (x - x0) / (x1 - x0)
 
 
 class PidLaw:
     """Registered as ``controller.law = "pid"`` (a ControlLaw)."""
 
     TELEMETRY = {"pid_p": "p", "pid_i": "i", "pid_d": "d", "pid_ff": "ff", "pid_v": "v"}
-    __slots__ = ("g", "_a", "_b", "omega_f", "_primed", "p", "i", "d", "ff", "v",
+    __slots__ = ("g", "_a", "_b", "_xs", "omega_f", "_primed", "p", "i", "d", "ff", "v",
                  "duty_pos", "duty_neg", "input_fault")
 
     def __init__(self, gains: PidGains):
@@ -73,6 +79,7 @@ class PidLaw:
         tau = 1.0 / (2.0 * math.pi * gains.deriv_filter_Hz)
         self._a = tau / (tau + gains.dt_s)           # backward-Euler low-pass
         self._b = gains.dt_s / (tau + gains.dt_s)
+        self._xs = tuple(p[0] for p in gains.hold_table)
         self.reset()
 
     def reset(self) -> None:
@@ -100,7 +107,7 @@ class PidLaw:
         d = -g.kd_s_per_rad * self.omega_f
         ff = 0.0
         if g.ff_gain > 0.0:
-            ff = g.ff_gain * math.copysign(table_lookup(g.hold_table, abs(theta_d)), theta_d)
+            ff = g.ff_gain * math.copysign(table_lookup(g.hold_table, abs(theta_d), self._xs), theta_d)
         v = p + self.i + d + ff
         # conditional integration: integrate unless saturated with e pushing further out
         if not ((v >= 1.0 and e > 0.0) or (v <= -1.0 and e < 0.0)):

@@ -140,3 +140,23 @@ def test_bad_parameters_are_one_line_errors_naming_the_table(tmp_path, law, para
     with pytest.raises(ConfigError) as err:
         build.firmware(cfg)
     assert err.value.key == "controller.params" and problem in err.value.problem
+
+
+def test_the_bisection_finds_the_segment_a_linear_scan_finds():
+    import random
+
+    def scan(table, x):               # the definition: the first segment that holds x
+        if x <= table[0][0]:
+            return table[0][1]
+        for (x0, y0), (x1, y1) in zip(table, table[1:]):
+            if x <= x1:
+                return y0 + (y1 - y0) * (x - x0) / (x1 - x0)
+        return table[-1][1]
+
+    rng = random.Random(1)
+    for _ in range(500):
+        xs = sorted(rng.sample(range(1000), rng.randint(2, 50)))
+        table = tuple((x / 100, rng.random()) for x in xs)
+        col = [p[0] for p in table]
+        for x in [rng.uniform(-1, 11) for _ in range(10)] + col:
+            assert table_lookup(table, x, col) == scan(table, x)
