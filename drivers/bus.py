@@ -176,6 +176,13 @@ def _translate(err: Exception, bus: can.BusABC, action: str) -> TransportError:
 _WIRE_ERRORS = (can.CanError, OSError, serial.SerialException, ValueError)
 
 
+def queued_probe(bus: can.BusABC):
+    """A cheap "is anything queued?" (no argument, a bool) for a loop's per-tick drain,
+    or None when the backend has none (then the loop asks recv(0)): sma_local's
+    ``queued``, as ``send_frame`` uses its ``send_data``."""
+    return getattr(bus, "queued", None)
+
+
 def send_frame(bus: can.BusABC, frame_id: int, data: bytes | bytearray,
                timeout: float) -> None:
     """Send one classic 11-bit data frame; never blocks longer than ``timeout``."""

@@ -112,6 +112,8 @@ class LocalBus(can.BusABC):
             self._lpoll = select.poll()
             self._lpoll.register(self._lfd, select.POLLIN)
             self._epoll.register(self._lfd, select.EPOLLIN)
+            self._qpoll = select.poll()                 # queued(): the epoll readable?
+            self._qpoll.register(self._epoll.fileno(), select.POLLIN)
             super().__init__(channel, can_filters=can_filters, **kwargs)
         except BaseException:
             self._release()
@@ -336,6 +338,14 @@ class LocalBus(can.BusABC):
 
     def fileno(self) -> int:
         return -1 if self._closed else self._epoll.fileno()
+
+    def queued(self) -> bool:
+        """Is anything readable now?  One poll(0) of the epoll descriptor: frames live
+        only in the kernel's queues, never buffered in this process, so a loop that asks
+        each tick (where nothing is queued almost always) saves a recv(0) through
+        python-can.  Readable is a superset (a peer joining, a hello): the recv that
+        follows sorts those out.  A closed bus answers True, so that recv says so."""
+        return self._closed or bool(self._qpoll.poll(0))
 
     def flush_tx_buffer(self) -> None:
         pass  # frames already sent sit in the receivers' queues: not ours to discard

@@ -135,6 +135,19 @@ def test_every_frame_reaches_every_other_member_once_and_never_its_sender(rt):
     assert got == {"a": [0x101, 0x102], "b": [0x100, 0x102], "c": [0x100, 0x101]}
 
 
+def test_queued_says_whether_a_recv_would_find_something(rt):
+    with local("q") as a, local("q") as b:
+        drain(a)                                  # b's hello, if any
+        assert not a.queued() and a.recv(0) is None
+        b.send(msg(1))
+        deadline = time.monotonic() + 2.0
+        while not a.queued() and time.monotonic() < deadline:
+            time.sleep(0.001)
+        assert a.queued() and a.recv(0).arbitration_id == msg(1).arbitration_id
+        assert not a.queued()
+    assert a.queued()                             # closed: let the recv say so
+
+
 def test_a_frame_sent_right_after_a_peer_opened_reaches_it(rt):
     with local("j") as a:
         for i in range(30):

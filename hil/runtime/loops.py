@@ -12,10 +12,9 @@ from __future__ import annotations
 
 import itertools
 import os
-import select
 import signal
 
-from drivers.bus import recv
+from drivers.bus import queued_probe, recv
 from firmware_model.dbc_facts import ControllerFault
 from drivers.errors import TransportError
 from hil.runtime.clock import SimClock
@@ -53,24 +52,11 @@ def listen(node, bus, clock, until_ns: int, until_fresh: bool = False) -> None:
         node.handle(msg, clock.now_ns())
 
 
-def queued_probe(bus):
-    """A cheap "is anything queued?" for ``take_queued``, or None (then it asks recv).
-    On sma_local (frames only in the kernel's queues, never buffered in the process) one
-    poll(0) of its epoll descriptor answers it: a few microseconds less than a recv(0)
-    through python-can, on every tick, where nothing is queued almost always.  Readable
-    is a superset (a peer joining, a hello): the recv that follows sorts those out."""
-    from drivers.local_bus import LocalBus
-    if type(bus) is not LocalBus or bus.fileno() < 0:
-        return None
-    p = select.poll()
-    p.register(bus.fileno(), select.POLLIN)
-    return p.poll
-
-
 def take_queued(node, bus, clock, until_ns: int | None = None, probe=None) -> None:
     """Whatever is already queued, without waiting; never past ``until_ns`` (a flood the
-    node cannot keep up with must not stop the loop).  ``probe``: ``queued_probe(bus)``."""
-    if probe is not None and not probe(0):
+    node cannot keep up with must not stop the loop).  ``probe``: the bus's
+    ``drivers.bus.queued_probe``, asked first (cheaper than a recv when nothing is)."""
+    if probe is not None and not probe():
         return
     msg = recv(bus, 0.0)
     while msg is not None:
@@ -95,6 +81,7 @@ def run_rig(node, bus, clock, stop: StopFlag, duration_s: float | None = None,
     every = max(1, int(round(1e9 / period)))
     measure = getattr(node, "measure", None)     # a tick split in sample, then report
     control_every = max(1, int(round(CONTROL_PERIOD_S * 1e9 / period)))
+    probe = queued_probe(bus)
     while not stop.set:
         k = sched.wait_next()
         now = clock.now_ns()
@@ -110,12 +97,12 @@ def run_rig(node, bus, clock, stop: StopFlag, duration_s: float | None = None,
         # frames that arrived while this process was not running are taken before the
         # rig's safety checks: a stall of the rig's own process (an MCU's CAN interrupt
         # would not stall) must not read as the controller's silence.  Nothing queued:
-        # one non-blocking recv.
+        # the bus's probe says so (or one non-blocking recv).
         # The timeouts are judged at the instant the drain began: whatever had arrived by
         # then was taken, even if this process is preempted after the drain (a stall of
         # 20 ms there latched a false CMD_TIMEOUT with three benches on two vCPUs).
         drained = clock.now_ns()
-        take_queued(node, bus, clock, now + period)
+        take_queued(node, bus, clock, now + period, probe)
         if measure is None:
             node.tick(clock.now_ns())
         else:                    # the report's latency runs from when it goes out
