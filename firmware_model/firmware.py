@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from firmware_model import layout, reference as rf, sliding_mode as sm, supervisor as sv
 from firmware_model.jit import njit, py
 from firmware_model.law import ControlLaw
@@ -69,13 +71,18 @@ def firmware_update(s, r, f, i, w, fresh, age, e2e, theta, omega, temp_pos, temp
 
 
 class Firmware:
-    __slots__ = ("law", "supervisor", "reference", "w", "compiled", "_telemetry")
+    __slots__ = ("law", "supervisor", "reference", "w", "compiled", "_telemetry",
+                 "telemetry_index")
 
     def __init__(self, law: ControlLaw, supervisor: Supervisor, reference: Reference):
         self.law, self.supervisor, self.reference = law, supervisor, reference
         self._telemetry = tuple(law.TELEMETRY.items())
         # exactly the paper's law: a subclass may override step() in Python
         self.compiled = type(law) is sm.SlidingModeLaw
+        # the compiled law's telemetry: indices into its state array, in column order (the
+        # offline loop copies them per tick; telemetry_values reads them in one go)
+        self.telemetry_index = np.array([sm.FIELD[a] for _, a in self._telemetry]
+                                        if self.compiled else [], dtype=np.int64)
         self.w = layout.array(SIZE)
         self.reset()
         self._load()
@@ -168,6 +175,8 @@ class Firmware:
     def telemetry_values(self) -> tuple[float, ...]:
         """The law's telemetry, in ``telemetry_columns()`` order (one tuple per tick)."""
         law = self.law
+        if self.compiled:       # one read of the array, not a property per field
+            return tuple(law.s[self.telemetry_index].tolist())
         return tuple(getattr(law, a) for _, a in self._telemetry)
 
     def telemetry(self) -> dict:

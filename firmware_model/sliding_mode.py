@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 from firmware_model import layout
 from firmware_model.jit import njit
+from firmware_model.law import check_gains
 
 
 @dataclass(frozen=True)
@@ -43,15 +44,8 @@ class ControllerGains:
     p_max_W: float              # heater power at duty 1, per wire
 
     def __post_init__(self):
-        for name in ("dt_s", "lambda_per_s", "epsilon_rad_s", "U_over_b1", "deriv_cutoff_Hz",
-                     "p_max_W"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-        for name in ("kp_W", "kd_W_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        check_gains(self, ("dt_s", "lambda_per_s", "epsilon_rad_s", "U_over_b1",
+                           "deriv_cutoff_Hz", "p_max_W"), ("kp_W", "kd_W_s"))
 
 
 # the array: constants, then the filter state and the outputs

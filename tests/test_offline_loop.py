@@ -85,3 +85,20 @@ def test_a_bad_actuation_delay_is_one_line_and_exit_2(value, why):
                        cwd=ROOT, timeout=120)
     assert r.returncode == 2 and why in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_the_compiled_laws_telemetry_read_at_once_is_its_fields_one_by_one():
+    from hil.bench import benches
+    fw = build.firmware(config.load(benches.resolve("paper_setpoint")))
+    assert fw.compiled and len(fw.telemetry_index) == len(fw.telemetry_columns())
+    fw.arm()
+    for k in range(50):                    # the law moves its state: z, u, w change
+        fw.update(True, 0, 0, 0.001 * k, 0.01, 30.0, 30.0)
+    by_field = tuple(getattr(fw.law, a) for _, a in fw._telemetry)
+    assert fw.telemetry_values() == by_field and any(v != 0.0 for v in by_field)
+
+
+def test_the_compiled_rows_fixed_part_is_the_offline_columns():
+    # closed_loop writes ROW_FIXED columns before the law's telemetry; offline names them
+    from hil.runtime import closed_loop
+    assert closed_loop.ROW_FIXED == len(offline.COLUMNS)

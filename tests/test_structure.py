@@ -96,7 +96,7 @@ def test_the_graph_reader_sees_a_cycle(tmp_path, monkeypatch):
 
 
 def test_firmware_model_imports_only_itself_and_numeric_libraries():
-    allowed = {"firmware_model", "numpy", "numba", "math", "__future__", "dataclasses",
+    allowed = {"firmware_model", "numpy", "numba", "math", "bisect", "__future__", "dataclasses",
                "typing", "enum", "hashlib", "importlib", "os", "sys", "types"}
     bad = {}
     for path in (ROOT / "firmware_model").rglob("*.py"):

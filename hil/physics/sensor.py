@@ -43,27 +43,24 @@ def encoder_sample(e, theta, z, dt_s):
 
 
 class Encoder:
-    __slots__ = ("q", "dt", "tau", "noise_rad", "rng", "e")
+    # dt and noise_rad also as floats: each sample reads them, cheaper than the array
+    __slots__ = ("dt", "noise_rad", "rng", "e")
 
     def __init__(self, counts_per_rev: int, dt_s: float, rate_filter_Hz: float,
                  angle_noise_deg: float = 0.0, seed: int = 1):
-        self.q = 2.0 * math.pi / counts_per_rev
         self.dt = float(dt_s)
-        tau = self.tau = 1.0 / (2.0 * math.pi * rate_filter_Hz)
+        tau = 1.0 / (2.0 * math.pi * rate_filter_Hz)
         self.noise_rad = math.radians(angle_noise_deg)
         self.rng = np.random.default_rng(seed)
         self.e = e = np.zeros(SIZE)
-        e[Q], e[DT], e[TAU], e[NOISE_RAD] = self.q, self.dt, tau, self.noise_rad
+        e[Q], e[DT], e[TAU] = 2.0 * math.pi / counts_per_rev, self.dt, tau
+        e[NOISE_RAD] = self.noise_rad
         e[C1], e[C2] = tau / (tau + dt_s), dt_s / (tau + dt_s)
         self.reset()
         encoder_sample(e.copy(), 0.0, 0.0, self.dt)   # load the compiled sample now
 
-    c1 = property(lambda self: float(self.e[C1]))
-    c2 = property(lambda self: float(self.e[C2]))
-    prev = property(lambda self: float(self.e[PREV]))
     rate = property(lambda self: float(self.e[RATE]))
     angle = property(lambda self: float(self.e[ANGLE]))
-    primed = property(lambda self: bool(self.e[PRIMED]))
 
     def reset(self) -> None:
         self.e[PREV:] = 0.0

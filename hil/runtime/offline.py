@@ -71,8 +71,7 @@ def simulate(cfg: BenchConfig, duration_s: float | None = None,
     n = int(round(duration / dt)) + 1
     buf = SeriesBuffer(COLUMNS + fw.telemetry_columns(), series_capacity)
     compiled = fw.compiled and type(plant) is Plant and cl.run_ticks is not py(cl.run_ticks)
-    tele = np.array([cl.sm.FIELD[a] for _, a in fw._telemetry] if fw.compiled else [],
-                    dtype=np.int64)
+    tele = fw.telemetry_index
     run, fw_arg, plant_arg = ((cl.run_ticks, fw.arrays(), plant.arrays()) if compiled
                               else (py(cl.run_ticks), fw, plant))
     out = np.zeros(cl.OUT_TELEMETRY + len(fw.telemetry_columns()))
