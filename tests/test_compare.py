@@ -74,7 +74,7 @@ def test_compare_prints_the_verdict_then_one_row_per_law_and_scenario(tmp_path, 
     text = capsys.readouterr().out.splitlines()
     data = json.loads(out.read_text())
     assert code == (0 if data["verdict"]["held"] else 1)
-    assert text[0].startswith("HELD: compare: 6 runs") or text[0].startswith("NOT HELD")
+    assert text[0].startswith("HELD: compare: 6 runs" if data["verdict"]["held"] else "NOT HELD")
     rows = [(r["scenario"], r["law"]) for r in data["rows"]]
     assert rows == [(s, law) for s in ("step 5", "sine 5 Hz") for law in ("paper", "pid", "relay")]
     assert len([ln for ln in text if ln.startswith(("step 5", "sine 5 Hz"))]) == 6

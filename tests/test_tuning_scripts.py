@@ -52,7 +52,9 @@ def test_tuning_is_reproducible_for_a_seed_and_says_its_verdict_first(tmp_path, 
     assert outs[0]["best"] == outs[1]["best"]
     assert len(outs[0]["candidates"]) == 3 + 4
     assert len(outs[0]["best"]["members"]) == 2
-    assert outs[0]["best"]["params"] == outs[0]["candidates"][0]["params"]
+    # the best is the ranking's first: fewest violations, then least badness, over all
+    rank = min((len(c["violations"]), c["badness"]) for c in outs[0]["candidates"])
+    assert (len(outs[0]["best"]["violations"]), outs[0]["best"]["badness"]) == rank
 
 
 def test_tuning_refuses_a_bad_family(tmp_path):
