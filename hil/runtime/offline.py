@@ -69,7 +69,10 @@ def simulate(cfg: BenchConfig, duration_s: float | None = None,
     n_delay = delay_substeps(cfg, n_sub)
     duration = cfg.scenario.duration_s if duration_s is None else duration_s
     n = int(round(duration / dt)) + 1
-    buf = SeriesBuffer(COLUMNS + fw.telemetry_columns(), series_capacity)
+    # no more rows than the run has ticks (even, as the buffer needs): the same series,
+    # without touching 16.8 MB of pages for a 0.3 s run (most of a campaign sample's cost
+    # beside the loop when two workers share the memory bus)
+    buf = SeriesBuffer(COLUMNS + fw.telemetry_columns(), min(series_capacity, max(2, n + n % 2)))
     compiled = fw.compiled and type(plant) is Plant and cl.run_ticks is not py(cl.run_ticks)
     tele = fw.telemetry_index
     run, fw_arg, plant_arg = ((cl.run_ticks, fw.arrays(), plant.arrays()) if compiled
