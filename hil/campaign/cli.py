@@ -123,8 +123,9 @@ def _cluster(args):
         return client, client.close, None, time.perf_counter() - t0
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     n = args.workers or cores or 1
-    # processes, one thread each: the sim loop is Python and holds the GIL.  The
-    # scheduler's HTTP routes on a free loopback port: never a clash with a cluster on 8787
+    # processes, one thread each: a sample is mostly Python (load, design, figures) around
+    # its compiled loop, and holds the GIL.  The scheduler's HTTP routes on a free
+    # loopback port: never a clash with a cluster on 8787
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                            host="127.0.0.1", dashboard_address="127.0.0.1:0",
                            silence_logs=logging.ERROR)
