@@ -109,6 +109,11 @@ class Child:
         how = f"killed by {signal.Signals(-rc).name}" if rc < 0 else f"exit status {rc}"
         return f"the {self.name} ended ({how}){self.tail()}"
 
+    def send_signal(self, sig=signal.SIGTERM) -> None:
+        """``sig`` now, without waiting (``stop`` waits, and kills after ``wait_s``)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+
     def stop(self, sig=signal.SIGTERM, wait_s: float = STOP_WAIT_S) -> int:
         """``sig``, then SIGKILL after ``wait_s``; waited for.  Its exit status."""
         if self.proc.poll() is None:
@@ -240,9 +245,14 @@ class Session:
         if self.rig is not None and (r := self.rig.exit_reason()) is not None:
             yield r
 
-    def stop_controller(self) -> int | None:
-        """The controller process, now (an unacknowledged emergency stop)."""
-        return None if self.controller is None else self.controller.stop()
+    def stop_controller(self) -> None:
+        """SIGTERM to the controller process, now (an unacknowledged emergency stop): its
+        shutdown puts 0/0 last on the bus.  Not waited for here, as the UI's thread calls
+        this (a wait could freeze it for STOP_WAIT_S); the session's stop waits for it and
+        kills it if it has not ended, and the rig's command timeout cuts the heaters
+        meanwhile."""
+        if self.controller is not None:
+            self.controller.send_signal(signal.SIGTERM)
 
     def pids(self) -> list[int]:
         cs = [self.agent, self.controller]
