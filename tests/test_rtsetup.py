@@ -32,7 +32,8 @@ def fake_os(monkeypatch):
     monkeypatch.setattr(os, "sched_setaffinity", lambda pid, cpus: calls.append(("aff", set(cpus))))
     monkeypatch.setattr(rtsetup, "_mlockall", lambda: calls.append(("mlock",)))
     monkeypatch.setattr(rtsetup, "_munlockall", lambda: calls.append(("munlock",)))
-    monkeypatch.setattr(rtsetup, "release_jit_compiler", lambda: 0.0)
+    monkeypatch.setattr(rtsetup, "release_jit_compiler", lambda: calls.append(("release",)) or 0.0)
+    monkeypatch.setattr(gc, "collect", lambda *a: calls.append(("collect",)) or 0)
     return calls
 
 
@@ -50,12 +51,15 @@ def test_everything_granted_then_restored_in_reverse(fake_os):
     assert (rep.sched_fifo, rep.priority, rep.affinity, rep.mlock, rep.gc_disabled) == (True, 80, (0,), True, True)
     assert rep.notes == () and not gc.isenabled()
     assert rep.describe() == "realtime: SCHED_FIFO 80, pinned to CPU 0, mlockall, GC off"
-    assert fake_os == [("sched", os.SCHED_FIFO, 80), ("aff", {0}), ("mlock",)]
+    # the slow steps (~45 ms with numba loaded) before the priority is raised: under
+    # SCHED_FIFO they would hold a CPU from every other bench's loop
+    assert fake_os == [("release",), ("mlock",), ("collect",), ("aff", {0}),
+                       ("sched", os.SCHED_FIFO, 80)]
     restore(rep)
     assert gc.isenabled()
-    assert fake_os[3:] == [("munlock",), ("aff", prev_aff), ("sched", prev_policy, prev_prio)]
+    assert fake_os[5:] == [("munlock",), ("aff", prev_aff), ("sched", prev_policy, prev_prio)]
     restore(rep)  # idempotent
-    assert len(fake_os) == 6
+    assert len(fake_os) == 8
 
 
 def test_each_refusal_falls_back_alone_and_is_explained(fake_os, monkeypatch):
@@ -65,19 +69,19 @@ def test_each_refusal_falls_back_alone_and_is_explained(fake_os, monkeypatch):
     rep = apply_realtime(priority=80, cpu=7)
     assert (rep.sched_fifo, rep.priority, rep.affinity, rep.mlock) == (False, None, None, False)
     assert rep.gc_disabled  # needs no privilege
-    assert rep.notes == ("SCHED_FIFO refused: Operation not permitted",
+    assert rep.notes == ("mlockall refused: Cannot allocate memory",      # in the order tried
                          "affinity to CPU 7 refused: Invalid argument",
-                         "mlockall refused: Cannot allocate memory")
-    assert rep.describe().startswith("realtime: SCHED_OTHER, not pinned, memory not locked, GC off (SCHED_FIFO refused")
+                         "SCHED_FIFO refused: Operation not permitted")
+    assert rep.describe().startswith("realtime: SCHED_OTHER, not pinned, memory not locked, GC off (mlockall refused")
     restore(rep)
-    assert fake_os == [] and gc.isenabled()  # nothing was applied, so nothing to undo
+    assert [c for c in fake_os if c[0] not in ("release", "collect")] == [] and gc.isenabled()  # nothing was applied, so nothing to undo
 
 
 def test_partial_grant_undoes_only_what_took(fake_os, monkeypatch):
     monkeypatch.setattr(os, "sched_setscheduler", fail(PermissionError(errno.EPERM, "Operation not permitted")))
     with realtime(priority=50, cpu=0, lock_memory=True, disable_gc=False) as rep:
         assert (rep.sched_fifo, rep.affinity, rep.mlock, rep.gc_disabled) == (False, (0,), True, False)
-    assert [c[0] for c in fake_os] == ["aff", "mlock", "munlock", "aff"]
+    assert [c[0] for c in fake_os] == ["release", "mlock", "aff", "munlock", "aff"]
 
 
 def test_nothing_requested_touches_nothing(fake_os):

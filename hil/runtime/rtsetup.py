@@ -144,22 +144,11 @@ def apply_realtime(
     fifo = pinned = locked = gc_off = False
     lock_kind, released = "mlockall", 0.0
 
-    if priority is not None:
-        prev = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-            undo.sched, fifo = prev, True
-        except OSError as err:  # PermissionError is an OSError
-            notes.append(f"SCHED_FIFO refused: {err.strerror or err}")
-
-    if cpu is not None:
-        prev_aff = os.sched_getaffinity(0)
-        try:
-            os.sched_setaffinity(0, {cpu})
-            undo.affinity, pinned = prev_aff, True
-        except OSError as err:
-            notes.append(f"affinity to CPU {cpu} refused: {err.strerror or err}")
-
+    # The slow steps first, at the caller's ordinary priority: releasing the JIT's pages
+    # and a collection take ~45 ms with numba loaded.  Done under SCHED_FIFO they held a
+    # CPU from every other real-time loop on the machine: three benches starting at once
+    # on two CPUs, two rigs doing this together starved a running bench's controller
+    # past the rig's 20 ms command timeout (a CI failure, CMD_TIMEOUT).
     if lock_memory:
         released = release_jit_compiler()
         try:
@@ -177,6 +166,23 @@ def apply_realtime(
         gc.freeze()
         gc.disable()
         gc_off = True
+
+    if cpu is not None:
+        prev_aff = os.sched_getaffinity(0)
+        try:
+            os.sched_setaffinity(0, {cpu})
+            undo.affinity, pinned = prev_aff, True
+        except OSError as err:
+            notes.append(f"affinity to CPU {cpu} refused: {err.strerror or err}")
+
+    # last: from here on this thread is not preempted by ordinary work
+    if priority is not None:
+        prev = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            undo.sched, fifo = prev, True
+        except OSError as err:  # PermissionError is an OSError
+            notes.append(f"SCHED_FIFO refused: {err.strerror or err}")
 
     rep = RtReport(
         sched_fifo=fifo,
