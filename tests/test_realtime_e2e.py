@@ -40,6 +40,12 @@ def cli(*args, **kw):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
+def ended(p, timeout: float) -> tuple[int, str]:
+    """The exit status and both streams: a run that did not hold says why on stdout."""
+    out, err = p.communicate(timeout=timeout)
+    return p.returncode, out + err
+
+
 class Sniffer:
     """Records every frame on the bench's channel from the test process (joins it)."""
 
@@ -87,7 +93,8 @@ def test_closed_loop_between_processes_reaches_the_setpoint_as_offline(bench, tm
     for i in range(3):
         out = tmp_path / f"run{i}.json"
         p = cli("run", cfg, "--json", out, "--quiet")
-        assert p.wait(60) == 0, p.stderr.read()
+        rc, text = ended(p, 60)
+        assert rc == 0, text
         runs.append(json.loads(out.read_text()))
     off = sim.simulate(config.load(cfg)).metrics
     resp = [r["tracking"]["rise_time_s"] for r in runs]
@@ -162,7 +169,8 @@ def test_sigint_leaves_heaters_off_as_the_last_frame(bench, tmp_path):
     sniff.wait_for_heating()
     time.sleep(0.2)
     p.send_signal(signal.SIGINT)
-    assert p.wait(30) == 130, p.stderr.read()
+    rc, text = ended(p, 30)
+    assert rc == 130, text
     time.sleep(0.2)
     sniff.close()
     ctl = [f for _t, f in sniff.frames if f.arbitration_id in CTRL_IDS]
@@ -180,7 +188,8 @@ def test_trace_is_complete_and_readable_by_can_tools(bench, tmp_path, suffix):
     trace, out = tmp_path / f"run{suffix}", tmp_path / "run.json"
     p = cli("run", cfg, "--duration", "0.3", "--trace", trace, "--json", out,
             "--plot", tmp_path / "run.png", "--quiet")
-    assert p.wait(60) == 0, p.stderr.read()
+    rc, text = ended(p, 60)
+    assert rc == 0, text
     m = json.loads(out.read_text())
     frames = list(can.LogReader(str(trace)))
     assert len(frames) == m["trace"]["frames_recorded"] == m["trace"]["frames_counted"]
@@ -210,7 +219,8 @@ def test_faults_from_the_command_line_and_the_bench_file(bench, tmp_path):
             path.write_text(cfg.read_text() + text)
         out = tmp_path / "f.json"
         p = cli("run", path, "--duration", "0.5", "--json", out, "--quiet", *extra)
-        assert p.wait(60) == 1, p.stderr.read()          # a fault latched: did not hold
+        rc, said = ended(p, 60)
+        assert rc == 1, said          # a fault latched: did not hold
         m = json.loads(out.read_text())
         assert m["controller"]["controller_first_fault"] == "ENCODER_TIMEOUT"
         assert m["verdict"]["reasons"][0].startswith("fault latched: controller ENCODER_TIMEOUT")
@@ -221,7 +231,8 @@ def test_latency_command_reports_ratios(bench, tmp_path):
     cfg, _ = bench
     out = tmp_path / "lat.json"
     p = cli("latency", cfg, "--seconds", "0.5", "--json", out, "--plot", tmp_path / "lat.png")
-    assert p.wait(120) == 0, p.stderr.read()
+    rc, text = ended(p, 120)
+    assert rc == 0, text
     m = json.loads(out.read_text())
     for k in ("round_trip_ratio_p50", "round_trip_ratio_p99", "lateness_ratio_p99",
               "raw_echo_round_trip_us", "bridge_round_trip_us", "loop_lateness_us"):
