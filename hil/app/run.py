@@ -151,7 +151,8 @@ def run_verdict(cfg, out, node, sched, expect, args, died, signum) -> vd.Verdict
         t = out["trace"]
         v.add("trace_complete", t["frames_recorded"] == t["frames_counted"],
               t["frames_recorded"], t["frames_counted"],
-              f"trace incomplete: {t['frames_recorded']} of {t['frames_counted']} frames recorded")
+              f"trace incomplete: {t['frames_recorded']} of {t['frames_counted']} frames recorded"
+              + (f" ({t['error']})" if t.get("error") else ""))
     if args.max_overrun_pct is not None:
         e = endurance.verdict(out, args.max_overrun_pct, args.max_rss_growth_MB)
         out["endurance"] = e
@@ -231,5 +232,6 @@ def merge(cfg, node, sched, rt_desc, rig_stats, rig_series, trace) -> dict:
     }
     if trace is not None:
         out["trace"] = {"path": trace.path, "frames_recorded": trace.recorded,
-                        "frames_counted": node.frames_sent + node.frames_received}
+                        "frames_counted": node.frames_sent + node.frames_received,
+                        "frames_dropped": trace.dropped, "error": trace.error}
     return out

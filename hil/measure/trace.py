@@ -2,50 +2,135 @@
 file's suffix (.log candump, .asc, .blf, .csv, .trc ...), readable by ``can.LogReader``
 and ``cantools decode``.
 
-The loop only puts the frame on a queue (about a microsecond); a writer thread does the
-formatting and the disk I/O, so tracing never stalls a tick.  ``recorded`` counts the
-frames written, to compare with the nodes' own counters.
+The loop only writes a 22-byte record to a pipe (one ``os.write``, ~1-2 µs); a writer
+*process* (``python -m hil.measure.trace``, at the ordinary priority) formats the frames
+and does the disk I/O.  A writer thread in the loop's own process did that before, and
+it held the GIL while it formatted: with a trace, the bridge's report -> command time
+doubled (p50 50-60 -> 100-200 µs, max 0.3-0.5 -> 1-4 ms over 2 s runs) and the rig
+refused stale commands.  The pipe holds ~40 s of the bench's traffic; a writer that
+falls further behind makes the writes fail, which are counted (``dropped``), never waited
+for: the recorded count then falls short of the nodes' and the run says so.
+
+``recorded`` is the writer's own count once :meth:`close` returned (the frames in the
+file), the frames handed to it before.
 """
 from __future__ import annotations
 
-import queue
-import threading
+import fcntl
+import os
+import struct
+import subprocess
+import sys
 import time
 
 import can
 
+_RECORD = struct.Struct("<dI??B8s")      # timestamp, id, extended, rx, dlc, data
+PIPE_BYTES = 1 << 20                     # ~2 000 frames/s x 22 bytes: 20 s and more
+CLOSE_TIMEOUT_S = 30.0
+
 
 class Trace:
     def __init__(self, path: str, channel: str = "can0"):
-        self.path = path
-        self.channel = channel
-        self._q: queue.SimpleQueue = queue.SimpleQueue()
-        self._logger = can.Logger(path)
-        self.recorded = 0
-        self._thread = threading.Thread(target=self._run, name="trace-writer", daemon=True)
-        self._thread.start()
+        self.path, self.channel = path, channel
+        self.handed = self.dropped = 0
+        self.error: str | None = None      # why the writer failed, once closed
+        self._recorded = None
+        r, self._fd = os.pipe()
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "hil.measure.trace", path, channel],
+                stdin=r, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        except BaseException:
+            os.close(self._fd)
+            raise
+        finally:
+            os.close(r)                              # the writer's end is the writer's
+        try:
+            fcntl.fcntl(self._fd, fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+        except (OSError, AttributeError):
+            pass                                     # the default 64 KiB: ~1.5 s of slack
+        os.set_blocking(self._fd, False)             # a full pipe drops, never stalls a tick
+        self._pack = _RECORD.pack
+        # the writer opens the file first: a path it cannot write fails here, not at close
+        ready = self._proc.stdout.readline()
+        if not ready.startswith(b"READY"):
+            err = self._proc.stderr.read().decode(errors="replace").strip().splitlines()
+            self._proc.wait()
+            os.close(self._fd)
+            raise OSError(err[-1] if err else f"the trace writer for {path} did not start")
+
+    def _put(self, rec: bytes) -> None:
+        try:
+            os.write(self._fd, rec)
+            self.handed += 1
+        except BlockingIOError:
+            self.dropped += 1
+        except OSError:                    # the writer died (EPIPE): counted; close() says why
+            self.dropped += 1
 
     def __call__(self, msg: can.Message) -> None:
         """A received frame."""
-        msg.is_rx = True
-        self._q.put(msg)
+        self._put(self._pack(msg.timestamp, msg.arbitration_id, msg.is_extended_id, True,
+                             msg.dlc, bytes(msg.data)))
 
     def sent(self, frame_id: int, data: bytes) -> None:
-        self._q.put(can.Message(timestamp=time.time(), arbitration_id=frame_id, data=data,
-                                is_extended_id=False, is_rx=False, channel=self.channel,
-                                check=False))
+        self._put(self._pack(time.time(), frame_id, False, False, len(data), data))
 
-    def _run(self) -> None:
-        while True:
-            msg = self._q.get()
-            if msg is None:
-                return
-            if msg.channel is None:
-                msg.channel = self.channel
-            self._logger(msg)
-            self.recorded += 1
+    @property
+    def recorded(self) -> int:
+        return self.handed if self._recorded is None else self._recorded
 
     def close(self) -> None:
-        self._q.put(None)
-        self._thread.join()
-        self._logger.stop()
+        """End of the trace: the writer writes what is queued, closes the file, says how
+        many frames it wrote.  Idempotent; never raises (it runs in the loop's ``finally``):
+        a writer that failed leaves ``error`` and a short ``recorded``."""
+        if self._recorded is not None:
+            return
+        os.close(self._fd)                           # EOF: the writer finishes
+        try:
+            out, err = self._proc.communicate(timeout=CLOSE_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            out, err = self._proc.communicate()
+        words = out.split()
+        self._recorded = int(words[-1]) if words and words[-1].isdigit() else 0
+        if self._proc.returncode != 0:
+            lines = err.decode(errors="replace").strip().splitlines()
+            self.error = (f"the trace writer exited {self._proc.returncode}"
+                          + (f": {lines[-1]}" if lines else ""))
+
+
+def _writer(path: str, channel: str) -> int:
+    """The writer process: records from stdin until EOF (the loop closed the pipe, or its
+    process died), then the file closed and the count printed."""
+    logger = can.Logger(path)
+    # BLF stores a channel as a 16-bit number, which python-can reads from the name's
+    # trailing digits: a channel named "bench-30064-12345678" broke the writer (struct
+    # error), so a .blf trace leaves it to the writer's default channel
+    if path.lower().endswith((".blf", ".blf.gz")):
+        channel = None
+    print("READY", flush=True)
+    n, size, inp = 0, _RECORD.size, sys.stdin.buffer
+    buf = b""
+    try:
+        while True:
+            chunk = inp.read1(1 << 16)
+            if not chunk:
+                break
+            buf += chunk
+            whole = len(buf) - len(buf) % size
+            for ts, fid, ext, rx, dlc, data in _RECORD.iter_unpack(buf[:whole]):
+                logger(can.Message(timestamp=ts, arbitration_id=fid, is_extended_id=ext,
+                                   is_rx=rx, dlc=dlc, data=data[:dlc], channel=channel,
+                                   check=False))
+                n += 1
+            buf = buf[whole:]
+    finally:
+        logger.stop()
+        print(n, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_writer(sys.argv[1], sys.argv[2]))
