@@ -13,6 +13,7 @@ import pytest
 
 from drivers.protocol import load_protocol
 from tests.helpers.procs import tree
+from tests.helpers.stalls import ATTEMPTS, again, stall_reason
 
 NOBODY = 65534
 
@@ -161,8 +162,17 @@ def test_another_user_trying_every_endpoint_changes_nothing(tmp_path):
 
 
 def test_three_benches_at_once_all_hold(tmp_path):
-    ps = [run("--duration", "3", "--json", tmp_path / f"{i}.json", cwd=tmp_path) for i in range(3)]
-    results = [p.communicate(timeout=120) for p in ps]
+    for attempt in range(1, ATTEMPTS + 1):       # the three again if one failed on timing
+        for f in tmp_path.glob("*.json"):         # alone (tests/helpers/stalls.py)
+            f.unlink()
+        ps = [run("--duration", "3", "--json", tmp_path / f"{i}.json", cwd=tmp_path)
+              for i in range(3)]
+        results = [p.communicate(timeout=120) for p in ps]
+        whys = [stall_reason(p.returncode, tmp_path / f"{i}.json") for i, p in enumerate(ps)]
+        stalled = [w for w in whys if w is not None]
+        others = [p for p, w in zip(ps, whys) if p.returncode != 0 and w is None]
+        if others or not stalled or not again("three benches at once", attempt, "; ".join(stalled)):
+            break
     for i, (p, (out, err)) in enumerate(zip(ps, results)):
         assert p.returncode == 0, out + err
         m = json.loads((tmp_path / f"{i}.json").read_text())

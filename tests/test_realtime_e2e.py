@@ -14,6 +14,7 @@ import can
 import pytest
 
 from drivers.protocol import load_protocol
+from tests.helpers.stalls import ATTEMPTS, again, stall_reason
 
 ROOT = Path(__file__).resolve().parent.parent
 PROTO = load_protocol()
@@ -44,6 +45,16 @@ def ended(p, timeout: float) -> tuple[int, str]:
     """The exit status and both streams: a run that did not hold says why on stdout."""
     out, err = p.communicate(timeout=timeout)
     return p.returncode, out + err
+
+
+def held_run(*args, out, timeout: float = 60) -> tuple[int, str]:
+    """``sma-hil ARGS`` writing ``--json out``, started again if it failed on timing alone
+    (tests/helpers/stalls.py: this machine's stalls, not the mechanism under test)."""
+    for attempt in range(1, ATTEMPTS + 1):
+        rc, text = ended(cli(*args), timeout)
+        why = stall_reason(rc, out)
+        if why is None or not again(" ".join(map(str, args[:1])), attempt, why):
+            return rc, text
 
 
 class Sniffer:
@@ -92,8 +103,7 @@ def test_closed_loop_between_processes_reaches_the_setpoint_as_offline(bench, tm
     runs = []
     for i in range(3):
         out = tmp_path / f"run{i}.json"
-        p = cli("run", cfg, "--json", out, "--quiet")
-        rc, text = ended(p, 60)
+        rc, text = held_run("run", cfg, "--json", out, "--quiet", out=out)
         assert rc == 0, text
         runs.append(json.loads(out.read_text()))
     off = sim.simulate(config.load(cfg)).metrics
@@ -186,9 +196,8 @@ def test_sigint_leaves_heaters_off_as_the_last_frame(bench, tmp_path):
 def test_trace_is_complete_and_readable_by_can_tools(bench, tmp_path, suffix):
     cfg, _ = bench
     trace, out = tmp_path / f"run{suffix}", tmp_path / "run.json"
-    p = cli("run", cfg, "--duration", "0.3", "--trace", trace, "--json", out,
-            "--plot", tmp_path / "run.png", "--quiet")
-    rc, text = ended(p, 60)
+    rc, text = held_run("run", cfg, "--duration", "0.3", "--trace", trace, "--json", out,
+                        "--plot", tmp_path / "run.png", "--quiet", out=out)
     assert rc == 0, text
     m = json.loads(out.read_text())
     frames = list(can.LogReader(str(trace)))

@@ -12,7 +12,8 @@ same matrix run: no fault, report -> command latency p99 within ``DRIFT_P99_RATI
 the no-skew row's, and no burst of missed reports (see the bounds below).  The design
 this replaced (a grid aligned once to the first report) measured 2.0-2.2x the no-skew
 row's latency p99 on these rows: the bound has teeth (tests/test_clock_drift.py shows
-the same on simulated time).
+the same on simulated time).  A drift run whose loop latched a timing fault on its own
+(OVERRUN, a timeout: this machine stalled it) is started again like a killed row's.
 """
 from __future__ import annotations
 
@@ -34,6 +35,9 @@ from hil.nodes.rig import ARMED as RIG_ARMED
 from hil.runtime.rigproc import RunDir
 
 PROCESS_ATTEMPTS = 3
+# what a stall of this shared machine latches in a drift run (the timeouts are widened)
+STALL_FAULTS = {"OVERRUN", "ENCODER_TIMEOUT", "CMD_TIMEOUT", "CTRL_STATUS_TIMEOUT",
+                "RIG_STATUS_TIMEOUT"}
 DRIFT_S, DRIFT_PPM = 10.0, (200.0, -200.0)
 # the drift rows measure the controller's phase tracking, not this shared machine's
 # stalls: like the soak (docs/realtime.md), they widen the timeouts a >20 ms stall of
@@ -164,11 +168,28 @@ def _killed_attempt(bench, cfg, fault, expected, expect, extra) -> Row | None:
 
 
 def drift_rows(bench, extra=()) -> list[Row]:
-    base = _drift_run(bench, 0.0, extra)
+    base = _drift_attempts(bench, 0.0, extra)
     rows = [_drift_row(base, None)]
     for ppm in DRIFT_PPM:
-        rows.append(_drift_row(_drift_run(bench, ppm, extra), base))
+        rows.append(_drift_row(_drift_attempts(bench, ppm, extra), base))
     return rows
+
+
+def _drift_attempts(bench, ppm, extra) -> dict:
+    """A drift run, started again (at most ``PROCESS_ATTEMPTS`` times) when its loop
+    latched a timing fault the widened timeouts do not cover (OVERRUN: ten ticks in a row
+    over the period, which the controller's ~70 us of work per tick does not do unless
+    the machine stalls it), as the process rows are; the row names the earlier ones."""
+    latched = []
+    for attempt in range(1, PROCESS_ATTEMPTS + 1):
+        d = _drift_run(bench, ppm, extra)
+        root, why = vd.root_fault(d["controller"]["controller_first_fault"],
+                                  (d.get("rig") or {}).get("rig_first_fault"))
+        if not root or root.split(":")[-1] not in STALL_FAULTS or attempt == PROCESS_ATTEMPTS:
+            d["earlier_attempts"] = latched
+            return d
+        latched.append(why)
+    raise AssertionError("unreachable")
 
 
 def _drift_run(bench, ppm, extra) -> dict:
@@ -203,10 +224,13 @@ def _drift_row(d, base) -> Row:
     missed_pct = 100.0 * c["missed_reports"] / max(1, c["controller_ticks"])
     if missed_pct > DRIFT_MAX_MISSED_PCT:
         problems.append(f"{missed_pct:.2f} % of reports missed (allowed {DRIFT_MAX_MISSED_PCT:g} %)")
+    earlier = d.get("earlier_attempts") or []
     observed = (f"{why}; latency p50 {lat.get('p50_us') or 0:.0f} / p99 {p99 or 0:.0f} us"
                 + ("" if ratio is None else f" ({ratio:.2f}x the no-skew row)")
                 + f", missed {c['missed_reports']} (at most {burst} in a row), "
-                f"{d['loop']['ticks']} ticks")
+                f"{d['loop']['ticks']} ticks"
+                + ("" if not earlier else f" (attempt {len(earlier) + 1} of {PROCESS_ATTEMPTS}: "
+                   f"the earlier latched {'; '.join(earlier)} on their own)"))
     return Row(f"clock_skew {d['ppm']:+g} ppm", "-", "no fault; latency p99 within "
                f"{DRIFT_P99_RATIO:g}x of the no-skew row; no burst of missed reports", "",
                c["controller_first_fault"], r.get("rig_first_fault"), observed, None, None,

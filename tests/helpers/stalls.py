@@ -1,0 +1,54 @@
+"""Real-time runs on a shared machine, in tests that check a mechanism (the loop closes, a
+trace is complete, benches do not disturb each other), not this machine's timing.
+
+The default bench latches on a 10 ms gap in reports and a 20 ms gap in commands, as it
+must; a CI machine with two shared vCPUs stalls a process that long now and then (22 ms
+in an hour's soak: docs/realtime.md).  A run that did not hold *only* because of timing —
+every failed check is a latched timeout or overrun (or the stepped fraction those leave),
+nothing else — is started again, at most ``ATTEMPTS`` times, with a warning in the test
+report naming what the earlier attempt measured.  The same policy as the fault matrix's
+process rows (hil/app/fault_process.py).  A slow bridge fails every attempt; a wrong
+trace, a wrong figure or a crash fails the first.
+"""
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+from hil.app.verdict import root_fault
+
+ATTEMPTS = 3
+TIMING_FAULTS = {"ENCODER_TIMEOUT", "CMD_TIMEOUT", "CTRL_STATUS_TIMEOUT",
+                 "RIG_STATUS_TIMEOUT", "OVERRUN"}
+TIMING_CHECKS = {"fault", "stepped"}
+
+
+def stall_reason(returncode: int, out: Path) -> str | None:
+    """What makes this failed run read as a stall of the machine; None if it held, or
+    failed for anything else (then it is the test's failure)."""
+    if returncode != 1 or not Path(out).exists():
+        return None
+    m = json.loads(Path(out).read_text())
+    v = m.get("verdict") or {}
+    failed = {k for k, c in (v.get("checks") or {}).items() if not c["ok"]}
+    if v.get("held") or not failed or not failed <= TIMING_CHECKS:
+        return None
+    c, r = m.get("controller") or {}, m.get("rig") or {}
+    # the root fault (the other side's follows it) is a timing one
+    root, _ = root_fault(c.get("controller_first_fault", "NONE"), r.get("rig_first_fault"))
+    if "fault" in failed and (root is None or root.split(":")[-1] not in TIMING_FAULTS):
+        return None
+    loop = m.get("loop") or {}
+    return (f"{v.get('headline', 'NOT HELD')}; missed reports {c.get('missed_reports')} "
+            f"(at most {c.get('max_missed_reports_in_a_row')} in a row), tick work max "
+            f"{(loop.get('work_us') or {}).get('max_us')} us")
+
+
+def again(what: str, attempt: int, why: str) -> bool:
+    """Warn and say whether to start ``what`` again after ``attempt`` failed on timing."""
+    if attempt >= ATTEMPTS:
+        return False
+    warnings.warn(f"{what}: attempt {attempt} of {ATTEMPTS} failed on timing alone, started "
+                  f"again: {why}", stacklevel=2)
+    return True

@@ -1,0 +1,46 @@
+"""tests/helpers/stalls.py: only a run that failed on timing alone is started again."""
+import json
+
+import pytest
+
+from tests.helpers.stalls import stall_reason
+
+
+def verdict(tmp_path, checks, cf="NONE", rf="NONE"):
+    p = tmp_path / "m.json"
+    held = all(ok for ok, _ in checks.values())
+    p.write_text(json.dumps({
+        "verdict": {"held": held, "headline": "HELD" if held else "NOT HELD: x",
+                    "checks": {k: {"ok": ok, "value": v, "bound": "b"} for k, (ok, v) in checks.items()}},
+        "controller": {"controller_first_fault": cf, "missed_reports": 3,
+                       "max_missed_reports_in_a_row": 3},
+        "rig": {"rig_first_fault": rf}, "loop": {"work_us": {"max_us": 1.0}}}))
+    return p
+
+
+@pytest.mark.parametrize("cf,rf", [("ENCODER_TIMEOUT", "CTRL_FAULT"), ("RIG_FAULT", "CMD_TIMEOUT"),
+                                   ("OVERRUN", "CTRL_FAULT"), ("NONE", "CTRL_STATUS_TIMEOUT")])
+def test_a_latched_timeout_or_overrun_reads_as_a_stall(tmp_path, cf, rf):
+    assert stall_reason(1, verdict(tmp_path, {"fault": (False, "x")}, cf, rf)) is not None
+
+
+def test_a_low_stepped_fraction_alone_reads_as_a_stall(tmp_path):
+    assert stall_reason(1, verdict(tmp_path, {"stepped": (False, 93.4)})) is not None
+
+
+@pytest.mark.parametrize("checks,cf,rf", [
+    ({"fault": (False, "x")}, "NONE", "OVERTEMP"),                 # not timing: a real fault
+    ({"fault": (False, "x")}, "RIG_FAULT", "BOTH_DUTIES"),
+    ({"fault": (False, "x")}, "OUT_OF_RANGE", "CMD_TIMEOUT"),      # two independent faults
+    ({"trace_complete": (False, 10)}, "NONE", "NONE"),             # a wrong trace
+    ({"stepped": (False, 90.0), "rise_time_s_max": (False, 1.0)}, "NONE", "NONE"),
+    ({"fault": (True, "none")}, "NONE", "NONE"),                   # held
+])
+def test_anything_else_is_the_tests_failure(tmp_path, checks, cf, rf):
+    assert stall_reason(1, verdict(tmp_path, checks, cf, rf)) is None
+
+
+def test_a_crash_or_bad_input_or_no_figures_is_never_retried(tmp_path):
+    p = verdict(tmp_path, {"fault": (False, "x")}, "ENCODER_TIMEOUT", "NONE")
+    assert stall_reason(2, p) is None and stall_reason(0, p) is None
+    assert stall_reason(1, tmp_path / "missing.json") is None
