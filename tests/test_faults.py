@@ -99,6 +99,8 @@ def test_the_faults_command_writes_rows_and_exit_status(tmp_path):
     rows = data["rows"]
     assert r.returncode == (0 if all(x["passed"] for x in rows) else 1)
     assert data["verdict"]["held"] == (r.returncode == 0)
+    # the verdict first, the table after (it printed the table first)
+    assert r.stdout.splitlines()[0] == data["verdict"]["headline"], r.stdout[:300]
     assert len(rows) == len(fm.ROWS) + len(fp.KILLED) + 1 + len(fp.DRIFT_PPM)
     by_fault = {x["fault"]: x for x in rows}
     # the process rows, against this file's own expectations

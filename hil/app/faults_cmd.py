@@ -12,15 +12,15 @@ def run(args, base, bench: str) -> int:
     if not args.no_processes:
         extra = [a for o in args.set or () for a in ("--set", o)]
         rows += fp.process_rows(bench, base, extra)
-    _print(rows)
     v = vd.Verdict("fault matrix")
     for r in rows:
         v.add(f"{r.fault}/{r.direction}", r.passed, r.observed, r.expect or "no fault",
               f"{r.fault} ({r.direction}): {'; '.join(r.problems)}")
-    print(v.headline())
-    if args.json:
+    if args.json:                  # the file first: a reader gone (| head) loses no figures
         report.write_json(args.json, {"bench": bench, "verdict": v.as_dict(),
                                       "rows": [dataclasses.asdict(r) for r in rows]})
+    print(v.headline())            # the verdict first, as every command says it
+    _print(rows)
     return vd.exit_status(None, v)
 
 
