@@ -297,6 +297,24 @@ def test_cli_end_to_end_files_reproduce_the_fit(tmp_path):
     model = simulate(op, temps)
     assert 100 * np.sqrt(np.mean((y - model) ** 2)) / 2 == pytest.approx(fit["rms_pct"], rel=1e-9)
     assert fit["rms_pct"] < 1.0 and (tmp_path / "fit.png").stat().st_size > 10_000
+    assert r.stdout.splitlines()[0] == fit["verdict"]["headline"]
+    assert fit["verdict"]["headline"].startswith("HELD: KP identification")
+
+
+def test_cli_a_fit_outside_its_bound_is_not_held_and_still_written(tmp_path):
+    temps = record([50.0, 65.0, 80.0], 10.0, 110.0)
+    strain = strain_of(temps) + 2e-4 * np.random.default_rng(1).standard_normal(len(temps))
+    p = write(tmp_path, temps, strain)
+    args = ("identify", str(p), "--temp-col", "T_K", "--output-col", "strain", "--temp-unit",
+            "K-above-ambient", "--json", "fit.json")
+    r = run_cli(*args, "--max-rms-pct", "0.01", cwd=tmp_path)
+    fit = json.loads((tmp_path / "fit.json").read_text())
+    assert r.returncode == 1 and fit["rms_pct"] > 0.01
+    assert r.stdout.startswith("NOT HELD: KP identification: the fit's rms error is")
+    assert (tmp_path / "loops_kp_weights.csv").exists()
+    for bad in ("0", "-1", "nan", "101"):
+        r = run_cli(*args, "--max-rms-pct", bad, cwd=tmp_path)
+        assert r.returncode == 2 and "--max-rms-pct" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_cli_bad_data_exit_2_without_traceback(tmp_path):

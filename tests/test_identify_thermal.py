@@ -114,6 +114,17 @@ def test_cli_end_to_end(tmp_path):
     assert abs(out["cooling_rate_per_s"] - A) < 4 * out["se_a"]
     assert abs(out["heating_gain_K_per_J"] - B) < 4 * out["se_b"]
     assert "cooling_rate_per_s = " in r.stdout and (tmp_path / "th.png").exists()
+    assert r.stdout.splitlines()[0] == out["verdict"]["headline"]
+    assert out["verdict"]["headline"].startswith("HELD: eq. (3) identification")
+    # a bound the record cannot meet (s.e. of a is ~2 % of a here): not held, still written
+    r1 = subprocess.run([sys.executable, "-m", "hil", "identify-thermal", str(path),
+                         "--time-col", "time_s", "--power-col", "power_W", "--temp-col", "T_C",
+                         "--temp-unit", "C", "--ambient-C", "22", "--json", "th1.json",
+                         "--max-rel-se-pct", "0.1"], cwd=tmp_path, capture_output=True,
+                        text=True, timeout=120)
+    assert r1.returncode == 1 and r1.stdout.startswith("NOT HELD: eq. (3) identification")
+    assert "the record does not determine it" in r1.stdout
+    assert json.loads((tmp_path / "th1.json").read_text())["verdict"]["held"] is False
     r2 = subprocess.run([sys.executable, "-m", "hil", "identify-thermal", str(path),
                          "--time-col", "time_s", "--power-col", "power_W", "--temp-col", "T_C",
                          "--temp-unit", "C"], cwd=tmp_path, capture_output=True, text=True,

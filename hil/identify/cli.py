@@ -1,5 +1,12 @@
 """``sma-hil identify`` and ``sma-hil identify-thermal``.
 
+Each says first whether its fit held.  KP: the rms error within ``--max-rms-pct`` of the
+output span, 3 % by default (published KP and Preisach fits of measured SMA loops reach
+1.3-1.6 %).  Thermal: a and b positive and determined by the record, each standard error
+within ``--max-rel-se-pct`` of its value (10 % by default); its rms error is the sensor's
+noise on a good record, so it is reported, not judged.  A fit that did not hold is still
+written (exit 1): the figures say where it misses.
+
 Only argparse here at import time: the parser is built for every ``sma-hil`` call, so
 numpy, scipy and matplotlib are imported inside ``run_*``.  Every user mistake is a
 ConfigError (one line, exit 2); the figures go to stdout and, with --json, to a file.
@@ -13,6 +20,7 @@ from pathlib import Path
 
 from hil.identify import DEFAULT_SMOOTH
 
+DEFAULT_MAX_RMS_PCT, DEFAULT_MAX_REL_SE_PCT = 3.0, 10.0
 LEVELS_RANGE = (4, 60)   # below 4 the default grid has no room for its margins; above 60
                          # the 1830 weights outnumber any loop record's information
 
@@ -33,6 +41,7 @@ def _temp_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ambient-C", type=_float, metavar="DEGC",
                    help="ambient temperature of the record, with --temp-unit C")
     p.add_argument("--json", metavar="PATH", help="write every figure as JSON")
+
     p.add_argument("--plot", metavar="PATH", help="figure: data against model (PNG/PDF/SVG)")
 
 
@@ -50,6 +59,9 @@ def add_arguments_identify(p: argparse.ArgumentParser) -> None:
                       help="the output falls as the wire heats (strain does): flip it")
     sign.add_argument("--no-invert", dest="invert", action="store_false",
                       help="the output rises as the wire heats: keep it")
+    p.add_argument("--max-rms-pct", type=_float, default=DEFAULT_MAX_RMS_PCT, metavar="PCT",
+                   help="the fit holds when its rms error is within PCT %% of the output "
+                        f"span (default {DEFAULT_MAX_RMS_PCT:g})")
     p.add_argument("--levels", type=int, default=20, metavar="K",
                    help="grid levels K, %d..%d (default: %%(default)s)" % LEVELS_RANGE)
     p.add_argument("--t-min-K", type=_float, metavar="K",
@@ -75,6 +87,10 @@ def add_arguments_thermal(p: argparse.ArgumentParser) -> None:
     p.add_argument("--time-col", required=True, metavar="NAME", help="time column [s]")
     p.add_argument("--power-col", required=True, metavar="NAME",
                    help="heater power column [W], held from each sample to the next")
+    p.add_argument("--max-rel-se-pct", type=_float, default=DEFAULT_MAX_REL_SE_PCT,
+                   metavar="PCT", help="the fit holds when a and b are positive and each "
+                   f"standard error is within PCT %% of its value (default "
+                   f"{DEFAULT_MAX_REL_SE_PCT:g})")
     _temp_args(p)
 
 
@@ -115,6 +131,13 @@ def _options(args):
     return smooth
 
 
+def _check_bound(args, option: str) -> None:
+    from drivers.errors import ConfigError
+    b = getattr(args, option.lstrip("-").replace("-", "_"))
+    if not (math.isfinite(b) and 0 < b <= 100):
+        raise ConfigError(args.data, option, f"{b:g}: allowed 0 < PCT <= 100")
+
+
 def _outputs(args) -> tuple[Path, Path]:
     data = Path(args.data)
     w = Path(args.weights) if args.weights else data.with_name(data.stem + "_kp_weights.csv")
@@ -143,9 +166,10 @@ def _command(args, grid, smooth, inverted) -> str:
 def run_identify(args) -> int:
     import numpy as np
 
-    from hil.app import report
+    from hil.app import report, verdict as vd
     from hil.identify import data, kp
 
+    _check_bound(args, "--max-rms-pct")
     smooth = _options(args)
     wanted = {"--temp-col": args.temp_col, "--output-col": args.output_col}
     if args.time_col:
@@ -191,11 +215,10 @@ def run_identify(args) -> int:
         "weights": str(w_path),
         "bench snippet": str(s_path),
     }
-    print(report.table(rows, f"KP identification of {args.data}"))
-    print(f"  use: copy the [hysteresis] section of {s_path} into a bench file beside "
-          f"{w_path.name}")
+    v = _verdict("KP identification", f.rms_pct, args.max_rms_pct, "of the output span")
     if args.json:
         report.write_json(args.json, {
+            "verdict": v.as_dict(),
             "data": args.data, "points": len(temps), "rms_pct": f.rms_pct,
             "max_error_pct": f.max_error_pct, "levels": grid.levels, "t_min_K": grid.t_min_K,
             "t_max_K": grid.t_max_K, "a_K": grid.a_K, "grid_rule": grid_rule,
@@ -206,13 +229,26 @@ def run_identify(args) -> int:
             "snippet": str(s_path)})
     if args.plot:
         kp.plot_fit(args.plot, temps, f, f"KP fit of {Path(args.data).name}")
-    return 0
+    print(v.headline())
+    print(report.table(rows, f"KP identification of {args.data}"))
+    print(f"  use: copy the [hysteresis] section of {s_path} into a bench file beside "
+          f"{w_path.name}")
+    return vd.exit_status(None, v)
+
+
+def _verdict(what: str, rms_pct: float, bound_pct: float, of: str):
+    from hil.app import verdict as vd
+    v = vd.Verdict(what)
+    v.add("rms_pct", bool(rms_pct <= bound_pct), round(rms_pct, 4), f"<= {bound_pct:g} %",
+          f"the fit's rms error is {rms_pct:.3g} % {of} (at most {bound_pct:g} % allowed)")
+    return v
 
 
 def run_thermal(args) -> int:
-    from hil.app import report
+    from hil.app import report, verdict as vd
     from hil.identify import data, thermal
 
+    _check_bound(args, "--max-rel-se-pct")
     cols = data.read_columns(args.data, {"--time-col": args.time_col,
                                          "--power-col": args.power_col,
                                          "--temp-col": args.temp_col})
@@ -223,10 +259,17 @@ def run_thermal(args) -> int:
     rows = dict(f.rows(), temperature=_unit_text(args),
                 uncertainty="standard errors from the least-squares covariance "
                             "(independent noise assumed)")
-    print(report.table(rows, f"eq. (3) identification of {args.data}"))
-    print(f"  bench: [thermal] cooling_rate_per_s = {f.a:.5g}, heating_gain_K_per_J = {f.b:.5g}")
+    v = vd.Verdict("eq. (3) identification")
+    bound = args.max_rel_se_pct
+    for name, value, se in (("a", f.a, f.se_a), ("b", f.b, f.se_b)):
+        rel = 100.0 * se / value if value > 0 and math.isfinite(se) else math.inf
+        v.add(f"{name}_determined", bool(rel <= bound), None if math.isinf(rel) else round(rel, 3),
+              f"> 0, s.e. <= {bound:g} %", f"{name} = {value:.4g} +/- {se:.2g}: "
+              + ("not positive" if value <= 0 else f"s.e. {rel:.3g} % of it (at most "
+                 f"{bound:g} %: the record does not determine it)"))
     if args.json:
         report.write_json(args.json, {
+            "verdict": v.as_dict(),
             "data": args.data, "points": f.n, "cooling_rate_per_s": f.a, "se_a": f.se_a,
             "heating_gain_K_per_J": f.b, "se_b": f.se_b, "t0_K": f.t0, "se_t0": f.se_t0,
             "rms_K": f.rms_K, "max_error_K": f.max_error_K,
@@ -235,4 +278,7 @@ def run_thermal(args) -> int:
             "temp_unit": args.temp_unit, "ambient_C": args.ambient_C})
     if args.plot:
         thermal.plot_fit(args.plot, t, p, temp, f, f"eq. (3) fit of {Path(args.data).name}")
-    return 0
+    print(v.headline())
+    print(report.table(rows, f"eq. (3) identification of {args.data}"))
+    print(f"  bench: [thermal] cooling_rate_per_s = {f.a:.5g}, heating_gain_K_per_J = {f.b:.5g}")
+    return vd.exit_status(None, v)
