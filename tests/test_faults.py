@@ -158,3 +158,23 @@ def test_a_process_row_starts_only_from_a_loop_that_has_not_faulted_on_its_own(s
     finally:
         stop.set()
         t.join(5)
+
+
+def test_a_drift_run_is_started_again_only_after_a_timing_latch(monkeypatch):
+    """At most PROCESS_ATTEMPTS runs; a fault that is not timing is the row's at once."""
+    runs = []
+
+    def fake(bench, ppm, extra):
+        return {"controller": {"controller_first_fault": runs.pop(0)},
+                "rig": {"rig_first_fault": "NONE"}}
+    monkeypatch.setattr(fp, "_drift_run", fake)
+    runs[:] = ["OVERRUN", "NONE"]
+    d = fp._drift_attempts("b", 200.0, ())
+    assert d["earlier_attempts"] == ["controller OVERRUN"] and not runs
+    runs[:] = ["OUT_OF_RANGE", "NONE"]
+    d = fp._drift_attempts("b", 200.0, ())
+    assert d["earlier_attempts"] == [] and d["controller"]["controller_first_fault"] == "OUT_OF_RANGE"
+    runs[:] = ["OVERRUN"] * fp.PROCESS_ATTEMPTS + ["NONE"]
+    d = fp._drift_attempts("b", 200.0, ())
+    assert len(d["earlier_attempts"]) == fp.PROCESS_ATTEMPTS - 1 and runs == ["NONE"]
+    assert d["controller"]["controller_first_fault"] == "OVERRUN"     # the last one counts

@@ -180,16 +180,16 @@ def _drift_attempts(bench, ppm, extra) -> dict:
     latched a timing fault the widened timeouts do not cover (OVERRUN: ten ticks in a row
     over the period, which the controller's ~70 us of work per tick does not do unless
     the machine stalls it), as the process rows are; the row names the earlier ones."""
-    latched = []
-    for attempt in range(1, PROCESS_ATTEMPTS + 1):
-        d = _drift_run(bench, ppm, extra)
+    latched, d = [], _drift_run(bench, ppm, extra)
+    while len(latched) < PROCESS_ATTEMPTS - 1:
         root, why = vd.root_fault(d["controller"]["controller_first_fault"],
                                   (d.get("rig") or {}).get("rig_first_fault"))
-        if not root or root.split(":")[-1] not in STALL_FAULTS or attempt == PROCESS_ATTEMPTS:
-            d["earlier_attempts"] = latched
-            return d
+        if not root or root.split(":")[-1] not in STALL_FAULTS:
+            break
         latched.append(why)
-    raise AssertionError("unreachable")
+        d = _drift_run(bench, ppm, extra)
+    d["earlier_attempts"] = latched
+    return d
 
 
 def _drift_run(bench, ppm, extra) -> dict:
