@@ -1,6 +1,7 @@
 """``sma-hil compare`` and scenario families: every law on every scenario, one table,
 verdict first; families validated before any run; the baselines run every preset."""
 import json
+import shlex
 import math
 from pathlib import Path
 
@@ -87,15 +88,20 @@ def test_compare_rows_are_what_sim_gives_for_the_same_command(tmp_path, capsys):
     """The table is the simulator's figures: a row's own command, run by ``sim``, gives
     the same numbers."""
     out, one = tmp_path / "c.json", tmp_path / "one.json"
+    # a value with spaces and quotes: the command must survive a shell (it is quoted)
     cli.main(["compare", "paper_setpoint", "--laws", "pid", "--set", "scenario.duration_s=0.1",
-              "--json", str(out)])
+              "--set", "scenario.disturbance=[[0.02, 0.05, 1.5]]",
+              "--set", "description='a quoted note'", "--json", str(out)])
     row = json.loads(out.read_text())["rows"][0]
     capsys.readouterr()
-    sets = [a for s in row["command"].split(" --set ")[1:] for a in ("--set", s.strip("'"))]
-    cli.main(["sim", "paper_setpoint", *sets, "--json", str(one)])
+    argv = shlex.split(row["command"])
+    assert argv[:2] == ["sma-hil", "sim"] and argv[2].endswith("paper_setpoint.toml")
+    assert "scenario.disturbance=[[0.02, 0.05, 1.5]]" in argv
+    cli.main([*argv[1:], "--json", str(one)])
     sim = json.loads(one.read_text())
     for k, v in row["figures"].items():
         assert sim[k] == v, k
+    assert sim["verdict"]["held"] == row["held"]        # judged as `sma-hil sim` judges it
 
 
 @pytest.mark.parametrize("args,needle", [

@@ -18,12 +18,14 @@ import json
 import math
 import os
 import re
+import shlex
 from dataclasses import dataclass
 from pathlib import Path
 
 from drivers.errors import ConfigError
 from firmware_model.dbc_facts import ControllerFault as F
 from hil.app import report, verdict as vd
+from hil.app.sim_cmd import sim_verdict
 from hil.bench import benches, config, family as fam
 
 COLUMNS = (  # (figure, heading, scale, format)
@@ -114,13 +116,12 @@ def run_all(case_list: list[Case], laws: list[str], extra: list[str]) -> list[di
     for c, law, sets, cfg in _runs(case_list, laws, extra):
         res = offline.simulate(cfg)
         m = res.metrics
-        fault = F(m["supervisor_first_fault"]).name
-        v = vd.Verdict(f"{law} on {c.scenario}")
-        vd.check_faults(v, fault, None, None)
-        vd.check_acceptance(v, cfg.acceptance, m)
+        v = sim_verdict(cfg, m, None, f"{law} on {c.scenario}")    # as `sma-hil sim` judges it
         rows.append({"scenario": c.scenario, "law": law, "held": v.held, "reasons": v.reasons,
-                     "figures": {k: m.get(k) for k, *_ in COLUMNS}, "fault": fault,
-                     "command": "sma-hil sim " + c.bench + "".join(f" --set '{s}'" for s in sets),
+                     "figures": {k: m.get(k) for k, *_ in COLUMNS},
+                     "fault": F(m["supervisor_first_fault"]).name,
+                     "command": shlex.join(["sma-hil", "sim", c.bench,
+                                            *(a for s in sets for a in ("--set", s))]),
                      "_series": {k: res.series[k] for k in ("t_s", "theta_rad", "theta_d_rad")}})
     return rows
 

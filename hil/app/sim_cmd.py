@@ -25,8 +25,10 @@ def design_rows(b) -> dict:
     }
 
 
-def sim_verdict(cfg, m: dict, expect) -> vd.Verdict:
-    v = vd.Verdict("offline simulation")
+def sim_verdict(cfg, m: dict, expect, what: str = "offline simulation") -> vd.Verdict:
+    """An offline run's verdict: its latched fault (or the expected one) and the bench's
+    acceptance bounds; `sma-hil compare` judges each of its runs with it too."""
+    v = vd.Verdict(what)
     fault = F(m["supervisor_first_fault"]).name
     if expect is not None and expect.side == "rig":
         v.add("expected_fault", False, "offline: no rig", str(expect),
