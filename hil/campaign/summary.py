@@ -55,27 +55,13 @@ def badness(x: float, how: str) -> float:
     return abs(math.log(x)) if x > 0 else math.inf          # far from 1
 
 
-def ranks(x) -> np.ndarray:
-    """1-based ranks, ties sharing their average rank."""
-    x = np.asarray(x, dtype=float)
-    order = np.argsort(x, kind="mergesort")
-    r = np.empty(len(x))
-    xs = x[order]
-    starts = np.flatnonzero(np.r_[True, xs[1:] != xs[:-1]])
-    ends = np.r_[starts[1:], len(x)]
-    for a, b in zip(starts, ends):
-        r[order[a:b]] = 0.5 * (a + b - 1) + 1.0
-    return r
-
-
 def spearman(x, y) -> float | None:
-    """Spearman's rho, None when undefined (fewer than 3 pairs or a constant column)."""
-    if len(x) < 3:
+    """Spearman's rho (scipy's, ties at their average rank), None when undefined: fewer
+    than 3 pairs or a constant column."""
+    if len(x) < 3 or len(set(x)) < 2 or len(set(y)) < 2:
         return None
-    rx, ry = ranks(x), ranks(y)
-    rx, ry = rx - rx.mean(), ry - ry.mean()
-    den = math.sqrt(float((rx * rx).sum() * (ry * ry).sum()))
-    return None if den == 0 else float((rx * ry).sum() / den)
+    from scipy import stats
+    return float(stats.spearmanr(x, y).statistic)
 
 
 def _numeric(v):
