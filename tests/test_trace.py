@@ -81,3 +81,20 @@ def test_a_full_pipe_drops_instead_of_waiting(tmp_path, monkeypatch):
         os.kill(t._proc.pid, signal.SIGCONT)
     t.close()
     assert t.error is None and t.recorded == t.handed
+
+
+def test_a_writer_started_by_a_real_time_process_runs_at_the_ordinary_priority(tmp_path):
+    """The console's agent (SCHED_FIFO) starts a trace on demand: its writer must not
+    format frames at real-time priority."""
+    prev = (os.sched_getscheduler(0), os.sched_getparam(0))
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+    except PermissionError:
+        pytest.skip("SCHED_FIFO not permitted here (CI runs as root)")
+    try:
+        t = Trace(str(tmp_path / "t.log"))      # READY comes after the writer's reset
+    finally:
+        os.sched_setscheduler(0, prev[0], prev[1])
+    assert os.sched_getscheduler(t._proc.pid) == os.SCHED_OTHER
+    t.close()
+    assert t.error is None

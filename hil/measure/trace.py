@@ -104,6 +104,13 @@ class Trace:
 def _writer(path: str, channel: str) -> int:
     """The writer process: records from stdin until EOF (the loop closed the pipe, or its
     process died), then the file closed and the count printed."""
+    # started by a real-time process (the console's agent records on demand), it would
+    # inherit SCHED_FIFO: formatting is ordinary work, below every loop and beside the rest
+    if os.sched_getscheduler(0) != os.SCHED_OTHER:
+        try:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            pass
     logger = can.Logger(path)
     # BLF stores a channel as a 16-bit number, which python-can reads from the name's
     # trailing digits: a channel named "bench-30064-12345678" broke the writer (struct
