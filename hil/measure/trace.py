@@ -7,7 +7,7 @@ The loop only writes a 22-byte record to a pipe (one ``os.write``, ~1-2 µs); a 
 and does the disk I/O.  A writer thread in the loop's own process did that before, and
 it held the GIL while it formatted: with a trace, the bridge's report -> command time
 doubled (p50 50-60 -> 100-200 µs, max 0.3-0.5 -> 1-4 ms over 2 s runs) and the rig
-refused stale commands.  The pipe holds ~40 s of the bench's traffic; a writer that
+refused stale commands.  The pipe holds ~20 s of the bench's traffic; a writer that
 falls further behind makes the writes fail, which are counted (``dropped``), never waited
 for: the recorded count then falls short of the nodes' and the run says so.
 
@@ -26,7 +26,7 @@ import time
 import can
 
 _RECORD = struct.Struct("<dI??B8s")      # timestamp, id, extended, rx, dlc, data
-PIPE_BYTES = 1 << 20                     # ~2 000 frames/s x 22 bytes: 20 s and more
+PIPE_BYTES = 1 << 20                     # ~2 200 frames/s x 22 bytes: ~20 s of slack
 CLOSE_TIMEOUT_S = 30.0
 
 
