@@ -1,7 +1,7 @@
 """Write bench_configs/data/synthetic_paper_loops.csv: a SYNTHETIC loop record.
 
 Not a measurement.  The paper-scale wire of bench_configs/paper_setpoint.toml (the
-Gaussian KP operator of shared/parameters.md: K = 20 on 30..100 K, heating centre
+Gaussian KP operator (KPHysteresis.gaussian): K = 20 on 30..100 K, heating centre
 73 K, cooling centre 47 K, sigma 3 K, m = 2.5e-4 1/K) is driven through a major loop
 (10 -> 120 -> 10 K above ambient) and four first-order reversal curves (reversals at
 55, 65, 80, 90 K), sampled every 0.5 K, 1 s apart; its output h is written as a

@@ -75,7 +75,7 @@ def test_saturation_from_any_state():
 
 
 def test_major_loop_matches_the_documented_transformation_temperatures():
-    """parameters.md: heating 10/50/90 % at about 68.7/73.0/77.2 K, cooling 51.2/46.9/42.6 K."""
+    """docs/parameters.md: heating 10/50/90 % at about 68.7/73.0/77.2 K, cooling 51.2/46.9/42.6 K."""
     kp = KPHysteresis.gaussian(20, 30, 100, 73, 47, 3, 2.5e-4)
     up = np.linspace(0, 110, 2201)
     h_up = np.array([kp.update(float(t)) for t in up]) - kp.m * up

@@ -10,7 +10,8 @@ own peer: frames come back unchanged.  The stock ``udp_multicast`` case runs wit
 
 The socketcan cases skip without AF_CAN; with ``SMA_HIL_SOCKETCAN_CHANNEL`` (default
 vcan0) they run unchanged on a real kernel stack, e.g. the VM of
-shared/socketcan-microvm.md: ``pytest -m socketcan tests/test_transport_contract.py``.
+docs/socketcan.md (tests/test_socketcan_vm.py runs them there):
+``pytest -m socketcan tests/test_transport_contract.py``.
 """
 from __future__ import annotations
 

@@ -246,7 +246,10 @@ class KPHysteresis:
     @classmethod
     def gaussian(cls, levels, t_min_K, t_max_K, heat_center_K, cool_center_K, sigma_K,
                  linear_per_K):
-        """The parametric default of shared/parameters.md, normalised to sum 1."""
+        """Gaussian weights over the triangle, centred on (heat_center_K, cool_center_K) with
+        width sigma_K, normalised to sum 1.  With 73 / 47 / 3 K on K = 20 over 30..100 K they
+        put heating 10/50/90 % near 68.7/73.0/77.2 K and cooling near 51.2/46.9/42.6 K: the
+        LT Flexinol transformation temperatures (As/Af 68/78, Ms/Mf 52/42 degC)."""
         a_K = (t_max_K - t_min_K) / (levels - 1)
         grid = t_min_K + a_K * np.arange(levels)
         lo, hi = np.triu_indices(levels)

@@ -9,7 +9,8 @@ calls :meth:`SimClock.advance` — deterministic and instant.
 then busy-wait the rest.  That buys sub-µs p50 lateness for up to ``spin_margin`` of CPU
 per tick.  The margin is capped at :data:`MAX_SPIN_NS` because a SCHED_FIFO thread that
 spins for a whole period starves the machine until RT throttling takes the CPU away for
-~50 ms (see /work/shared/realtime.md); the default is 0, plain sleeping.
+~50 ms of each second (Linux: sched_rt_runtime_us 950 000 of sched_rt_period_us 1 000 000);
+the default is 0, plain sleeping.
 """
 from __future__ import annotations
 
