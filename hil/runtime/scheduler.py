@@ -60,7 +60,7 @@ class PeriodicScheduler:
         spin = getattr(clock, "spin_margin_ns", 0)
         if 2 * spin >= period_ns:
             # A spin of half a period or more is most of the CPU; under SCHED_FIFO that
-            # invites RT throttling (docs/realtime.md).  Refuse rather than degrade silently.
+            # invites RT throttling (hil/runtime/clock.py).  Refuse rather than degrade silently.
             raise ValueError(f"clock spins {spin} ns, must be under half the period ({period_ns} ns)")
         self.period_ns = period_ns
         self.clock = clock
