@@ -14,7 +14,7 @@ from hil.nodes.controller import ControllerNode
 from hil.nodes.rig import RigNode
 from hil.runtime import offline
 from hil.runtime.loops import run_lockstep
-from tests.helpers.stalls import ATTEMPTS, again, stall_reason
+from tests.helpers.stalls import rerun_on_stall
 
 BENCH = Path(__file__).resolve().parent.parent / "examples" / "example_law" / "example_pd.toml"
 CFG = config.load(BENCH)
@@ -42,13 +42,10 @@ def test_lockstep_and_its_telemetry():
 
 
 def test_real_time(tmp_path):
-    for attempt in range(1, ATTEMPTS + 1):      # again if it failed on timing alone
-        r = subprocess.run([sys.executable, "-m", "hil", "run", str(BENCH), "--duration",
-                            "0.5", "--json", str(tmp_path / "x.json")], capture_output=True,
-                           text=True, timeout=120)
-        why = stall_reason(r.returncode, tmp_path / "x.json")
-        if why is None or not again("the example law in real time", attempt, why):
-            break
+    r = rerun_on_stall(lambda: subprocess.run(
+        [sys.executable, "-m", "hil", "run", str(BENCH), "--duration", "0.5", "--json",
+         str(tmp_path / "x.json")], capture_output=True, text=True, timeout=120),
+        tmp_path / "x.json", "the example law in real time")
     assert r.returncode == 0, r.stdout + r.stderr
     m = json.loads((tmp_path / "x.json").read_text())
     assert m["controller"]["law"] == "example_pd" and m["verdict"]["held"]

@@ -14,7 +14,7 @@ import can
 import pytest
 
 from drivers.protocol import load_protocol
-from tests.helpers.stalls import ATTEMPTS, again, stall_reason
+from tests.helpers.stalls import rerun_on_stall
 
 ROOT = Path(__file__).resolve().parent.parent
 PROTO = load_protocol()
@@ -50,11 +50,9 @@ def ended(p, timeout: float) -> tuple[int, str]:
 def held_run(*args, out, timeout: float = 60) -> tuple[int, str]:
     """``sma-hil ARGS`` writing ``--json out``, started again if it failed on timing alone
     (tests/helpers/stalls.py: this machine's stalls, not the mechanism under test)."""
-    for attempt in range(1, ATTEMPTS + 1):
-        rc, text = ended(cli(*args), timeout)
-        why = stall_reason(rc, out)
-        if why is None or not again(" ".join(map(str, args[:1])), attempt, why):
-            return rc, text
+    r = rerun_on_stall(lambda: subprocess.CompletedProcess(args, *ended(cli(*args), timeout)),
+                       out, str(args[0]))
+    return r.returncode, r.stdout
 
 
 class Sniffer:

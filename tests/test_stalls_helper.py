@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from tests.helpers.stalls import stall_reason
+from tests.helpers.stalls import rerun_on_stall, stall_reason
 
 
 def verdict(tmp_path, checks, cf="NONE", rf="NONE"):
@@ -44,3 +44,29 @@ def test_a_crash_or_bad_input_or_no_figures_is_never_retried(tmp_path):
     p = verdict(tmp_path, {"fault": (False, "x")}, "ENCODER_TIMEOUT", "NONE")
     assert stall_reason(2, p) is None and stall_reason(0, p) is None
     assert stall_reason(1, tmp_path / "missing.json") is None
+
+
+def test_rerun_on_stall_runs_again_only_while_the_failure_is_timing(tmp_path, recwarn):
+    class R:
+        def __init__(self, rc):
+            self.returncode = rc
+    stalled = {"fault": (False, "x")}
+    results = []
+
+    def run(outcomes):
+        def once():
+            rc, checks, cf = outcomes.pop(0)
+            verdict(tmp_path, checks, cf, "NONE")
+            results.append(rc)
+            return R(rc)
+        return once
+    out = tmp_path / "m.json"
+    r = rerun_on_stall(run([(1, stalled, "OVERRUN"), (0, {"fault": (True, "none")}, "NONE")]),
+                       out, "x")
+    assert r.returncode == 0 and results == [1, 0] and len(recwarn) == 1
+    results.clear()
+    r = rerun_on_stall(run([(1, {"trace_complete": (False, 1)}, "NONE"), (0, {}, "NONE")]), out, "x")
+    assert r.returncode == 1 and results == [1]              # not timing: no second run
+    results.clear()
+    r = rerun_on_stall(run([(1, stalled, "OVERRUN")] * 5), out, "x")
+    assert r.returncode == 1 and results == [1, 1, 1]        # ATTEMPTS, then the failure stands

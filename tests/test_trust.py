@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from tests.helpers.procs import children, running
-from tests.helpers.stalls import ATTEMPTS, again, stall_reason
+from tests.helpers.stalls import rerun_on_stall
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -62,11 +62,8 @@ class Running:
 
 
 def test_the_default_run_holds_from_an_empty_directory_and_says_so_briefly(tmp_path):
-    for attempt in range(1, ATTEMPTS + 1):      # again if it failed on timing alone
-        r = sma("run", "--duration", "0.5", "--json", "ok.json", cwd=tmp_path)
-        why = stall_reason(r.returncode, tmp_path / "ok.json")
-        if why is None or not again("run from an empty directory", attempt, why):
-            break
+    r = rerun_on_stall(lambda: sma("run", "--duration", "0.5", "--json", "ok.json",
+                                   cwd=tmp_path), tmp_path / "ok.json", "run from an empty directory")
     assert r.returncode == 0, r.stdout + r.stderr
     lines = r.stdout.splitlines()
     assert lines[0].startswith("HELD") and len(lines) <= 40, r.stdout

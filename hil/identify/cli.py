@@ -41,7 +41,6 @@ def _temp_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ambient-C", type=_float, metavar="DEGC",
                    help="ambient temperature of the record, with --temp-unit C")
     p.add_argument("--json", metavar="PATH", help="write every figure as JSON")
-
     p.add_argument("--plot", metavar="PATH", help="figure: data against model (PNG/PDF/SVG)")
 
 
@@ -131,11 +130,10 @@ def _options(args):
     return smooth
 
 
-def _check_bound(args, option: str) -> None:
+def _check_bound(path: str, option: str, b: float) -> None:
     from drivers.errors import ConfigError
-    b = getattr(args, option.lstrip("-").replace("-", "_"))
     if not (math.isfinite(b) and 0 < b <= 100):
-        raise ConfigError(args.data, option, f"{b:g}: allowed 0 < PCT <= 100")
+        raise ConfigError(path, option, f"{b:g}: allowed 0 < PCT <= 100")
 
 
 def _outputs(args) -> tuple[Path, Path]:
@@ -169,7 +167,7 @@ def run_identify(args) -> int:
     from hil.app import report, verdict as vd
     from hil.identify import data, kp
 
-    _check_bound(args, "--max-rms-pct")
+    _check_bound(args.data, "--max-rms-pct", args.max_rms_pct)
     smooth = _options(args)
     wanted = {"--temp-col": args.temp_col, "--output-col": args.output_col}
     if args.time_col:
@@ -215,7 +213,10 @@ def run_identify(args) -> int:
         "weights": str(w_path),
         "bench snippet": str(s_path),
     }
-    v = _verdict("KP identification", f.rms_pct, args.max_rms_pct, "of the output span")
+    v, bound = vd.Verdict("KP identification"), args.max_rms_pct
+    v.add("rms_pct", bool(f.rms_pct <= bound), round(f.rms_pct, 4), f"<= {bound:g} %",
+          f"the fit's rms error is {f.rms_pct:.3g} % of the output span (at most {bound:g} % "
+          "allowed)")
     if args.json:
         report.write_json(args.json, {
             "verdict": v.as_dict(),
@@ -236,19 +237,11 @@ def run_identify(args) -> int:
     return vd.exit_status(None, v)
 
 
-def _verdict(what: str, rms_pct: float, bound_pct: float, of: str):
-    from hil.app import verdict as vd
-    v = vd.Verdict(what)
-    v.add("rms_pct", bool(rms_pct <= bound_pct), round(rms_pct, 4), f"<= {bound_pct:g} %",
-          f"the fit's rms error is {rms_pct:.3g} % {of} (at most {bound_pct:g} % allowed)")
-    return v
-
-
 def run_thermal(args) -> int:
     from hil.app import report, verdict as vd
     from hil.identify import data, thermal
 
-    _check_bound(args, "--max-rel-se-pct")
+    _check_bound(args.data, "--max-rel-se-pct", args.max_rel_se_pct)
     cols = data.read_columns(args.data, {"--time-col": args.time_col,
                                          "--power-col": args.power_col,
                                          "--temp-col": args.temp_col})

@@ -64,15 +64,13 @@ class Trace:
         try:
             os.write(self._fd, rec)
             self.handed += 1
-        except BlockingIOError:
-            self.dropped += 1
-        except OSError:                    # the writer died (EPIPE): counted; close() says why
-            self.dropped += 1
+        except OSError:                    # full (EAGAIN), or the writer died (EPIPE): counted;
+            self.dropped += 1              # close() says why if it died
 
     def __call__(self, msg: can.Message) -> None:
         """A received frame."""
         self._put(self._pack(msg.timestamp, msg.arbitration_id, msg.is_extended_id, True,
-                             msg.dlc, bytes(msg.data)))
+                             msg.dlc, msg.data))       # struct takes the bytearray as is
 
     def sent(self, frame_id: int, data: bytes) -> None:
         self._put(self._pack(time.time(), frame_id, False, False, len(data), data))

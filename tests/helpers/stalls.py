@@ -16,11 +16,10 @@ import json
 import warnings
 from pathlib import Path
 
+from hil.app.fault_process import STALL_FAULTS as TIMING_FAULTS   # the matrix's own set
 from hil.app.verdict import root_fault
 
 ATTEMPTS = 3
-TIMING_FAULTS = {"ENCODER_TIMEOUT", "CMD_TIMEOUT", "CTRL_STATUS_TIMEOUT",
-                 "RIG_STATUS_TIMEOUT", "OVERRUN"}
 TIMING_CHECKS = {"fault", "stepped"}
 
 
@@ -52,3 +51,13 @@ def again(what: str, attempt: int, why: str) -> bool:
     warnings.warn(f"{what}: attempt {attempt} of {ATTEMPTS} failed on timing alone, started "
                   f"again: {why}", stacklevel=2)
     return True
+
+
+def rerun_on_stall(run, out: Path, what: str):
+    """``run()`` (returns an object with ``returncode``, having written ``out``), started
+    again while it failed on timing alone; the last result."""
+    for attempt in range(1, ATTEMPTS + 1):
+        r = run()
+        why = stall_reason(r.returncode, out)
+        if why is None or not again(what, attempt, why):
+            return r
