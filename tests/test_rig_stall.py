@@ -46,6 +46,8 @@ def test_a_real_silence_still_latches_at_the_drain_time():
         t = MS + TIMEOUT_NS + MS
         node.measure(t + 3 * MS, drained_ns=t)         # silent until the drain began
         assert (node.mcu.state, node.mcu.fault) == (RigState.LATCHED_OFF, RigFault.CMD_TIMEOUT)
+        # judged at the drain, but the heaters went off at t + 3 ms: the figure says so
+        assert node.mcu.timeout_detect_ns == t + 3 * MS - MS   # the last command was at 1 ms
     finally:
         inner.shutdown()
 

@@ -116,7 +116,7 @@ class RigNode(NodeBase):
         st = self.hw.state
         if self.fault_clock is not None:
             self.fault_clock.set(now_ns, self.hw.t_s(now_ns))
-        self.mcu.check(now_ns if drained_ns is None else min(drained_ns, now_ns), st[2], st[3])
+        self.mcu.check(now_ns, st[2], st[3], drained_ns)
         angle, rate, report = self.hw.sample(now_ns)
         self._sample_ns, self._report = now_ns, None
         if report:

@@ -91,14 +91,19 @@ class RigMcu:
             self.state = DISARMED
             self.duty_pos = self.duty_neg = 0.0
 
-    def check(self, now_ns: int, temp_pos_K: float, temp_neg_K: float) -> None:
-        """The periodic checks: command and status timeouts, the temperature limit."""
-        if self.state == ARMED and now_ns - self.last_cmd_ns > self.lim.command_timeout_ns:
+    def check(self, now_ns: int, temp_pos_K: float, temp_neg_K: float,
+              judged_ns: int | None = None) -> None:
+        """The periodic checks: command and status timeouts, the temperature limit.
+        ``judged_ns``: where the timeouts are judged, when every frame that had arrived by
+        then was handled (the virtual rig's drain began; default ``now_ns``); the heaters go
+        off at ``now_ns``, and that is what ``timeout_detect_ns`` reports."""
+        at = now_ns if judged_ns is None else judged_ns
+        if self.state == ARMED and at - self.last_cmd_ns > self.lim.command_timeout_ns:
             self.timeouts += 1
             self.timeout_detect_ns = now_ns - self.last_cmd_ns
             self._off(RigFault.CMD_TIMEOUT)
         if self.state == ARMED and self.last_status_ns is not None \
-                and now_ns - self.last_status_ns > self.lim.ctrl_status_timeout_ns:
+                and at - self.last_status_ns > self.lim.ctrl_status_timeout_ns:
             self._off(RigFault.CTRL_STATUS_TIMEOUT)
         if temp_pos_K >= self.lim.temp_limit_K or temp_neg_K >= self.lim.temp_limit_K:
             self._off(RigFault.OVERTEMP)
