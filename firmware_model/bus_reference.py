@@ -38,15 +38,11 @@ import math
 
 from firmware_model import layout, reference as rf
 from firmware_model.dbc_facts import ReferenceMode
+from firmware_model.law import check_number
 
 ANGLE, ANGLE_RATE = ReferenceMode.ANGLE, ReferenceMode.ANGLE_RATE
 RAMP, LATCH = 0, 1
 AGE_NEVER = 1 << 30                # "no frame since reset"; ages saturate here
-
-
-def _finite_ge(name: str, v: float, lo: float) -> None:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < lo:
-        raise ValueError(f"{name} must be a finite number >= {lo:g}, got {v!r}")
 
 
 class BusReference:
@@ -60,7 +56,7 @@ class BusReference:
     def __init__(self, dt: float, timeout_ticks: int, extrapolate_ticks: int, on_stale: int,
                  safe_rad: float, ramp_rad_s: float, max_angle_rad: float,
                  max_rate_rad_s: float, max_accel_rad_s2: float):
-        _finite_ge("dt", dt, 0.0)
+        check_number("dt", dt, 0.0)
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt!r}")
         for name, v in (("timeout_ticks", timeout_ticks), ("extrapolate_ticks", extrapolate_ticks)):
@@ -70,8 +66,8 @@ class BusReference:
             raise ValueError(f"on_stale must be RAMP ({RAMP}) or LATCH ({LATCH}), got {on_stale!r}")
         for name, v in (("max_angle_rad", max_angle_rad), ("max_rate_rad_s", max_rate_rad_s),
                         ("max_accel_rad_s2", max_accel_rad_s2)):
-            _finite_ge(name, v, 0.0)
-        _finite_ge("ramp_rad_s", ramp_rad_s, 0.0)
+            check_number(name, v, 0.0)
+        check_number("ramp_rad_s", ramp_rad_s, 0.0)
         if not (0 < ramp_rad_s <= max_rate_rad_s):
             raise ValueError(f"ramp_rad_s must be in (0, max_rate_rad_s = {max_rate_rad_s!r}], "
                              f"got {ramp_rad_s!r}")

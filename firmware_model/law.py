@@ -47,11 +47,18 @@ def refuse_non_finite(law, *inputs: float) -> bool:
     return True
 
 
+def check_number(name: str, v, lo: float = 0.0, strict: bool = False) -> None:
+    """``v`` a finite number (not a bool) > ``lo`` (``strict``) or >= ``lo``; a ValueError
+    naming ``name`` otherwise."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+            or (v <= lo if strict else v < lo):
+        raise ValueError(f"{name} must be a finite number {'>' if strict else '>='} {lo:g}, "
+                         f"got {v!r}")
+
+
 def check_gains(gains, positive=(), non_negative=()) -> None:
     """Each named field of ``gains`` a finite number, > 0 or >= 0 (ValueError naming it)."""
-    for names, ok, what in ((positive, lambda v: v > 0, "> 0"),
-                            (non_negative, lambda v: v >= 0, ">= 0")):
-        for name in names:
-            v = getattr(gains, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and ok(v)):
-                raise ValueError(f"{name} must be a finite number {what}, got {v!r}")
+    for name in positive:
+        check_number(name, getattr(gains, name), strict=True)
+    for name in non_negative:
+        check_number(name, getattr(gains, name))

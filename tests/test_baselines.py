@@ -160,3 +160,13 @@ def test_the_bisection_finds_the_segment_a_linear_scan_finds():
         col = [p[0] for p in table]
         for x in [rng.uniform(-1, 11) for _ in range(10)] + col:
             assert table_lookup(table, x, col) == scan(table, x)
+
+
+@pytest.mark.parametrize("bad", [True, False, float("nan"), float("inf"), -1.0, "1", None])
+def test_check_gains_refuses_what_is_not_a_finite_number_in_range(bad):
+    """The one number check of the laws and the bus reference: a bool is not a gain."""
+    from types import SimpleNamespace
+    from firmware_model.law import check_gains
+    check_gains(SimpleNamespace(kp=1.0, kd=0.0), ("kp",), ("kd",))
+    with pytest.raises(ValueError, match="kp must be a finite number > 0"):
+        check_gains(SimpleNamespace(kp=bad, kd=0.0), ("kp",), ("kd",))
