@@ -25,6 +25,7 @@ pytest.importorskip("textual_plotext")
 from drivers.protocol import load_protocol          # noqa: E402
 from hil.bench import benches, config               # noqa: E402
 from hil.console import command                     # noqa: E402
+from tests.helpers.procs import children               # noqa: E402
 
 PROTO = load_protocol()
 ENC = PROTO.codec("EncoderReport")
@@ -61,17 +62,15 @@ class Sniffer:
 
 
 def children_of_this_process():
-    """Processes whose parent is this one (zombies too: they were not waited for)."""
-    me, out = os.getpid(), []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
-                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-            except (OSError, IndexError, ValueError):
-                continue
-            if ppid == me and "hil" in cmd:
-                out.append((int(d.name), cmd))
+    """This process's "hil" children (zombies too: they were not waited for)."""
+    out = []
+    for pid in children(os.getpid()):
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if "hil" in cmd:
+            out.append((pid, cmd))
     return out
 
 

@@ -61,6 +61,7 @@ def test_each_fault_latches_what_this_table_says(fault, expected, expect):
     if fault.kind == "over_temperature":
         past = (th.heating_gain_K_per_J * BASE.heater.max_power_W + th.cooling_rate_per_s
                 * (fault.mag - th.temp_limit_K)) / BASE.rig.rate_Hz
+        assert past == pytest.approx(2.45)          # the figure above, not only the formula
     assert row.peak_wire_temp_K < th.temp_limit_K + past
     assert row.frames_recorded == row.frames_counted
     if LATCHED[(fault.kind, fault.direction)] != NO_FAULT:

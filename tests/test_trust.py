@@ -245,7 +245,11 @@ def test_a_reader_gone_before_the_summary_costs_no_output_file(tmp_path):
     # `sma-hil sim --json m.json | head -1`: the files are written before the summary
     p = subprocess.Popen([sys.executable, "-m", "hil", "sim", "--duration", "0.05", "--json",
                           "m.json", "--csv", "m.csv"], cwd=tmp_path,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         # unbuffered: the summary meets the closed pipe when printed; block
+                         # buffering would hold it until the exit's flush, after the files,
+                         # and the test would pass whatever the order
+                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
     p.stdout.close()
     assert p.wait(120) == 141 and p.stderr.read() == b""
     assert json.loads((tmp_path / "m.json").read_text())["verdict"]["held"]
