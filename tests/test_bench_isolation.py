@@ -13,7 +13,7 @@ import pytest
 
 from drivers.protocol import load_protocol
 from tests.helpers.procs import tree
-from tests.helpers.stalls import ATTEMPTS, again, stall_reason
+from tests.helpers.stalls import ATTEMPTS, again, rerun_on_stall, stall_reason
 
 NOBODY = 65534
 
@@ -61,16 +61,19 @@ def inet_inodes() -> set[int]:
 
 
 def test_a_default_run_holds_no_network_socket(tmp_path):
-    p = run("--duration", "4", "--quiet", cwd=tmp_path)
-    try:
-        pids = started(p)
-        assert len(pids) >= 2, "the rig child was not running"
-        held = set().union(*(socket_inodes(q) for q in pids))
-        assert held, "no socket at all: the bench is not on its bus"
-        assert not held & inet_inodes(), "a bench process holds an IPv4/IPv6 socket"
-    finally:
-        out, err = p.communicate(timeout=60)
-    assert p.returncode == 0, out + err
+    def once():                       # the sockets are checked on every attempt
+        p = run("--duration", "4", "--quiet", "--json", tmp_path / "s.json", cwd=tmp_path)
+        try:
+            pids = started(p)
+            assert len(pids) >= 2, "the rig child was not running"
+            held = set().union(*(socket_inodes(q) for q in pids))
+            assert held, "no socket at all: the bench is not on its bus"
+            assert not held & inet_inodes(), "a bench process holds an IPv4/IPv6 socket"
+        finally:
+            out, err = p.communicate(timeout=60)
+        return subprocess.CompletedProcess(p.args, p.returncode, out + err)
+    r = rerun_on_stall(once, tmp_path / "s.json", "a default run's sockets")
+    assert r.returncode == 0, r.stdout
 
 
 # Everything the outsider needs is imported before it drops to uid nobody (the interpreter
@@ -137,25 +140,30 @@ def forged_frames() -> list[list[int]]:
 @pytest.mark.skipif(os.geteuid() != 0, reason="needs root to become another user (CI runs as root)")
 def test_another_user_trying_every_endpoint_changes_nothing(tmp_path):
     from drivers.local_dir import runtime_dir
-    p = run("--duration", "5", "--json", tmp_path / "x.json", cwd=tmp_path)
-    pids = started(p)
-    assert len(pids) >= 2, "the rig child was not running"
-    channel = None
-    for line in iter(p.stderr.readline, ""):
-        if "sma_local channel" in line:
-            channel = line.split("'")[1]
-            break
-    arg = json.dumps({"uid": NOBODY, "pids": pids, "channel": channel,
-                      "dirs": [runtime_dir()[0]], "frames": forged_frames()})
-    r = subprocess.run([sys.executable, "-c", OUTSIDER, arg], capture_output=True, text=True,
-                       timeout=60)
-    out, err = p.communicate(timeout=60)
-    assert r.returncode == 0, r.stderr
-    tried = json.loads(r.stdout)
-    reached = [t for t in tried if t[1] == "ok" and not t[0].startswith(("udp", "join"))]
-    assert ["join the channel", "ok"] in tried    # it joined a channel of its own: heard nothing
-    assert not reached, reached                   # nothing of the bench let the outsider in
-    assert p.returncode == 0 and "Traceback" not in err, out + err
+
+    def once():                       # the outsider tries again on every attempt
+        p = run("--duration", "5", "--json", tmp_path / "x.json", cwd=tmp_path)
+        pids = started(p)
+        assert len(pids) >= 2, "the rig child was not running"
+        channel = None
+        for line in iter(p.stderr.readline, ""):
+            if "sma_local channel" in line:
+                channel = line.split("'")[1]
+                break
+        arg = json.dumps({"uid": NOBODY, "pids": pids, "channel": channel,
+                          "dirs": [runtime_dir()[0]], "frames": forged_frames()})
+        r = subprocess.run([sys.executable, "-c", OUTSIDER, arg], capture_output=True,
+                           text=True, timeout=60)
+        out, err = p.communicate(timeout=60)
+        assert r.returncode == 0, r.stderr
+        tried = json.loads(r.stdout)
+        reached = [t for t in tried if t[1] == "ok" and not t[0].startswith(("udp", "join"))]
+        assert ["join the channel", "ok"] in tried    # it joined a channel of its own
+        assert not reached, reached                   # nothing of the bench let it in
+        return subprocess.CompletedProcess(p.args, p.returncode, out, err)
+    done = rerun_on_stall(once, tmp_path / "x.json", "the outsider's run")
+    out, err = done.stdout, done.stderr
+    assert done.returncode == 0 and "Traceback" not in err, out + err
     m = json.loads((tmp_path / "x.json").read_text())
     assert m["verdict"]["held"] and m["controller"]["frames_rejected"] == 0
     assert m["rig"]["frames_rejected"] == 0 and m["rig"]["rig_first_fault"] == "NONE"

@@ -63,7 +63,8 @@ def test_rerun_on_stall_runs_again_only_while_the_failure_is_timing(tmp_path, re
     out = tmp_path / "m.json"
     r = rerun_on_stall(run([(1, stalled, "OVERRUN"), (0, {"fault": (True, "none")}, "NONE")]),
                        out, "x")
-    assert r.returncode == 0 and results == [1, 0] and len(recwarn) == 1
+    ours = [w for w in recwarn if "failed on timing alone" in str(w.message)]
+    assert r.returncode == 0 and results == [1, 0] and len(ours) == 1   # other libraries' too
     results.clear()
     r = rerun_on_stall(run([(1, {"trace_complete": (False, 1)}, "NONE"), (0, {}, "NONE")]), out, "x")
     assert r.returncode == 1 and results == [1]              # not timing: no second run
