@@ -98,3 +98,17 @@ def test_a_writer_started_by_a_real_time_process_runs_at_the_ordinary_priority(t
     assert os.sched_getscheduler(t._proc.pid) == os.SCHED_OTHER
     t.close()
     assert t.error is None
+
+
+def test_not_waiting_for_the_writer_loses_nothing_and_still_says_a_bad_path(tmp_path):
+    start = time.monotonic()
+    t = Trace(str(tmp_path / "t.log"), wait=False)
+    assert time.monotonic() - start < 0.2                  # the writer's import is not waited for
+    rx, _ = frames(50)
+    for m in rx:
+        t(m)
+    t.close()
+    assert (t.recorded, t.error) == (50, None) and len(list(can.LogReader(str(tmp_path / "t.log")))) == 50
+    bad = Trace(str(tmp_path / "missing" / "t.log"), wait=False)
+    bad.close()
+    assert bad.error is not None and "No such file" in bad.error and bad.recorded == 0

@@ -189,10 +189,13 @@ class Agent:
         if self.trace is not None:
             t, self.trace = self.trace, None
             t.close()
-            self.event(f"recorded {t.recorded} frames to {t.path}")
+            self.event(f"recorded {t.recorded} frames to {t.path}"
+                       + (f" ({t.error})" if t.error else ""))
         if path is not None:
             try:
-                self.trace = Trace(path, channel=str(self.cfg.bus.channel))
+                # not waiting for the writer's start (~0.3 s): this loop sends the
+                # Reference frames and handles the e-stop
+                self.trace = Trace(path, channel=str(self.cfg.bus.channel), wait=False)
                 self.event(f"recording to {path}")
             except (ValueError, OSError, ImportError) as err:
                 self.event(f"cannot record to {path}: {err}")

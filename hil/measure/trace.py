@@ -31,7 +31,11 @@ CLOSE_TIMEOUT_S = 30.0
 
 
 class Trace:
-    def __init__(self, path: str, channel: str = "can0"):
+    def __init__(self, path: str, channel: str = "can0", wait: bool = True):
+        """``wait``: until the writer has opened the file (~0.3 s: it imports python-can),
+        so that a path it cannot write is an OSError here.  A loop that must not pause
+        (the console's agent records on demand) passes False: frames queue in the pipe
+        meanwhile, and a writer that could not open the file is ``error`` at close."""
         self.path, self.channel = path, channel
         self.handed = self.dropped = 0
         self.error: str | None = None      # why the writer failed, once closed
@@ -52,6 +56,8 @@ class Trace:
             pass                                     # the default 64 KiB: ~1.5 s of slack
         os.set_blocking(self._fd, False)             # a full pipe drops, never stalls a tick
         self._pack = _RECORD.pack
+        if not wait:
+            return
         # the writer opens the file first: a path it cannot write fails here, not at close
         ready = self._proc.stdout.readline()
         if not ready.startswith(b"READY"):
