@@ -202,6 +202,25 @@ def send_frame(bus: can.BusABC, frame_id: int, data: bytes | bytearray,
         raise _translate(err, bus, "send") from err
 
 
+def frame_sender(bus: can.BusABC, timeout: float):
+    """``send_frame`` bound to one bus, for a node's own frames (IDs and lengths from the
+    DBC, checked when it was loaded): ``send(frame_id, data)``, with the backend's call
+    looked up once and the same errors.  On a 1 kHz path each lookup and check is a
+    microsecond when the caches are cold (docs/realtime.md, "The bridge's own cost")."""
+    fast = getattr(bus, "send_data", None)
+    if fast is None:
+        def send(frame_id: int, data: bytes) -> None:
+            send_frame(bus, frame_id, data, timeout)
+        return send
+
+    def send_data(frame_id: int, data: bytes) -> None:
+        try:
+            fast(frame_id, data)
+        except _WIRE_ERRORS as err:
+            raise _translate(err, bus, "send") from err
+    return send_data
+
+
 def recv(bus: can.BusABC, timeout: float) -> can.Message | None:
     """Plain ``bus.recv`` (no Notifier) with a mandatory timeout; ``None`` on timeout."""
     if timeout is None or timeout < 0:

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from drivers.bus import send_frame
+from drivers.bus import frame_sender
 from drivers.errors import ProtocolError, TransportError, UnknownIdError
 
 SEND_TIMEOUT_S = 0.005
@@ -43,13 +43,15 @@ class NodeBase:
 
     def __init__(self, protocol, bus, counter_tolerance: int, trace=None):
         self.bus, self.trace = bus, trace
+        self._send_frame = frame_sender(bus, SEND_TIMEOUT_S)
         for name, order in self.RECEIVES.items():
             if protocol.codec(name).signals != order:
                 raise ValueError(f"{type(self).__name__}.on_{name} unpacks {order}, but the DBC "
                                  f"orders {protocol.codec(name).signals}")
         self.rx = protocol.dispatcher(tuple(self.RECEIVES), counter_tolerance=counter_tolerance)
         self._on = {n: getattr(self, f"on_{n}") for n in self.RECEIVES}
-        self._tx = {n: (protocol.codec(n).frame_id, protocol.sender(n).encode) for n in self.SENDS}
+        self.senders = {n: protocol.sender(n) for n in self.SENDS}    # their E2E counters
+        self._tx = {n: (protocol.codec(n).frame_id, snd.encode) for n, snd in self.senders.items()}
         self.own_ids = frozenset(fid for fid, _ in self._tx.values())
         self.frames_sent = self.frames_received = self.frames_rejected = 0
         self.e2e_errors = 0            # rejected frames on the protocol's own IDs
@@ -94,7 +96,7 @@ class NodeBase:
     def transmit(self, fid: int, data: bytes) -> bool:
         """``send``'s second half: put encoded bytes on the bus."""
         try:
-            send_frame(self.bus, fid, data, SEND_TIMEOUT_S)
+            self._send_frame(fid, data)
         except TransportError:
             self.send_errors += 1
             return False

@@ -24,7 +24,10 @@ from __future__ import annotations
 
 import math
 
-from firmware_model import supervisor as sv
+import numpy as np
+
+from drivers.gen_frames import fingerprint
+from firmware_model import dbc_frames, frames, supervisor as sv
 from firmware_model.dbc_facts import (CYCLE_S, ControllerFault, ControllerState,
                                       OperatorAction, RigState)
 from hil.bench import build
@@ -35,6 +38,10 @@ from hil.nodes.base import NodeBase
 SERIES = ("t_s", "theta_meas_rad", "omega_meas_rad_s", "theta_d_rad", "duty_pos", "duty_neg",
           "state")
 AGE_NEVER = 1 << 30
+# plain ints: a comparison with an IntEnum member costs its attribute lookup each tick
+_RIG_ARMED, _ARMED, _RUNNING, _FAULT = (int(RigState.ARMED), int(sv.ARMED), int(sv.RUNNING),
+                                        int(sv.FAULT))
+_STATE, _COMMAND_ID = sv.STATE, dbc_frames.HeaterCommand_ID
 
 
 class ControllerNode(NodeBase):
@@ -47,7 +54,7 @@ class ControllerNode(NodeBase):
     SENDS = ("HeaterCommand", "ControllerStatus")
 
     def __init__(self, cfg: BenchConfig, protocol, bus, series_capacity: int = DEFAULT_CAPACITY,
-                 trace=None):
+                 trace=None, compiled_frames: bool = True):
         # what this node takes besides the rig's frames: a scenario-driven bridge does not
         # even check Reference frames (another bench's outer loop is none of its business)
         self.RECEIVES = {**self.RECEIVES, **self.RECEIVES_ALWAYS,
@@ -63,8 +70,7 @@ class ControllerNode(NodeBase):
         self.status_every = max(1, int(round(CYCLE_S["ControllerStatus"] * rate)))
         self.series = SeriesBuffer(SERIES + self.fw.telemetry_columns(), series_capacity)
         self.fresh = False
-        self.seq = 0
-        self.angle = self.rate = 0.0
+        self._rx = frames.rx_array()           # the last accepted report: seq, angle, rate
         self.report_tick = -AGE_NEVER
         self.last_report_ns = None
         self.rig_state = None
@@ -79,14 +85,57 @@ class ControllerNode(NodeBase):
         self.reference_rx_tick = -AGE_NEVER     # the last valid Reference frame (refused or not)
         self.operator = {a.name: 0 for a in OperatorAction}    # commands taken, by name
         self.operator_refused = 0                               # ... that changed nothing
+        self._fast = None
+        if compiled_frames:
+            self._use_compiled_frames(protocol)
 
+    def _use_compiled_frames(self, protocol) -> None:
+        """The report checked and decoded, the firmware stepped and the command encoded in
+        compiled code (``firmware_model.frames``): with the paper's law compiled, and the
+        DBC the frames were generated from.  Both calls run once here, on copies, so their
+        machine code is loaded now and not on the first report."""
+        if not self.fw.compiled or fingerprint(protocol) != dbc_frames.FINGERPRINT:
+            return
+        self._tx_buf = np.zeros(dbc_frames.HeaterCommand_LEN, dtype=np.uint8)
+        frames.report_in(bytearray(dbc_frames.EncoderReport_LEN), -1, self._rx.copy())
+        frames.command_out(*(a.copy() for a in self.fw.arrays()), self._rx.copy(),
+                           self._tx_buf, 0, False, 0, 0, math.nan, math.nan)
+        self._fast = (self.rx.receivers["EncoderReport"], self.senders["HeaterCommand"],
+                      self.fw.arrays())
+        self._report_id = dbc_frames.EncoderReport_ID
+
+    seq = property(lambda self: int(self._rx[frames.RX_SEQ]))
+    angle = property(lambda self: float(self._rx[frames.RX_ANGLE]))
+    rate = property(lambda self: float(self._rx[frames.RX_RATE]))
     state = property(lambda self: self.fw.state)
     fault = property(lambda self: self.fw.fault)
     first_fault = property(lambda self: self.fw.first_fault)
 
     # -- bus events -------------------------------------------------------------------
+    def handle(self, msg, now_ns: int) -> None:
+        """A report exactly right takes the compiled path; every other frame, and a report
+        it did not accept, the checked one (``NodeBase.handle``), which says why."""
+        fast = self._fast
+        if fast is not None and msg.arbitration_id == self._report_id \
+                and not msg.is_extended_id:
+            rcv = fast[0]
+            last = rcv.last_counter
+            counter = frames.report_in(msg.data, -1 if last is None else last, self._rx)
+            if counter >= 0:
+                rcv.last_counter = counter
+                rcv.counts.ok += 1
+                self.frames_received += 1
+                if self.trace is not None:
+                    self.trace(msg)
+                self.fresh = True
+                self.report_tick = self.ticks
+                self.last_report_ns = now_ns
+                return
+        NodeBase.handle(self, msg, now_ns)
+
     def on_EncoderReport(self, v, now_ns: int) -> None:
-        _crc, _counter, self.seq, self.angle, self.rate = v
+        rx = self._rx
+        _crc, _counter, rx[frames.RX_SEQ], rx[frames.RX_ANGLE], rx[frames.RX_RATE] = v
         self.fresh = True
         self.report_tick = self.ticks
         self.last_report_ns = now_ns
@@ -163,15 +212,16 @@ class ControllerNode(NodeBase):
         """The part of the tick a report waits for, ending with the HeaterCommand sent:
         the loop times the bridge's own cost to here.  ``finish`` does the rest.  Written
         for few Python operations: on a shared machine each one costs a microsecond or
-        more on a tick's first run after a millisecond of other processes' work."""
-        k, fw = self.ticks, self.fw
+        more on a tick's first run after a millisecond of other processes' work (the
+        state as a plain int, compared with plain ints: numpy converts an IntEnum on each
+        comparison, microseconds)."""
+        k = self.ticks
         if self.bus_ref is not None:           # may trip REFERENCE_TIMEOUT: before the state
             self._tick_reference()
-        # the state as a plain int: comparing a numpy integer with an IntEnum takes
-        # microseconds (numpy converts the enum), an int with an IntEnum nanoseconds
-        st = int(self._sup_i[sv.STATE])
+        st = int(self._sup_i[_STATE])
         fresh, self.fresh = self.fresh, False
-        self._handshake = st == sv.ARMED and self.rig_state != RigState.ARMED
+        rig_armed = self.rig_state == _RIG_ARMED
+        self._handshake = st == _ARMED and not rig_armed
         if self._handshake:
             self.send_status()                 # until the rig says it is armed; answer each
             if fresh:                          # report with 0/0 so its command timeout is fed
@@ -184,17 +234,29 @@ class ControllerNode(NodeBase):
             self.missed_in_a_row += 1
             if self.missed_in_a_row > self.max_missed_in_a_row:
                 self.max_missed_in_a_row = self.missed_in_a_row
-        if st == sv.RUNNING:
-            if self.rig_state != RigState.ARMED:
+        fw = self.fw
+        if st == _RUNNING:
+            if not rig_armed:
                 fw.trip(ControllerFault.RIG_FAULT)
             elif self.rig_status_tick is not None and k - self.rig_status_tick > self.rig_timeout_ticks:
                 fw.trip(ControllerFault.RIG_STATUS_TIMEOUT)
-            st = int(self._sup_i[sv.STATE])
-        # the decoded values are floats and the counters ints already: step, not update
-        after, duty_pos, duty_neg = fw.step(fresh, k - self.report_tick, self.e2e_errors,
-                                            self.angle, self.rate, *self.temp_meas)
-        self.send("HeaterCommand", (self.seq, duty_pos, duty_neg))
-        if st != sv.FAULT and after == sv.FAULT and fw.fault == sv.F_ENCODER_TIMEOUT \
+            st = int(self._sup_i[_STATE])
+        fast = self._fast
+        if fast is not None:
+            snd = fast[1]
+            after = frames.command_out(*fast[2], self._rx, self._tx_buf, snd.counter, fresh,
+                                       k - self.report_tick, self.e2e_errors, *self.temp_meas)
+            if after >= 0:
+                snd.counter = (snd.counter + 1) & 0xF
+                self.transmit(_COMMAND_ID, self._tx_buf.tobytes())
+            else:                               # the checked encode says what it refused
+                after = fw.state
+                self.send("HeaterCommand", (self.seq, fw.duty_pos, fw.duty_neg))
+        else:   # the decoded values are floats, the counters ints already: step, not update
+            after, duty_pos, duty_neg = fw.step(fresh, k - self.report_tick, self.e2e_errors,
+                                                self.angle, self.rate, *self.temp_meas)
+            self.send("HeaterCommand", (self.seq, duty_pos, duty_neg))
+        if after == _FAULT and st != _FAULT and fw.fault == sv.F_ENCODER_TIMEOUT \
                 and self.last_report_ns is not None:
             self.watchdog_detect_ns = now_ns - self.last_report_ns
 
