@@ -2,12 +2,16 @@
 
 Measured in one run, each for ``--seconds``:
 1. the bus's floor: a raw python-can echo over the bench's bus (a frame -> ``drivers.echo``
-   in another process -> back), at 1 kHz, scheduled as the bridge is; on the default
-   ``sma_local`` bus, the same over ``sma_udp_loopback`` beside it (the bus it replaced);
+   in another process -> back), at 1 kHz, scheduled as the bridge is; half of it before
+   the bridge and half after, pooled, so that the floor spans the time the bridge ran (a
+   shared machine's background changes within seconds: with the whole floor measured
+   10 s before the bridge, the ratio moved with it); on the default ``sma_local`` bus,
+   the same over ``sma_udp_loopback`` beside it (the bus it replaced);
 2. the bridge: the real closed loop (virtual rig process + controller bridge): the
    end-to-end latency measured by the rig (EncoderReport sent -> matching HeaterCommand
    received: a round trip through another process, like the raw echo), and the bridge's
-   own cost, report received -> command sent, measured in the controller;
+   own cost, report received -> command sent, measured in the controller, with the part
+   of it spent in the command's send call (the kernel wakes the rig there);
 3. the machine's floor: cyclictest at the same period and CPU (rt-tests installed).
 Ratios (bridge / floor) are what to read: absolute figures move with the machine's load.
 Verdict: held when every measurement is valid (at least 90 % of the expected samples)
@@ -27,8 +31,9 @@ from drivers.roundtrip import round_trips, start_peer, stop_peer, summary_us, ud
     wait_answered
 from hil.app import report, summary, verdict as vd
 from hil.app.run import loop_clock, rt_settings
+from firmware_model import dbc_frames
 from hil.measure.cyclictest import run_cyclictest, unavailable_reason
-from hil.measure.timing_stats import safe_ratio
+from hil.measure.timing_stats import LatencyRecorder, safe_ratio
 from hil.nodes.controller import ControllerNode
 from hil.runtime.loops import StopFlag, run_controller
 from hil.runtime.rigproc import RigProcess, RunDir
@@ -75,19 +80,40 @@ def _same_rt_as_rig(cfg, pid: int) -> None:
         pass        # not permitted: both floors then run unprivileged, as the bridge would
 
 
+def _time_the_command_send(node, clock) -> LatencyRecorder:
+    """The part of the bridge's own cost spent handing the HeaterCommand to the bus (the
+    backend's send and its kernel call, which wakes the rig's process), recorded in the
+    node's ``transmit``: two clock reads per command more than a plain run makes."""
+    rec, transmit, command_id = LatencyRecorder(), node.transmit, dbc_frames.HeaterCommand_ID
+    now = clock.now_ns
+
+    def timed(fid: int, data: bytes) -> bool:
+        if fid != command_id:
+            return transmit(fid, data)
+        t0 = now()
+        ok = transmit(fid, data)
+        rec.record(now() - t0)
+        return ok
+    node.transmit = timed
+    return rec
+
+
 def bridge(cfg, path: str, seconds: float, extra=()):
-    """The closed loop for ``seconds``: the rig's measured round trips, the loop's figures."""
+    """The closed loop for ``seconds``: the rig's measured round trips, the loop's figures,
+    the command's send calls."""
     proto = load_protocol()
     with RunDir() as work:
         bus = open_bus(cfg.bus)
         rig = None
         try:
             node = ControllerNode(cfg, proto, bus)
+            clock = loop_clock(cfg)
+            send = _time_the_command_send(node, clock)
             settle_memory()                # before the rig runs (hil/runtime/rtsetup.py)
             rig = RigProcess(path, work, seconds + 5.0, extra)
             rt = rt_settings(cfg, cfg.runner.cpu)
             try:
-                sched = run_controller(node, bus, loop_clock(cfg), StopFlag(), seconds,
+                sched = run_controller(node, bus, clock, StopFlag(), seconds,
                                        watch=rig.exit_reason)
             finally:
                 restore(rt)
@@ -99,18 +125,20 @@ def bridge(cfg, path: str, seconds: float, extra=()):
             raise SmaHilError(rig.died)
         with np.load(f"{work}/rig.npz") as z:
             e2e = z["latency_ns"].copy()
-    return e2e, sched, rt.describe(), node
+    return e2e, sched, rt.describe(), node, send.summary()
 
 
 def run(args, cfg, bench: str) -> int:
     bus_cfg, child_sets = claim(cfg.bus)            # a channel of this benchmark's own
     cfg = dataclasses.replace(cfg, bus=bus_cfg)
-    raw, raw_sent = raw_echo(cfg, _table(cfg.bus), args.seconds)
+    before, sent_before = raw_echo(cfg, _table(cfg.bus), args.seconds / 2)
     udp = udp_sent = None
     if cfg.bus.interface == "sma_local":            # beside the bus it replaced
         udp, udp_sent = raw_echo(cfg, udp_loopback_table(), args.seconds)
     extra = [a for o in (*(args.set or ()), *child_sets) for a in ("--set", o)]
-    e2e, sched, rt_desc, node = bridge(cfg, bench, args.seconds, extra)
+    e2e, sched, rt_desc, node, send_s = bridge(cfg, bench, args.seconds, extra)
+    after, sent_after = raw_echo(cfg, _table(cfg.bus), args.seconds / 2)
+    raw, raw_sent = np.concatenate([before, after]), sent_before + sent_after
     st = sched.stats()
     cpu = cfg.runner.cpu if cfg.runner.cpu >= 0 else None
     ct = run_cyclictest(args.seconds, interval_us=1000, priority=cfg.runner.priority or 80, cpu=cpu)
@@ -119,8 +147,11 @@ def run(args, cfg, bench: str) -> int:
     late_s, resp_s = st["lateness"], st["response"]
     out = {
         "bench": bench, "bus": cfg.bus.describe(), "seconds": args.seconds, "realtime": rt_desc,
-        "raw_echo_round_trip_us": raw_s, "udp_loopback_raw_echo_round_trip_us": udp_s,
+        "raw_echo_round_trip_us": raw_s,
+        "raw_echo_p50_before_after_us": [summary_us(before)["p50_us"], summary_us(after)["p50_us"]],
+        "udp_loopback_raw_echo_round_trip_us": udp_s,
         "bridge_round_trip_us": e2e_s, "bridge_response_us": resp_s,
+        "bridge_command_send_us": send_s,
         "loop_lateness_us": late_s, "loop_overruns": st["overruns"], "loop_skipped": st["skipped"],
         "cyclictest_us": ct if ct else None,
         "cyclictest_note": None if ct else (unavailable_reason() or "cyclictest failed"),
@@ -156,9 +187,11 @@ def _print(out, args, rt_desc, ct) -> None:
     f, lat = summary._f, summary._lat
     lines = summary.verdict_lines(out["verdict"]) + [
         f"bench     {out['bench']} on {out['bus']}, {args.seconds:g} s each; {rt_desc}",
-        "raw echo  " + lat(out["raw_echo_round_trip_us"], "round trip"),
+        "raw echo  " + lat(out["raw_echo_round_trip_us"], "round trip") + " (p50 "
+        + " before / ".join(f(x) for x in out["raw_echo_p50_before_after_us"]) + " after the bridge)",
         "bridge    " + lat(out["bridge_round_trip_us"], "round trip (report -> command, by the rig)"),
         "          " + lat(out["bridge_response_us"], "own cost, report received -> command sent"),
+        "          " + lat(out["bridge_command_send_us"], "of which the command's send call"),
         "loop      " + lat(out["loop_lateness_us"], "lateness") + f", overruns {out['loop_overruns']}",
         "machine   " + (lat(ct, "cyclictest lateness") if ct else f"cyclictest: {out['cyclictest_note']}"),
         f"ratios    round trip p50 {f(out['round_trip_ratio_p50'])} (goal <= {GOAL_RATIO_P50:g}), "
