@@ -83,6 +83,7 @@ class LocalBus(can.BusABC):
         self._closed = True                 # until fully open: shutdown() then only cleans
         self._lock = threading.Lock()       # link table: send and receive may be two threads
         self._links: dict[int, _Link] = {}
+        self._peers: tuple[_Link, ...] = ()  # the links a frame goes out on (not our own):
         self._dir: ChannelDir | None = None
         self._listener: socket.socket | None = None
         self._lfd = -1
@@ -162,7 +163,13 @@ class LocalBus(can.BusABC):
     # -- the link table ---------------------------------------------------------------
     def _add(self, link: _Link) -> None:
         self._links[link.fd] = link
+        self._relinked()
         self._epoll.register(link.fd, select.EPOLLIN | select.EPOLLRDHUP)
+
+    def _relinked(self) -> None:
+        """After the table changed (under the lock): the tuple each send walks, rebuilt
+        here rather than copied per frame (an allocation on a 1 kHz path)."""
+        self._peers = tuple(link for link in self._links.values() if not link.own)
 
     def _accept(self) -> None:
         with self._lock:
@@ -188,6 +195,7 @@ class LocalBus(can.BusABC):
         with self._lock:
             if self._links.pop(link.fd, None) is None:
                 return                                      # the other thread was first
+            self._relinked()
             try:
                 self._epoll.unregister(link.fd)
             except (OSError, ValueError):                   # closed by shutdown() meanwhile
@@ -233,9 +241,8 @@ class LocalBus(can.BusABC):
         with self._lock:    # a peer joined: link it before this frame goes out; the lock
             if self._lpoll.poll(0):     # also waits for an accept under way in a reader
                 self._accept_locked()
-        for link in tuple(self._links.values()):
-            if not link.own:
-                self._send_on(link, record)
+        for link in self._peers:
+            self._send_on(link, record)
         if self._own_tx is not None:
             try:
                 self._own_tx.send(record, _SEND)
@@ -366,6 +373,7 @@ class LocalBus(can.BusABC):
             for link in self._links.values():
                 link.sock.close()
             self._links.clear()
+            self._relinked()
         for sock in (self._listener, self._own_tx):
             if sock is not None:
                 sock.close()
