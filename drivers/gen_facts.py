@@ -16,11 +16,11 @@ checked-in module and the DBC disagree.  Regenerate after editing the DBC::
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
-from .protocol import Protocol, load_protocol
+from . import generate
+from .protocol import Protocol
 
 TARGET = Path(__file__).resolve().parent.parent / "firmware_model" / "dbc_facts.py"
 # readable class names for the value tables (any other table gets Message + Signal)
@@ -67,18 +67,7 @@ def render(proto: Protocol) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m drivers.gen_facts", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--check", action="store_true", help="only say whether it is up to date")
-    a = ap.parse_args(argv)
-    text = render(load_protocol())
-    if a.check:
-        same = TARGET.exists() and TARGET.read_text() == text
-        print(f"{TARGET}: {'up to date' if same else 'OUT OF DATE: run python -m drivers.gen_facts'}")
-        return 0 if same else 1
-    TARGET.write_text(text)
-    print(f"wrote {TARGET}")
-    return 0
+    return generate.main(argv, "drivers.gen_facts", __doc__, TARGET, render)
 
 
 if __name__ == "__main__":

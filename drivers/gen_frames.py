@@ -28,16 +28,16 @@ a ``ConfigError`` naming the signal (the compiled form would need a 64-bit word 
 """
 from __future__ import annotations
 
-import argparse
 import hashlib
 import sys
 from pathlib import Path
 
 import cantools.database.conversion as conv
 
+from . import generate
 from .codegen import physical_expr, raw_expr
 from .errors import ConfigError
-from .protocol import Protocol, load_protocol
+from .protocol import Protocol
 
 TARGET = Path(__file__).resolve().parent.parent / "firmware_model" / "dbc_frames.py"
 MAX_BITS = 56     # a signal's bits plus its offset in its first byte stay inside an int64
@@ -141,18 +141,7 @@ def render(proto: Protocol) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m drivers.gen_frames", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--check", action="store_true", help="only say whether it is up to date")
-    a = ap.parse_args(argv)
-    text = render(load_protocol())
-    if a.check:
-        same = TARGET.exists() and TARGET.read_text() == text
-        print(f"{TARGET}: {'up to date' if same else 'OUT OF DATE: run python -m drivers.gen_frames'}")
-        return 0 if same else 1
-    TARGET.write_text(text)
-    print(f"wrote {TARGET}")
-    return 0
+    return generate.main(argv, "drivers.gen_frames", __doc__, TARGET, render)
 
 
 if __name__ == "__main__":
