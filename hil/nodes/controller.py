@@ -91,10 +91,12 @@ class ControllerNode(NodeBase):
 
     def _use_compiled_frames(self, protocol) -> None:
         """The report checked and decoded, the firmware stepped and the command encoded in
-        compiled code (``firmware_model.frames``): with the paper's law compiled, and the
-        DBC the frames were generated from.  Both calls run once here, on copies, so their
-        machine code is loaded now and not on the first report."""
-        if not self.fw.compiled or fingerprint(protocol) != dbc_frames.FINGERPRINT:
+        compiled code (``firmware_model.frames``): with the paper's law compiled, the DBC
+        the frames were generated from, and no subclass taking reports its own way.  Both
+        calls run once here, on copies, so their machine code is loaded now and not on the
+        first report."""
+        if not self.fw.compiled or fingerprint(protocol) != dbc_frames.FINGERPRINT \
+                or type(self).on_EncoderReport is not ControllerNode.on_EncoderReport:
             return
         self._tx_buf = np.zeros(dbc_frames.HeaterCommand_LEN, dtype=np.uint8)
         frames.report_in(bytearray(dbc_frames.EncoderReport_LEN), -1, self._rx.copy())
