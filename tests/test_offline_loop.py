@@ -97,8 +97,3 @@ def test_the_compiled_laws_telemetry_read_at_once_is_its_fields_one_by_one():
     by_field = tuple(getattr(fw.law, a) for _, a in fw._telemetry)
     assert fw.telemetry_values() == by_field and any(v != 0.0 for v in by_field)
 
-
-def test_the_compiled_rows_fixed_part_is_the_offline_columns():
-    # closed_loop writes ROW_FIXED columns before the law's telemetry; offline names them
-    from hil.runtime import closed_loop
-    assert closed_loop.ROW_FIXED == len(offline.COLUMNS)

@@ -25,8 +25,11 @@ from hil.physics.jit import njit, overload
 
 # the firmware's outputs per tick, in ``out``: duties, the reference used, telemetry
 OUT_DUTY_POS, OUT_DUTY_NEG, OUT_THETA_D, OUT_TELEMETRY = range(4)
-# the row's columns before the law's telemetry (hil/runtime/offline.py names them)
-ROW_FIXED = 13
+# a series row: these columns, written below in this order, then the law's telemetry
+COLUMNS = ("t_s", "theta_rad", "theta_d_rad", "omega_meas_rad_s", "duty_pos", "duty_neg",
+           "power_pos_W", "power_neg_W", "temp_pos_K", "temp_neg_K", "h_pos", "h_neg",
+           "force_a_N")
+ROW_FIXED = len(COLUMNS)
 
 
 def fw_tick(fw, theta, omega, temp_pos, temp_neg, out, tele):

@@ -34,9 +34,7 @@ from hil.runtime import closed_loop as cl
 
 BLOCK_TICKS = 1 << 14        # ticks per compiled call (the encoder's noise drawn per block)
 
-COLUMNS = ("t_s", "theta_rad", "theta_d_rad", "omega_meas_rad_s", "duty_pos", "duty_neg",
-           "power_pos_W", "power_neg_W", "temp_pos_K", "temp_neg_K", "h_pos", "h_neg",
-           "force_a_N")
+COLUMNS = cl.COLUMNS              # the series' columns before the law's telemetry
 
 
 @dataclass
