@@ -256,3 +256,15 @@ def test_latency_command_reports_ratios(bench, tmp_path):
     else:
         assert m["lateness_ratio_p99"] > 0
     assert (tmp_path / "lat.png").stat().st_size > 10_000
+
+
+def test_latency_names_the_rigs_fault_too(bench, tmp_path):
+    """A rig that latches (here over-temperature, with a 1 K limit the wires pass at once)
+    is in the verdict: before, only the controller's fault was checked."""
+    cfg, _ = bench
+    out = tmp_path / "lat.json"
+    p = cli("latency", cfg, "--seconds", "0.5", "--json", out,
+            "--set", "thermal.temp_limit_K=1.0", "--set", "safety.derate_start_K=0.5")
+    rc, text = ended(p, 120)
+    headline = json.loads(out.read_text())["verdict"]["headline"]
+    assert rc == 1 and headline.startswith("NOT HELD") and "rig OVERTEMP" in headline, text

@@ -30,7 +30,7 @@ from drivers.protocol import load_protocol
 from drivers.roundtrip import round_trips, start_peer, stop_peer, summary_us, udp_loopback_table, \
     wait_answered
 from hil.app import report, summary, verdict as vd
-from hil.app.run import loop_clock, rt_settings
+from hil.app.run import loop_clock, read_rig, rt_settings
 from firmware_model import dbc_frames
 from hil.measure.cyclictest import run_cyclictest, unavailable_reason
 from hil.measure.timing_stats import LatencyRecorder, safe_ratio
@@ -123,9 +123,8 @@ def bridge(cfg, path: str, seconds: float, extra=()):
                 rig.stop()
         if rig.died:
             raise SmaHilError(rig.died)
-        with np.load(f"{work}/rig.npz") as z:
-            e2e = z["latency_ns"].copy()
-    return e2e, sched, rt.describe(), node, send.summary()
+        stats, series = read_rig(work)
+    return series["latency_ns"], sched, rt.describe(), node, send.summary(), stats
 
 
 def run(args, cfg, bench: str) -> int:
@@ -136,7 +135,7 @@ def run(args, cfg, bench: str) -> int:
     if cfg.bus.interface == "sma_local":            # beside the bus it replaced
         udp, udp_sent = raw_echo(cfg, udp_loopback_table(), args.seconds)
     extra = [a for o in (*(args.set or ()), *child_sets) for a in ("--set", o)]
-    e2e, sched, rt_desc, node, send_s = bridge(cfg, bench, args.seconds, extra)
+    e2e, sched, rt_desc, node, send_s, rig_stats = bridge(cfg, bench, args.seconds, extra)
     after, sent_after = raw_echo(cfg, _table(cfg.bus), args.seconds / 2)
     raw, raw_sent = np.concatenate([before, after]), sent_before + sent_after
     st = sched.stats()
@@ -173,7 +172,9 @@ def run(args, cfg, bench: str) -> int:
               f">= {MIN_SAMPLE_FRACTION * expected:.0f}",
               f"{name.split('_samples')[0]}: only {d['count']} round trips of {expected:.0f} "
               "expected: the measurement is not valid")
-    vd.check_faults(v, node.stats()["controller_first_fault"], None, None)
+    # the root fault of the two sides (a rig's CMD_TIMEOUT, not the RIG_FAULT that follows)
+    vd.check_faults(v, node.stats()["controller_first_fault"], rig_stats.get("rig_first_fault"),
+                    None)
     out["verdict"] = v.as_dict()
     _print(out, args, rt_desc, ct)
     if args.json:

@@ -104,7 +104,7 @@ def cmd_run(args, cfg, bench: str) -> int:
             if rig is not None:
                 rig.stop()
         died = rig.died if rig is not None else None
-        rig_stats, rig_series = _read_rig(work) if rig is not None and not died else ({}, None)
+        rig_stats, rig_series = read_rig(work) if rig is not None and not died else ({}, None)
     out = merge(cfg, node, sched, rt.describe(), rig_stats, rig_series, trace)
     out["bench"], out["ended"], out["memory"] = bench, sched.ended, mem.summary()
     v = run_verdict(cfg, out, node, sched, expect, args, died, stop.signal)
@@ -179,7 +179,8 @@ def _progress(second: int, node) -> None:
           f"steps {node.steps}  missed {node.missed_reports}", end="", file=sys.stderr, flush=True)
 
 
-def _read_rig(work: str):
+def read_rig(work: str):
+    """The rig child's stats (rig.json) and series (rig.npz) from its run directory."""
     try:
         stats = json.loads(Path(work, "rig.json").read_text())
         with np.load(Path(work, "rig.npz")) as z:
