@@ -15,7 +15,8 @@ Measured in one run, each for ``--seconds``:
 3. the machine's floor: cyclictest at the same period and CPU (rt-tests installed).
 Ratios (bridge / floor) are what to read: absolute figures move with the machine's load.
 Verdict: held when every measurement is valid (at least 90 % of the expected samples)
-and the loop latched no fault; the goals are figures, printed with their bounds.
+and neither the controller nor the rig latched a fault; the goals are figures, printed with
+their bounds.
 """
 from __future__ import annotations
 
