@@ -241,16 +241,20 @@ def test_a_reader_that_goes_away_ends_the_command_without_a_traceback(tmp_path):
     assert p.wait(60) == 141 and p.stderr.read() == b""
 
 
-def test_a_reader_gone_before_the_summary_costs_no_output_file(tmp_path):
+@pytest.mark.parametrize("command", [
+    ("sim", "--duration", "0.05", "--csv", "m.csv"),
+    ("bench-plant", "--steps", "2000"),
+    ("latency", "--seconds", "0.3")], ids=lambda c: c[0])
+def test_a_reader_gone_before_the_summary_costs_no_output_file(tmp_path, command):
     # `sma-hil sim --json m.json | head -1`: the files are written before the summary
-    p = subprocess.Popen([sys.executable, "-m", "hil", "sim", "--duration", "0.05", "--json",
-                          "m.json", "--csv", "m.csv"], cwd=tmp_path,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    p = subprocess.Popen([sys.executable, "-m", "hil", *command, "--json", "m.json"],
+                         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          # unbuffered: the summary meets the closed pipe when printed; block
                          # buffering would hold it until the exit's flush, after the files,
                          # and the test would pass whatever the order
                          env={**os.environ, "PYTHONUNBUFFERED": "1"})
     p.stdout.close()
     assert p.wait(120) == 141 and p.stderr.read() == b""
-    assert json.loads((tmp_path / "m.json").read_text())["verdict"]["held"]
-    assert (tmp_path / "m.csv").read_text().count("\n") > 10
+    assert "headline" in json.loads((tmp_path / "m.json").read_text())["verdict"]
+    if command[0] == "sim":
+        assert (tmp_path / "m.csv").read_text().count("\n") > 10

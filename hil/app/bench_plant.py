@@ -109,8 +109,8 @@ def run(args, cfg, bench: str) -> int:
         "whole offline loop per tick [us] (median)":
             1e6 / (cfg.controller.rate_Hz * statistics.median(rtf)),
     }
+    if args.json:          # the file first: a reader gone (| head) must not cost it
+        report.write_json(args.json, dict(rows, bench=bench, verdict=v.as_dict()))
     print("\n".join(summary.verdict_lines(v.as_dict())))
     print(report.table(rows, f"plant benchmark ({bench})"))
-    if args.json:
-        report.write_json(args.json, dict(rows, bench=bench, verdict=v.as_dict()))
     return vd.exit_status(None, v)

@@ -177,11 +177,11 @@ def run(args, cfg, bench: str) -> int:
     vd.check_faults(v, node.stats()["controller_first_fault"], rig_stats.get("rig_first_fault"),
                     None)
     out["verdict"] = v.as_dict()
-    _print(out, args, rt_desc, ct)
-    if args.json:
+    if args.json:          # the files first: a reader gone (| head) must not cost them
         report.write_json(args.json, out)
     if args.plot:
         _plot(args.plot, raw, e2e, sched.lateness.values_ns(), ct)
+    _print(out, args, rt_desc, ct)
     return vd.exit_status(None, v)
 
 
