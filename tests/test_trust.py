@@ -57,10 +57,6 @@ class Running:
         return out, self.err.decode()
 
 
-
-
-
-
 def test_the_default_run_holds_from_an_empty_directory_and_says_so_briefly(tmp_path):
     r = rerun_on_stall(lambda: sma("run", "--duration", "0.5", "--json", "ok.json",
                                    cwd=tmp_path), tmp_path / "ok.json", "run from an empty directory")

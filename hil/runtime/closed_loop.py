@@ -18,7 +18,7 @@ previous tick's before), as a rig applies a command when it arrives.
 """
 from __future__ import annotations
 
-from firmware_model import firmware as fwm, sliding_mode as sm, supervisor as sv
+from firmware_model import firmware as fwm, supervisor as sv
 from hil.measure.series import series_offer
 from hil.physics import aero, plant as pl, sensor
 from hil.physics.jit import njit, overload
