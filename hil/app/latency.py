@@ -30,9 +30,9 @@ from drivers.errors import SmaHilError
 from drivers.protocol import load_protocol
 from drivers.roundtrip import round_trips, start_peer, stop_peer, summary_us, udp_loopback_table, \
     wait_answered
+from firmware_model import dbc_frames
 from hil.app import report, summary, verdict as vd
 from hil.app.run import loop_clock, read_rig, rt_settings
-from firmware_model import dbc_frames
 from hil.measure.cyclictest import run_cyclictest, unavailable_reason
 from hil.measure.timing_stats import LatencyRecorder, safe_ratio
 from hil.nodes.controller import ControllerNode
