@@ -13,7 +13,8 @@ Regenerate after editing the DBC::
 
 Per message ``M`` (names and indices from the DBC, nothing written by hand):
 
-- ``M_ID``, ``M_LEN``, ``M_DATA_ID`` and ``M_<signal>``, the signal's index in DBC order;
+- ``M_ID``, ``M_LEN``, ``M_DATA_ID``, ``M_SIGNALS`` (how many) and ``M_<signal>``, the
+  signal's index in DBC order;
 - ``decode_M(data, out) -> int``: ``data`` of exactly ``M_LEN`` bytes (the caller checks
   the length); the physical values, in DBC order, into the float64 array ``out``; returns
   -1, or the index of the first value outside its DBC range (``out`` is then untouched);
@@ -134,7 +135,8 @@ def render(proto: Protocol) -> str:
     for name, codec in proto.messages.items():
         _check(name, codec)
         out.append(f"\n{name}_ID = {codec.frame_id:#x}\n{name}_LEN = {codec.length}\n"
-                   f"{name}_DATA_ID = {codec.e2e.data_id:#x}\n")
+                   f"{name}_DATA_ID = {codec.e2e.data_id:#x}\n"
+                   f"{name}_SIGNALS = {len(codec.signals)}\n")
         out += [f"{name}_{s} = {i}\n" for i, s in enumerate(codec.signals)]
     out += [source(name, codec) for name, codec in proto.messages.items()]
     return "".join(out)

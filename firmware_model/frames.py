@@ -25,6 +25,8 @@ from firmware_model.jit import njit
 
 
 def _crc8_table(poly: int) -> np.ndarray:
+    """drivers.e2e's table once more: the firmware imports nothing of the drivers (an MCU
+    has neither cantools nor python-can); tests/test_frames.py checks the two CRCs agree."""
     table = np.zeros(256, dtype=np.int64)
     for byte in range(256):
         crc = byte
@@ -38,7 +40,7 @@ CRC8H2F = _crc8_table(0x2F)         # AUTOSAR Crc_CalculateCRC8H2F's polynomial
 
 # the received report the compiled command step reads: echo, angle, rate
 RX_SEQ, RX_ANGLE, RX_RATE, RX_SIZE = range(4)
-_SCRATCH = db.EncoderReport_LEN     # a decode's values land here before they are accepted
+_SCRATCH = db.EncoderReport_SIGNALS  # a decode's values land here before they are accepted
 
 
 def rx_array() -> np.ndarray:

@@ -74,6 +74,7 @@ def test_the_module_functions_are_the_generated_source_compiled():
     for name, c in PROTO.messages.items():
         assert getattr(dbc_frames, f"{name}_ID") == c.frame_id
         assert getattr(dbc_frames, f"{name}_DATA_ID") == c.e2e.data_id
+        assert getattr(dbc_frames, f"{name}_SIGNALS") == len(c.signals)
         assert [getattr(dbc_frames, f"{name}_{s}") for s in c.signals] == list(range(len(c.signals)))
         assert isinstance(getattr(dbc_frames, f"decode_{name}"), numba.core.registry.CPUDispatcher)
 
