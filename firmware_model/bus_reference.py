@@ -56,9 +56,7 @@ class BusReference:
     def __init__(self, dt: float, timeout_ticks: int, extrapolate_ticks: int, on_stale: int,
                  safe_rad: float, ramp_rad_s: float, max_angle_rad: float,
                  max_rate_rad_s: float, max_accel_rad_s2: float):
-        check_number("dt", dt, 0.0)
-        if not dt > 0:
-            raise ValueError(f"dt must be > 0, got {dt!r}")
+        check_number("dt", dt, 0.0, strict=True)
         for name, v in (("timeout_ticks", timeout_ticks), ("extrapolate_ticks", extrapolate_ticks)):
             if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < AGE_NEVER:
                 raise ValueError(f"{name} must be an integer in [0, {AGE_NEVER}), got {v!r}")
