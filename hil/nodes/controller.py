@@ -41,7 +41,7 @@ AGE_NEVER = 1 << 30
 # plain ints: a comparison with an IntEnum member costs its attribute lookup each tick
 _RIG_ARMED, _ARMED, _RUNNING, _FAULT = (int(RigState.ARMED), int(sv.ARMED), int(sv.RUNNING),
                                         int(sv.FAULT))
-_STATE, _COMMAND_ID = sv.STATE, dbc_frames.HeaterCommand_ID
+_STATE, _REPORT_ID, _COMMAND_ID = sv.STATE, dbc_frames.EncoderReport_ID, dbc_frames.HeaterCommand_ID
 
 
 class ControllerNode(NodeBase):
@@ -104,7 +104,6 @@ class ControllerNode(NodeBase):
                            self._tx_buf, 0, False, 0, 0, math.nan, math.nan)
         self._fast = (self.rx.receivers["EncoderReport"], self.senders["HeaterCommand"],
                       self.fw.arrays())
-        self._report_id = dbc_frames.EncoderReport_ID
 
     seq = property(lambda self: int(self._rx[frames.RX_SEQ]))
     angle = property(lambda self: float(self._rx[frames.RX_ANGLE]))
@@ -118,7 +117,7 @@ class ControllerNode(NodeBase):
         """A report exactly right takes the compiled path; every other frame, and a report
         it did not accept, the checked one (``NodeBase.handle``), which says why."""
         fast = self._fast
-        if fast is not None and msg.arbitration_id == self._report_id \
+        if fast is not None and msg.arbitration_id == _REPORT_ID \
                 and not msg.is_extended_id:
             rcv = fast[0]
             last = rcv.last_counter
@@ -273,8 +272,10 @@ class ControllerNode(NodeBase):
         if fw.ran:
             if self.run_start_ns is None:
                 self.run_start_ns = now_ns
-            self.series.append(((now_ns - self.run_start_ns) * 1e-9, self.angle, self.rate,
-                                fw.theta_d, fw.duty_pos, fw.duty_neg, fw.state)
+            rx = self._rx                      # item(): a float, not a numpy scalar
+            self.series.append(((now_ns - self.run_start_ns) * 1e-9, rx.item(frames.RX_ANGLE),
+                                rx.item(frames.RX_RATE), fw.theta_d, fw.duty_pos, fw.duty_neg,
+                                fw.state)
                                + fw.telemetry_values())
             self.steps += 1
 
