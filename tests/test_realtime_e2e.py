@@ -246,9 +246,11 @@ def test_latency_command_reports_ratios(bench, tmp_path):
         assert k in m
     assert m["raw_echo_round_trip_us"]["count"] > 300 and m["bridge_round_trip_us"]["count"] > 300
     assert m["round_trip_ratio_p50"] > 0
-    # the floor is measured on both sides of the bridge; the send call is part of the cost
-    before, after = m["raw_echo_p50_before_after_us"]
-    assert min(before, after) <= m["raw_echo_round_trip_us"]["p50_us"] <= max(before, after)
+    # the floor is measured on both sides of the bridge, pooled; the send call is part of
+    # the cost
+    before, after = m["raw_echo_before_after_us"]
+    assert before["count"] > 100 and after["count"] > 100
+    assert before["count"] + after["count"] == m["raw_echo_round_trip_us"]["count"]
     send, own = m["bridge_command_send_us"], m["bridge_response_us"]
     assert send["count"] >= own["count"] - 5 and 0 < send["p50_us"] < own["p50_us"]
     if m["cyclictest_us"] is None:                 # rt-tests not installed: said, not faked

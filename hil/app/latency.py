@@ -148,7 +148,7 @@ def run(args, cfg, bench: str) -> int:
     out = {
         "bench": bench, "bus": cfg.bus.describe(), "seconds": args.seconds, "realtime": rt_desc,
         "raw_echo_round_trip_us": raw_s,
-        "raw_echo_p50_before_after_us": [summary_us(before)["p50_us"], summary_us(after)["p50_us"]],
+        "raw_echo_before_after_us": [summary_us(before, sent_before), summary_us(after, sent_after)],
         "udp_loopback_raw_echo_round_trip_us": udp_s,
         "bridge_round_trip_us": e2e_s, "bridge_response_us": resp_s,
         "bridge_command_send_us": send_s,
@@ -190,7 +190,8 @@ def _print(out, args, rt_desc, ct) -> None:
     lines = summary.verdict_lines(out["verdict"]) + [
         f"bench     {out['bench']} on {out['bus']}, {args.seconds:g} s each; {rt_desc}",
         "raw echo  " + lat(out["raw_echo_round_trip_us"], "round trip") + " (p50 "
-        + " before / ".join(f(x) for x in out["raw_echo_p50_before_after_us"]) + " after the bridge)",
+        + " before / ".join(f(h["p50_us"]) for h in out["raw_echo_before_after_us"])
+        + " after the bridge)",
         "bridge    " + lat(out["bridge_round_trip_us"], "round trip (report -> command, by the rig)"),
         "          " + lat(out["bridge_response_us"], "own cost, report received -> command sent"),
         "          " + lat(out["bridge_command_send_us"], "of which the command's send call"),
