@@ -1,0 +1,159 @@
+"""Where the bridge's own cost goes (docs/realtime.md, "The bridge's own cost").
+
+    python scripts/bridge_cost.py stages [--seconds 5]   # per-stage probes in the real loop
+    python scripts/bridge_cost.py pairs [--rounds 5]     # compiled frames off / on, alternating
+    python scripts/bridge_cost.py cold-start             # a ControllerNode on an empty numba cache
+
+``stages`` runs the bridge phase of ``sma-hil latency`` with clock probes around the
+report's handling, the tick, the compiled call and sma_local's socket call, and prints
+each stage's p50 / p90.  The probes cost ~1 µs each on a cold cache, so the stages sum
+to more than a plain run's own cost.  ``pairs`` runs that bridge phase with
+``ControllerNode(compiled_frames=False)`` and ``True`` in turn (3 s each) and prints each
+run's own cost p50.  ``cold-start`` builds a ControllerNode in a child process with
+``NUMBA_CACHE_DIR`` set to an empty directory, then again from that cache.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from drivers import local_bus as lb                      # noqa: E402
+from drivers.bus import claim                            # noqa: E402
+from firmware_model import dbc_frames, frames            # noqa: E402
+from hil.app import latency                              # noqa: E402
+from hil.bench import benches, config                    # noqa: E402
+from hil.nodes import controller as ctl                  # noqa: E402
+
+BENCH = "virtual_rig"
+
+
+def _bridge(seconds: float, node_factory=ctl.ControllerNode):
+    path = benches.resolve(BENCH)
+    cfg = config.load(path)
+    bus_cfg, child_sets = claim(cfg.bus)
+    cfg = dataclasses.replace(cfg, bus=bus_cfg)
+    latency.ControllerNode = node_factory
+    try:
+        return latency.bridge(cfg, str(path), seconds, [a for o in child_sets for a in ("--set", o)])
+    finally:
+        latency.ControllerNode = ctl.ControllerNode
+
+
+def stages(seconds: float) -> None:
+    mono, rec = time.monotonic_ns, {k: [] for k in ("stamp", "h0", "h1", "c0", "f0", "f1",
+                                                    "s0", "s1", "t1")}
+
+    def wrap(cls, name, before, after, only=lambda *a: True):
+        orig = getattr(cls, name)
+
+        def probed(*a):
+            if not only(*a):
+                return orig(*a)
+            rec[before].append(mono())
+            r = orig(*a)
+            rec[after].append(mono())
+            return r
+        setattr(cls, name, probed)
+
+    handle = ctl.ControllerNode.handle
+
+    def stamped(self, msg, now):
+        if msg.arbitration_id == dbc_frames.EncoderReport_ID:
+            rec["stamp"].append(now)
+        handle(self, msg, now)
+    ctl.ControllerNode.handle = stamped
+    wrap(ctl.ControllerNode, "handle", "h0", "h1",
+         lambda self, msg, now: msg.arbitration_id == dbc_frames.EncoderReport_ID)
+    wrap(ctl.ControllerNode, "command", "c0", "t1")
+    wrap(frames, "command_out", "f0", "f1")
+    wrap(lb.LocalBus, "_send_on", "s0", "s1",       # the HeaterCommand's record: ID 0x120
+         lambda self, link, record: record[4:6] == dbc_frames.HeaterCommand_ID.to_bytes(2, "little"))
+    _bridge(seconds)
+    a = {k: np.array(v, dtype=np.int64) for k, v in rec.items()}
+
+    def after(t, later):               # each t's first event in ``later`` at or after it
+        i = np.searchsorted(later, t)
+        ok = i < len(later)
+        return ok, i[ok]
+
+    def show(name, d):
+        d = d[(d >= 0) & (d < 5_000_000)] / 1e3
+        print(f"{name:34s} p50 {np.percentile(d, 50):7.1f}  p90 {np.percentile(d, 90):7.1f} us"
+              f"  (n = {d.size})")
+    ok, c = after(a["h1"], a["c0"])
+    h0, h1, stamp, c0 = a["h0"][ok], a["h1"][ok], a["stamp"][ok], a["c0"][c]
+    okf, f = after(c0, a["f0"])
+    oks, s = after(a["f1"][f], a["s0"])
+    okt, t = after(a["s1"][s], a["t1"])
+    show("stamp -> handling the report", h0 - stamp)
+    show("handling the report", h1 - h0)
+    show("handled -> the tick's command()", c0 - h1)
+    show("command() -> the compiled call", a["f0"][f] - c0[okf])
+    show("the compiled call", a["f1"][f] - a["f0"][f])
+    show("-> the socket call", a["s0"][s] - a["f1"][f][oks])
+    show("the socket call (kernel)", a["s1"][s] - a["s0"][s])
+    show("-> command() returned", a["t1"][t] - a["s1"][s][okt])
+    show("own cost: stamp -> command() returned", a["t1"][c] - stamp)
+
+
+def pairs(rounds: int) -> None:
+    own = {False: [], True: []}
+    for _ in range(rounds):
+        for compiled in (False, True):
+            factory = functools.partial(ctl.ControllerNode, compiled_frames=compiled)
+            _e2e, sched, _rt, node, _send, _rig = _bridge(3.0, factory)
+            assert (node._fast is not None) == compiled
+            own[compiled].append(sched.stats()["response"]["p50_us"])
+            print(f"compiled frames {'on ' if compiled else 'off'}: own cost p50 "
+                  f"{own[compiled][-1]:.1f} us", flush=True)
+    for compiled, v in own.items():
+        print(f"{'on ' if compiled else 'off'}: median of {len(v)} runs {np.median(v):.1f} us")
+
+
+def cold_start() -> None:
+    code = ("import time, can; from hil.bench import config; from drivers.protocol import "
+            "load_protocol; from hil.nodes.controller import ControllerNode; "
+            f"cfg = config.load({str(ROOT / 'bench_configs' / 'virtual_rig.toml')!r}); "
+            "b = can.Bus(interface='virtual', channel='cold'); t = time.perf_counter(); "
+            "n = ControllerNode(cfg, load_protocol(), b); "
+            "print(f'{time.perf_counter() - t:.2f} s, compiled frames: {n._fast is not None}'); "
+            "b.shutdown()")
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for what in ("empty cache", "from that cache"):
+            r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env,
+                               capture_output=True, text=True, check=True)
+            print(f"ControllerNode, {what}: {r.stdout.strip()}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="what", required=True)
+    sub.add_parser("stages").add_argument("--seconds", type=float, default=5.0)
+    sub.add_parser("pairs").add_argument("--rounds", type=int, default=5)
+    sub.add_parser("cold-start")
+    a = ap.parse_args()
+    if a.what == "stages":
+        stages(a.seconds)
+    elif a.what == "pairs":
+        pairs(a.rounds)
+    else:
+        cold_start()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
