@@ -237,8 +237,8 @@ def test_faults_from_the_command_line_and_the_bench_file(bench, tmp_path):
 def test_latency_command_reports_ratios(bench, tmp_path):
     cfg, _ = bench
     out = tmp_path / "lat.json"
-    p = cli("latency", cfg, "--seconds", "0.5", "--json", out, "--plot", tmp_path / "lat.png")
-    rc, text = ended(p, 120)
+    rc, text = held_run("latency", cfg, "--seconds", "0.5", "--json", out, "--plot",
+                        tmp_path / "lat.png", out=out, timeout=120)
     assert rc == 0, text
     m = json.loads(out.read_text())
     for k in ("round_trip_ratio_p50", "round_trip_ratio_p99", "lateness_ratio_p99",

@@ -28,6 +28,15 @@ def test_a_low_stepped_fraction_alone_reads_as_a_stall(tmp_path):
     assert stall_reason(1, verdict(tmp_path, {"stepped": (False, 93.4)})) is not None
 
 
+def test_a_latency_measurement_short_of_samples_reads_as_a_stall(tmp_path):
+    # a CI run: "udp_loopback: only 439 round trips of 500 expected"
+    checks = {"raw_echo_samples": (True, 500), "udp_loopback_samples": (False, 439),
+              "bridge_samples": (True, 502), "fault": (True, "none")}
+    assert stall_reason(1, verdict(tmp_path, checks)) is not None
+    checks["fault"] = (False, "x")                 # and a fault that is not timing: not
+    assert stall_reason(1, verdict(tmp_path, checks, "NONE", "OVERTEMP")) is None
+
+
 @pytest.mark.parametrize("checks,cf,rf", [
     ({"fault": (False, "x")}, "NONE", "OVERTEMP"),                 # not timing: a real fault
     ({"fault": (False, "x")}, "RIG_FAULT", "BOTH_DUTIES"),

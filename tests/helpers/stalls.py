@@ -4,8 +4,8 @@ trace is complete, benches do not disturb each other), not this machine's timing
 The default bench latches on a 10 ms gap in reports and a 20 ms gap in commands, as it
 must; a CI machine with two shared vCPUs stalls a process that long now and then (22 ms
 in an hour's soak: docs/realtime.md).  A run that did not hold *only* because of timing —
-every failed check is a latched timeout or overrun (or the stepped fraction those leave),
-nothing else — is started again, at most ``ATTEMPTS`` times, with a warning in the test
+every failed check is a latched timeout or overrun (or the stepped fraction those leave,
+or a latency measurement short of samples), nothing else — is started again, at most ``ATTEMPTS`` times, with a warning in the test
 report naming what the earlier attempt measured.  The same policy as the fault matrix's
 process rows (hil/app/fault_process.py).  A slow bridge fails every attempt; a wrong
 trace, a wrong figure or a crash fails the first.
@@ -20,7 +20,11 @@ from hil.app.fault_process import STALL_FAULTS as TIMING_FAULTS   # the matrix's
 from hil.app.verdict import root_fault
 
 ATTEMPTS = 3
-TIMING_CHECKS = {"fault", "stepped"}
+# a latched fault (judged below), the stepped fraction it leaves, and a measurement of
+# `sma-hil latency` short of its samples (pings unanswered within 5 ms: a stall of the
+# echo's or the bridge's process; a broken echo loses them all, on every attempt)
+TIMING_CHECKS = {"fault", "stepped", "raw_echo_samples", "udp_loopback_samples",
+                 "bridge_samples"}
 
 
 def stall_reason(returncode: int, out: Path) -> str | None:
