@@ -128,6 +128,11 @@ def injected(vcan, tmp_path_factory):
                 inject(name, fid, ext, data)
             good = tx.encode((n.seq, CONTROL_DUTY, 0.0))    # answers the newest report
             inject("valid command", CMD.frame_id, False, good)
+            # a RigStatus goes out while it heats: one status period of ticks first (the
+            # next cansend came sooner than that in a slow guest, and no status showed heat)
+            heating_from = n.ticks
+            rig.wait("sent a status while heating",
+                     lambda: n.ticks > heating_from + n.status_every)
             inject("valid zero command", CMD.frame_id, False, tx.encode((0, 0.0, 0.0)))
             inject("replay of the valid command", CMD.frame_id, False, good)
             time.sleep(0.5)                         # the last RigStatus frames
