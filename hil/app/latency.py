@@ -174,8 +174,10 @@ def run(args, cfg, bench: str) -> int:
               f"{name.split('_samples')[0]}: only {d['count']} round trips of {expected:.0f} "
               "expected: the measurement is not valid")
     # the root fault of the two sides (a rig's CMD_TIMEOUT, not the RIG_FAULT that follows)
-    vd.check_faults(v, node.stats()["controller_first_fault"], rig_stats.get("rig_first_fault"),
-                    None)
+    out["controller"] = {"controller_first_fault": node.stats()["controller_first_fault"]}
+    out["rig"] = {"rig_first_fault": rig_stats.get("rig_first_fault")}
+    vd.check_faults(v, out["controller"]["controller_first_fault"],
+                    out["rig"]["rig_first_fault"], None)
     out["verdict"] = v.as_dict()
     if args.json:          # the files first: a reader gone (| head) must not cost them
         report.write_json(args.json, out)
