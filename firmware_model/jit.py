@@ -141,3 +141,28 @@ def py(fn):
     """The Python form of a compiled function: for a caller in Python that runs it so
     often, on so little work, that a compiled call's dispatch (~0.3 us) costs more."""
     return getattr(fn, "py_func", fn)
+
+
+def entry_point(fn, *args):
+    """``fn(*args)`` once, then the machine code it ran, to be called without numba's
+    per-call dispatch; ``fn`` itself when it is not compiled (or numba's internals moved).
+
+    Why: a 1 kHz loop runs each compiled call after a millisecond asleep, on cold caches,
+    where the dispatch (typing every argument, looking up the specialisation) costs more
+    than the call's work.  One run of ``python scripts/bridge_cost.py dispatch``, cold
+    p50: report_in 16.0 -> 9.5 us, command_out 18.1 -> 10.6 us (hot: 0.39 -> 0.16 and
+    0.60 -> 0.44 us).
+
+    The entry point converts each argument to the type it was compiled for and checks
+    nothing else: an array of another dtype or layout would be read as if it were the
+    right one.  So callers pass it only arguments of the types given here: the same
+    state arrays every call, scalars, and buffers checked by type (``type(x) is
+    bytearray``) before the call.  ``args`` are used for one real call: give copies of
+    state that must not change."""
+    fn(*args)
+    if not _enabled() or not hasattr(fn, "overloads"):
+        return fn
+    try:
+        return fn.overloads[tuple(fn.typeof_pyval(a) for a in args)].entry_point
+    except (AttributeError, KeyError, TypeError):
+        return fn

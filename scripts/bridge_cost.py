@@ -3,6 +3,7 @@
     python scripts/bridge_cost.py stages [--seconds 5]   # per-stage probes in the real loop
     python scripts/bridge_cost.py pairs [--rounds 5]     # compiled frames off / on, alternating
     python scripts/bridge_cost.py cold-start             # a ControllerNode on an empty numba cache
+    python scripts/bridge_cost.py dispatch [--calls 3000] # a compiled call, dispatched or not
 
 ``stages`` runs the bridge phase of ``sma-hil latency`` with clock probes around the
 report's handling, the tick, the compiled call and sma_local's socket call, and prints
@@ -10,7 +11,10 @@ each stage's p50 / p90.  The probes cost ~1 µs each on a cold cache, so the sta
 to more than a plain run's own cost.  ``pairs`` runs that bridge phase with
 ``ControllerNode(compiled_frames=False)`` and ``True`` in turn (3 s each) and prints each
 run's own cost p50.  ``cold-start`` builds a ControllerNode in a child process with
-``NUMBA_CACHE_DIR`` set to an empty directory, then again from that cache.
+``NUMBA_CACHE_DIR`` set to an empty directory, then again from that cache.  ``dispatch``
+times the controller's two compiled calls through numba's dispatcher and through their
+entry points (``firmware_model.jit.entry_point``), each call after 0.9 ms asleep (cold
+caches, as in the 1 kHz loop) and back to back (hot), at SCHED_FIFO when permitted.
 """
 from __future__ import annotations
 
@@ -77,10 +81,26 @@ def stages(seconds: float) -> None:
     wrap(ctl.ControllerNode, "handle", "h0", "h1",
          lambda self, msg, now: msg.arbitration_id == dbc_frames.EncoderReport_ID)
     wrap(ctl.ControllerNode, "command", "c0", "t1")
-    wrap(frames, "command_out", "f0", "f1")
+    entry = ctl.entry_point             # the node's command_out: its entry point, probed
+
+    def probed_entry(fn, *args):
+        held = entry(fn, *args)
+        if fn is not frames.command_out:
+            return held
+
+        def probed(*a):
+            rec["f0"].append(mono())
+            r = held(*a)
+            rec["f1"].append(mono())
+            return r
+        return probed
+    ctl.entry_point = probed_entry
     wrap(lb.LocalBus, "_send_on", "s0", "s1",       # the HeaterCommand's record: ID 0x120
          lambda self, link, record: record[4:6] == dbc_frames.HeaterCommand_ID.to_bytes(2, "little"))
-    _bridge(seconds)
+    try:
+        _bridge(seconds)
+    finally:
+        ctl.entry_point = entry
     a = {k: np.array(v, dtype=np.int64) for k, v in rec.items()}
 
     def after(t, later):               # each t's first event in ``later`` at or after it
@@ -138,6 +158,45 @@ def cold_start() -> None:
             print(f"ControllerNode, {what}: {r.stdout.strip()}")
 
 
+def dispatch(calls: int) -> None:
+    import can
+    from drivers.protocol import load_protocol
+    from firmware_model.jit import entry_point
+    cfg = config.load(benches.resolve(BENCH))
+    bus = can.Bus(interface="virtual", channel=f"dispatch-{os.getpid()}")
+    try:
+        node = ctl.ControllerNode(cfg, load_protocol(), bus)
+    finally:
+        bus.shutdown()
+    state = [a.copy() for a in node.fw.arrays()]
+    rx, tx, data = node._rx.copy(), node._tx_buf.copy(), bytearray(dbc_frames.EncoderReport_LEN)
+    command_args = (*state, rx, tx, 0, False, 0, 0, float("nan"), float("nan"))
+    cases = {"report_in, dispatched": (frames.report_in, (data, -1, rx)),
+             "report_in, entry point": (entry_point(frames.report_in, data, -1, rx), (data, -1, rx)),
+             "command_out, dispatched": (frames.command_out, command_args),
+             "command_out, entry point": (entry_point(frames.command_out, *command_args),
+                                          command_args)}
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(80))
+    except OSError:
+        pass
+    clock, cold = time.perf_counter_ns, {k: [] for k in cases}
+    for _ in range(calls):
+        for name, (fn, args) in cases.items():
+            time.sleep(0.0009)
+            t0 = clock()
+            fn(*args)
+            cold[name].append(clock() - t0)
+    for name, (fn, args) in cases.items():
+        t0 = clock()
+        for _ in range(calls):
+            fn(*args)
+        hot = (clock() - t0) / calls / 1e3
+        c = np.array(cold[name][calls // 10:]) / 1e3
+        print(f"{name:26s} cold p50 {np.percentile(c, 50):6.2f}  p90 {np.percentile(c, 90):6.2f}"
+              f"   hot mean {hot:5.2f} us")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -145,11 +204,14 @@ def main() -> int:
     sub.add_parser("stages").add_argument("--seconds", type=float, default=5.0)
     sub.add_parser("pairs").add_argument("--rounds", type=int, default=5)
     sub.add_parser("cold-start")
+    sub.add_parser("dispatch").add_argument("--calls", type=int, default=3000)
     a = ap.parse_args()
     if a.what == "stages":
         stages(a.seconds)
     elif a.what == "pairs":
         pairs(a.rounds)
+    elif a.what == "dispatch":
+        dispatch(a.calls)
     else:
         cold_start()
     return 0

@@ -21,6 +21,7 @@ from drivers.codec import Codec
 from drivers.errors import ConfigError, ProtocolError, RangeError
 from drivers.protocol import load_protocol
 from firmware_model import dbc_frames, frames
+from firmware_model.jit import entry_point
 from hil.bench import build, config
 from hil.nodes.controller import ControllerNode
 from hil.nodes.rig import RigNode
@@ -145,8 +146,11 @@ def test_the_crc_is_crc8h2f_with_the_data_id():
         assert crc(frame, 8, dbc_frames.HeaterCommand_DATA_ID) == frame[0]
 
 
-@pytest.mark.parametrize("report_in", [frames.report_in, frames.report_in.py_func],
-                         ids=["compiled", "python"])
+# "entry": the machine code called without numba's dispatch, as the controller calls it
+@pytest.mark.parametrize("report_in", [
+    frames.report_in, frames.report_in.py_func,
+    entry_point(frames.report_in, bytearray(8), -1, frames.rx_array())],
+    ids=["compiled", "python", "entry"])
 def test_a_report_is_accepted_exactly_when_the_checked_path_takes_it_as_next(report_in):
     """Random counters (repeats, gaps within and past the tolerance), corrupted bytes and
     values out of range: what the compiled check accepts, the E2E receiver accepts with
@@ -187,8 +191,15 @@ def test_a_report_is_accepted_exactly_when_the_checked_path_takes_it_as_next(rep
     assert outcomes >= {"accepted", "lost", "CrcError", "CounterError", "RangeError"}
 
 
-@pytest.mark.parametrize("command_out", [frames.command_out, frames.command_out.py_func],
-                         ids=["compiled", "python"])
+def _command_out_entry():
+    fw = build.firmware(config.load(ROOT / "bench_configs" / "paper_setpoint.toml"))
+    return entry_point(frames.command_out, *fw.arrays(), frames.rx_array(),
+                       np.zeros(8, dtype=np.uint8), 0, False, 0, 0, math.nan, math.nan)
+
+
+@pytest.mark.parametrize("command_out", [frames.command_out, frames.command_out.py_func,
+                                         _command_out_entry()],
+                         ids=["compiled", "python", "entry"])
 def test_the_command_step_is_the_firmware_tick_and_the_checked_encode(command_out):
     """Two firmwares on the same random inputs: one stepped and encoded by the Python
     path (Firmware.step, E2ESender), one by command_out: the same frames, the same
@@ -269,3 +280,34 @@ def test_a_bad_report_on_the_compiled_path_is_counted_as_the_checked_path_counts
         assert ctl.e2e_errors == 1 and ctl.frames_rejected == 1 and ctl.seq == 3
     finally:
         cb.shutdown()
+
+
+def test_the_controller_calls_both_frames_without_the_dispatch_and_a_bytes_payload_with_it():
+    """The entry points are what the node holds (numba's internals moved would make
+    ``entry_point`` hand back the dispatcher: this says so); a payload that is not a
+    bytearray (an entry point would read any buffer as one) takes the dispatcher and is
+    decoded the same."""
+    cb = can.Bus(interface="virtual", channel=uuid.uuid4().hex)
+    try:
+        ctl = ControllerNode(config.load(ROOT / "bench_configs" / "virtual_rig.toml"), PROTO, cb)
+        for fn, held in ((frames.report_in, ctl._report_in), (frames.command_out, ctl._command_out)):
+            assert held is not fn and type(held).__name__ == "builtin_function_or_method"
+        snd = PROTO.sender("EncoderReport")
+        msg = can.Message(arbitration_id=0x110, data=snd.encode((1, 0.1, 0.0)), is_extended_id=False)
+        ctl.handle(msg, 0)
+        msg = can.Message(arbitration_id=0x110, is_extended_id=False)
+        msg.data, msg.dlc = bytes(snd.encode((2, -0.2, 3.0))), 8
+        ctl.handle(msg, 1)
+        assert ctl.seq == 2 and ctl.angle == pytest.approx(-0.2, abs=1e-7) and ctl.rate == 3.0
+        assert ctl.rx.counts.ok == 2 and ctl.frames_rejected == 0
+    finally:
+        cb.shutdown()
+
+
+def test_entry_point_is_the_function_itself_when_it_is_not_compiled():
+    calls = []
+
+    def f(x):
+        calls.append(x)
+        return x + 1
+    assert entry_point(f, 1) is f and calls == [1]

@@ -28,6 +28,7 @@ import numpy as np
 
 from drivers.gen_frames import fingerprint
 from firmware_model import dbc_frames, frames, supervisor as sv
+from firmware_model.jit import entry_point
 from firmware_model.dbc_facts import (CYCLE_S, ControllerFault, ControllerState,
                                       OperatorAction, RigState)
 from hil.bench import build
@@ -99,9 +100,14 @@ class ControllerNode(NodeBase):
                 or type(self).on_EncoderReport is not ControllerNode.on_EncoderReport:
             return
         self._tx_buf = np.zeros(dbc_frames.HeaterCommand_LEN, dtype=np.uint8)
-        frames.report_in(bytearray(dbc_frames.EncoderReport_LEN), -1, self._rx.copy())
-        frames.command_out(*(a.copy() for a in self.fw.arrays()), self._rx.copy(),
-                           self._tx_buf, 0, False, 0, 0, math.nan, math.nan)
+        # called without numba's dispatch (firmware_model.jit.entry_point): on the types
+        # given here, so every call passes these very arrays, and a report's payload
+        # only when it is a bytearray (python-can's Message makes it one)
+        self._report_in = entry_point(frames.report_in, bytearray(dbc_frames.EncoderReport_LEN),
+                                      -1, self._rx.copy())
+        self._command_out = entry_point(frames.command_out,
+                                        *(a.copy() for a in self.fw.arrays()), self._rx.copy(),
+                                        self._tx_buf.copy(), 0, False, 0, 0, math.nan, math.nan)
         self._fast = (self.rx.receivers["EncoderReport"], self.senders["HeaterCommand"],
                       self.fw.arrays())
 
@@ -119,9 +125,10 @@ class ControllerNode(NodeBase):
         fast = self._fast
         if fast is not None and msg.arbitration_id == _REPORT_ID \
                 and not msg.is_extended_id:
-            rcv = fast[0]
+            rcv, data = fast[0], msg.data
             last = rcv.last_counter
-            counter = frames.report_in(msg.data, -1 if last is None else last, self._rx)
+            counter = (self._report_in if type(data) is bytearray else frames.report_in)(
+                data, -1 if last is None else last, self._rx)
             if counter >= 0:
                 rcv.last_counter = counter
                 rcv.counts.ok += 1
@@ -219,7 +226,7 @@ class ControllerNode(NodeBase):
         k = self.ticks
         if self.bus_ref is not None:           # may trip REFERENCE_TIMEOUT: before the state
             self._tick_reference()
-        st = int(self._sup_i[_STATE])
+        st = self._sup_i.item(_STATE)
         fresh, self.fresh = self.fresh, False
         rig_armed = self.rig_state == _RIG_ARMED
         self._handshake = st == _ARMED and not rig_armed
@@ -241,12 +248,12 @@ class ControllerNode(NodeBase):
                 fw.trip(ControllerFault.RIG_FAULT)
             elif self.rig_status_tick is not None and k - self.rig_status_tick > self.rig_timeout_ticks:
                 fw.trip(ControllerFault.RIG_STATUS_TIMEOUT)
-            st = int(self._sup_i[_STATE])
+            st = self._sup_i.item(_STATE)
         fast = self._fast
         if fast is not None:
             snd = fast[1]
-            after = frames.command_out(*fast[2], self._rx, self._tx_buf, snd.counter, fresh,
-                                       k - self.report_tick, self.e2e_errors, *self.temp_meas)
+            after = self._command_out(*fast[2], self._rx, self._tx_buf, snd.counter, fresh,
+                                      k - self.report_tick, self.e2e_errors, *self.temp_meas)
             if after >= 0:
                 snd.counter = (snd.counter + 1) & 0xF
                 self.transmit(_COMMAND_ID, self._tx_buf.tobytes())

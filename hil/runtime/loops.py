@@ -201,7 +201,8 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float | None,
             return sched
         end = None if duration_s is None else first + int(duration_s * 1e9)
         probe = queued_probe(bus)
-        deadline = _tick(node, sched, clock, first, period, missed=False)
+        command = getattr(node, "command", None)      # looked up once, not per tick
+        deadline = _tick(node, command, sched, clock, clock.now_ns(), first, period, False)
         next_progress = first + 1_000_000_000
         while not stop.set:
             listen(node, bus, clock, deadline, until_fresh=True)
@@ -210,12 +211,16 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float | None,
                 sched.ended = "duration"
                 break
             # what is queued (the deadline may have passed while a long tick ran, with a
-            # report waiting): a backlog's newest report wins
-            take_queued(node, bus, clock, now + period // 4, probe)
+            # report waiting): a backlog's newest report wins.  Nothing queued (almost
+            # always): the tick starts at ``now``, one clock read fewer on the report's way
+            if probe is None or probe():
+                take_queued(node, bus, clock, now + period // 4)
+                now = clock.now_ns()
             if node.fresh:
-                deadline = _tick(node, sched, clock, node.last_report_ns, period, missed=False)
+                deadline = _tick(node, command, sched, clock, now, node.last_report_ns, period,
+                                 False)
             else:
-                _tick(node, sched, clock, deadline, period, missed=True)
+                _tick(node, command, sched, clock, now, deadline, period, True)
                 # the next report's slot, then one a period; never a burst after a stall
                 deadline = max(deadline + period, clock.now_ns() + period // 2)
             if watch is not None and sched.ticks % WATCH_EVERY == 0:
@@ -236,13 +241,13 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float | None,
     return sched
 
 
-def _tick(node, sched, clock, due_ns: int, period: int, missed: bool) -> int:
-    """One controller tick, timed; returns the staleness deadline after a fresh report.
-    A node that splits its tick into ``command`` (what the report waits for: the command
-    sent) and ``finish`` (status, series) has its response timed to the end of the first.
-    A loop that has not kept its period for ``OVERRUN_TRIP_TICKS`` ticks trips OVERRUN."""
-    start = clock.now_ns()
-    command = getattr(node, "command", None)
+def _tick(node, command, sched, clock, start: int, due_ns: int, period: int,
+          missed: bool) -> int:
+    """One controller tick from ``start``, timed; returns the staleness deadline after a
+    fresh report.  A node that splits its tick into ``command`` (what the report waits
+    for: the command sent; None for a node that does not) and ``finish`` (status,
+    series) has its response timed to the end of the first.  A loop that has not kept
+    its period for ``OVERRUN_TRIP_TICKS`` ticks trips OVERRUN."""
     if command is None:
         node.tick(start)
         sent = None
