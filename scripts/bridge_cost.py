@@ -133,9 +133,9 @@ def pairs(rounds: int) -> None:
     for _ in range(rounds):
         for compiled in (False, True):
             factory = functools.partial(ctl.ControllerNode, compiled_frames=compiled)
-            _e2e, sched, _rt, node, _send, _rig = _bridge(3.0, factory)
-            assert (node._fast is not None) == compiled
-            own[compiled].append(sched.stats()["response"]["p50_us"])
+            br = _bridge(3.0, factory)
+            assert (br.node._fast is not None) == compiled
+            own[compiled].append(br.sched.stats()["response"]["p50_us"])
             print(f"compiled frames {'on ' if compiled else 'off'}: own cost p50 "
                   f"{own[compiled][-1]:.1f} us", flush=True)
     for compiled, v in own.items():

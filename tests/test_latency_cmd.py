@@ -1,10 +1,15 @@
 """``sma-hil latency``'s own parts, on a simulated clock (the command itself runs in
 tests/test_realtime_e2e.py)."""
+import pytest
+
+from drivers.errors import ConfigError
 from firmware_model import dbc_frames
+from hil.app.latency import blocks_for
 
 
 def test_the_latency_command_times_only_the_commands_send():
     from hil.app.latency import _time_the_command_send
+    from hil.measure.timing_stats import LatencyRecorder
     from hil.runtime.clock import SimClock
 
     clock, calls = SimClock(), []
@@ -16,8 +21,21 @@ def test_the_latency_command_times_only_the_commands_send():
             return fid != 0x150
 
     node = Node()
-    rec = _time_the_command_send(node, clock)
+    rec = LatencyRecorder()
+    _time_the_command_send(node, clock, rec)
     assert node.transmit(dbc_frames.HeaterCommand_ID, b"x") is True
     assert node.transmit(0x150, b"y") is False                 # results pass through
     assert calls == [dbc_frames.HeaterCommand_ID, 0x150]
     assert rec.count == 1 and rec.summary()["max_us"] == 30.0
+
+
+@pytest.mark.parametrize("seconds, blocks", [(5.0, 5), (0.5, 1), (0.3, 1), (2.6, 3), (1.49, 1),
+                                             (1.5, 2), (60.0, 60)])
+def test_the_default_is_a_block_of_the_bridge_per_second(seconds, blocks):
+    assert blocks_for(seconds, None) == blocks
+
+
+def test_blocks_asked_for_are_kept_unless_shorter_than_the_minimum():
+    assert blocks_for(0.6, 2) == 2 and blocks_for(1.0, 10) == 10
+    with pytest.raises(ConfigError, match="at most 10 for --seconds 1"):
+        blocks_for(1.0, 11)

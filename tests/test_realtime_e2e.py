@@ -237,8 +237,8 @@ def test_faults_from_the_command_line_and_the_bench_file(bench, tmp_path):
 def test_latency_command_reports_ratios(bench, tmp_path):
     cfg, _ = bench
     out = tmp_path / "lat.json"
-    rc, text = held_run("latency", cfg, "--seconds", "0.5", "--json", out, "--plot",
-                        tmp_path / "lat.png", out=out, timeout=120)
+    rc, text = held_run("latency", cfg, "--seconds", "0.6", "--blocks", "2", "--json", out,
+                        "--plot", tmp_path / "lat.png", out=out, timeout=120)
     assert rc == 0, text
     m = json.loads(out.read_text())
     for k in ("round_trip_ratio_p50", "round_trip_ratio_p99", "lateness_ratio_p99",
@@ -246,11 +246,13 @@ def test_latency_command_reports_ratios(bench, tmp_path):
         assert k in m
     assert m["raw_echo_round_trip_us"]["count"] > 300 and m["bridge_round_trip_us"]["count"] > 300
     assert m["round_trip_ratio_p50"] > 0
-    # the floor is measured on both sides of the bridge, pooled; the send call is part of
-    # the cost
-    before, after = m["raw_echo_before_after_us"]
-    assert before["count"] > 100 and after["count"] > 100
-    assert before["count"] + after["count"] == m["raw_echo_round_trip_us"]["count"]
+    # floor, bridge, floor, bridge, floor: 0.2 s and 0.3 s blocks, each side pooled; the
+    # send call is part of the cost
+    floor, bridge = m["raw_echo_blocks_us"], m["bridge_blocks_us"]
+    assert m["blocks"] == 2 and len(floor) == 3 and len(bridge) == 2
+    assert all(b["count"] > 100 for b in floor) and all(b["count"] > 150 for b in bridge)
+    assert sum(b["count"] for b in floor) == m["raw_echo_round_trip_us"]["count"]
+    assert sum(b["count"] for b in bridge) == m["bridge_round_trip_us"]["count"]
     send, own = m["bridge_command_send_us"], m["bridge_response_us"]
     assert send["count"] >= own["count"] - 5 and 0 < send["p50_us"] < own["p50_us"]
     if m["cyclictest_us"] is None:                 # rt-tests not installed: said, not faked

@@ -183,6 +183,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "own cost, and cyclictest at the same period when rt-tests is installed "
                     "(the machine's floor). Prints figures and ratios.")
     lt.add_argument("--seconds", default="5", help="each measurement's length (default %(default)s)")
+    lt.add_argument("--blocks", default=None,
+                    help="interleave the bridge and the raw echo in this many blocks of the "
+                         "bridge, each between two of the echo (default: one per second of "
+                         "--seconds; each at least 0.1 s)")
 
     fm = _command(
         sub, "faults", cmd_faults, (("json", {"help": 'write {"verdict": ..., "rows": [...]}'}),

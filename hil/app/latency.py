@@ -1,22 +1,24 @@
 """``sma-hil latency``: how much the bridge adds to what the bus and the machine cost anyway.
 
-Measured in one run, each for ``--seconds``:
+Measured in one run, each for ``--seconds`` in all:
 1. the bus's floor: a raw python-can echo over the bench's bus (a frame -> ``drivers.echo``
-   in another process -> back), at 1 kHz, scheduled as the bridge is; half of it before
-   the bridge and half after, pooled, so that the floor spans the time the bridge ran (a
-   shared machine's background changes within seconds: with the whole floor measured
-   10 s before the bridge, the ratio moved with it); on the default ``sma_local`` bus,
-   the same over ``sma_udp_loopback`` beside it (the bus it replaced);
+   in another process -> back), at 1 kHz, scheduled as the bridge is; and
 2. the bridge: the real closed loop (virtual rig process + controller bridge): the
    end-to-end latency measured by the rig (EncoderReport sent -> matching HeaterCommand
    received: a round trip through another process, like the raw echo), and the bridge's
    own cost, report received -> command sent, measured in the controller, with the part
    of it spent in the command's send call (the kernel wakes the rig there);
-3. the machine's floor: cyclictest at the same period and CPU (rt-tests installed).
+   the two interleaved in ``--blocks`` (default: one per second of ``--seconds``): floor,
+   bridge, floor, ..., bridge, floor, each side's blocks pooled.  A shared machine's
+   background moves the floor by 30 % within seconds (docs/realtime.md): measured once
+   before the bridge, or in halves before and after it, the ratio moved with that;
+3. on the default ``sma_local`` bus, the same raw echo over ``sma_udp_loopback`` (the bus
+   it replaced), after the first floor block;
+4. the machine's floor: cyclictest at the same period and CPU (rt-tests installed).
 Ratios (bridge / floor) are what to read: absolute figures move with the machine's load.
 Verdict: held when every measurement is valid (at least 90 % of the expected samples)
-and neither the controller nor the rig latched a fault; the goals are figures, printed with
-their bounds.
+and neither the controller nor the rig latched a fault in any block; the goals are
+figures, printed with their bounds.
 """
 from __future__ import annotations
 
@@ -26,7 +28,7 @@ import os
 import numpy as np
 
 from drivers.bus import BusConfig, claim, open_bus
-from drivers.errors import SmaHilError
+from drivers.errors import ConfigError, SmaHilError
 from drivers.protocol import load_protocol
 from drivers.roundtrip import round_trips, start_peer, stop_peer, summary_us, udp_loopback_table, \
     wait_answered
@@ -37,11 +39,25 @@ from hil.measure.cyclictest import run_cyclictest, unavailable_reason
 from hil.measure.timing_stats import LatencyRecorder, safe_ratio
 from hil.nodes.controller import ControllerNode
 from hil.runtime.loops import StopFlag, run_controller
+from hil.runtime.scheduler import ReportPaced
 from hil.runtime.rigproc import RigProcess, RunDir
 from hil.runtime.rtsetup import restore, settle_memory
 
 MIN_SAMPLE_FRACTION = 0.9    # a measurement with fewer round trips than this is not valid
 GOAL_RATIO_P50, GOAL_RESPONSE_P50_US = 1.3, 15.0
+BLOCK_S = 1.0                # the default blocks: one per this many seconds
+MIN_BLOCK_S = 0.1            # shorter, a bridge block is mostly its start-up handshake
+
+
+def blocks_for(seconds: float, blocks: int | None) -> int:
+    """How many bridge blocks ``seconds`` are split in (``blocks``: asked for, checked)."""
+    if blocks is None:
+        return max(1, int(seconds / BLOCK_S + 0.5))
+    if seconds / blocks < MIN_BLOCK_S:
+        raise ConfigError("--blocks", str(blocks), f"at most {int(seconds / MIN_BLOCK_S)} for "
+                          f"--seconds {seconds:g}: a block of the bridge lasts at least "
+                          f"{MIN_BLOCK_S:g} s")
+    return blocks
 
 
 def _table(bc: BusConfig) -> dict:
@@ -81,11 +97,12 @@ def _same_rt_as_rig(cfg, pid: int) -> None:
         pass        # not permitted: both floors then run unprivileged, as the bridge would
 
 
-def _time_the_command_send(node, clock) -> LatencyRecorder:
+def _time_the_command_send(node, clock, rec: LatencyRecorder) -> None:
     """The part of the bridge's own cost spent handing the HeaterCommand to the bus (the
-    backend's send and its kernel call, which wakes the rig's process), recorded in the
-    node's ``transmit``: two clock reads per command more than a plain run makes."""
-    rec, transmit, command_id = LatencyRecorder(), node.transmit, dbc_frames.HeaterCommand_ID
+    backend's send and its kernel call, which wakes the rig's process), recorded in
+    ``rec`` from the node's ``transmit``: two clock reads per command more than a plain
+    run makes."""
+    transmit, command_id = node.transmit, dbc_frames.HeaterCommand_ID
     now = clock.now_ns
 
     def timed(fid: int, data: bytes) -> bool:
@@ -96,12 +113,28 @@ def _time_the_command_send(node, clock) -> LatencyRecorder:
         rec.record(now() - t0)
         return ok
     node.transmit = timed
-    return rec
 
 
-def bridge(cfg, path: str, seconds: float, extra=()):
-    """The closed loop for ``seconds``: the rig's measured round trips, the loop's figures,
-    the command's send calls."""
+@dataclasses.dataclass
+class Bridge:
+    """The bridge's blocks, pooled: the rig's round trips (ns) per block, the loop's
+    timing and the send calls over all of them, the first fault each side latched."""
+    round_trips_ns: list = dataclasses.field(default_factory=list)
+    sched: ReportPaced | None = None
+    send: LatencyRecorder = dataclasses.field(default_factory=LatencyRecorder)
+    rt_desc: str = ""
+    controller_first_fault: str = "NONE"
+    rig_first_fault: str | None = None
+    node: ControllerNode | None = None       # the last block's controller
+
+    def faulted(self) -> bool:
+        return self.controller_first_fault != "NONE" or self.rig_first_fault not in (None, "NONE")
+
+
+def bridge(cfg, path: str, seconds: float, extra=(), into: Bridge | None = None) -> Bridge:
+    """One block of the closed loop, ``seconds`` long, added to ``into`` (a new Bridge if
+    None): a rig process and a controller of its own, the loop's figures pooled."""
+    out = Bridge() if into is None else into
     proto = load_protocol()
     with RunDir() as work:
         bus = open_bus(cfg.bus)
@@ -109,13 +142,13 @@ def bridge(cfg, path: str, seconds: float, extra=()):
         try:
             node = ControllerNode(cfg, proto, bus)
             clock = loop_clock(cfg)
-            send = _time_the_command_send(node, clock)
+            _time_the_command_send(node, clock, out.send)
             settle_memory()                # before the rig runs (hil/runtime/rtsetup.py)
             rig = RigProcess(path, work, seconds + 5.0, extra)
             rt = rt_settings(cfg, cfg.runner.cpu)
             try:
-                sched = run_controller(node, bus, clock, StopFlag(), seconds,
-                                       watch=rig.exit_reason)
+                out.sched = run_controller(node, bus, clock, StopFlag(), seconds,
+                                           watch=rig.exit_reason, sched=out.sched)
             finally:
                 restore(rt)
         finally:
@@ -125,20 +158,32 @@ def bridge(cfg, path: str, seconds: float, extra=()):
         if rig.died:
             raise SmaHilError(rig.died)
         stats, series = read_rig(work)
-    return series["latency_ns"], sched, rt.describe(), node, send.summary(), stats
+    out.round_trips_ns.append(series["latency_ns"])
+    out.rt_desc, out.node = rt.describe(), node
+    if not out.faulted():                    # the first block's fault is the root
+        out.controller_first_fault = node.stats()["controller_first_fault"]
+        out.rig_first_fault = stats.get("rig_first_fault")
+    return out
 
 
 def run(args, cfg, bench: str) -> int:
     bus_cfg, child_sets = claim(cfg.bus)            # a channel of this benchmark's own
     cfg = dataclasses.replace(cfg, bus=bus_cfg)
-    before, sent_before = raw_echo(cfg, _table(cfg.bus), args.seconds / 2)
+    n = blocks_for(args.seconds, getattr(args, "blocks", None))
+    table, echo_s, bridge_s = _table(cfg.bus), args.seconds / (n + 1), args.seconds / n
+    extra = [a for o in (*(args.set or ()), *child_sets) for a in ("--set", o)]
+    floor = [raw_echo(cfg, table, echo_s)]
     udp = udp_sent = None
     if cfg.bus.interface == "sma_local":            # beside the bus it replaced
         udp, udp_sent = raw_echo(cfg, udp_loopback_table(), args.seconds)
-    extra = [a for o in (*(args.set or ()), *child_sets) for a in ("--set", o)]
-    e2e, sched, rt_desc, node, send_s, rig_stats = bridge(cfg, bench, args.seconds, extra)
-    after, sent_after = raw_echo(cfg, _table(cfg.bus), args.seconds / 2)
-    raw, raw_sent = np.concatenate([before, after]), sent_before + sent_after
+    br = Bridge()
+    for _ in range(n):
+        bridge(cfg, bench, bridge_s, extra, br)
+        floor.append(raw_echo(cfg, table, echo_s))
+        if br.faulted():                            # NOT HELD already: no more blocks
+            break
+    raw, raw_sent = np.concatenate([r for r, _ in floor]), sum(k for _, k in floor)
+    e2e, sched = np.concatenate(br.round_trips_ns), br.sched
     st = sched.stats()
     cpu = cfg.runner.cpu if cfg.runner.cpu >= 0 else None
     ct = run_cyclictest(args.seconds, interval_us=1000, priority=cfg.runner.priority or 80, cpu=cpu)
@@ -146,12 +191,15 @@ def run(args, cfg, bench: str) -> int:
     udp_s = None if udp is None else summary_us(udp, udp_sent)
     late_s, resp_s = st["lateness"], st["response"]
     out = {
-        "bench": bench, "bus": cfg.bus.describe(), "seconds": args.seconds, "realtime": rt_desc,
+        "bench": bench, "bus": cfg.bus.describe(), "seconds": args.seconds, "realtime": br.rt_desc,
+        "blocks": n,
         "raw_echo_round_trip_us": raw_s,
-        "raw_echo_before_after_us": [summary_us(before, sent_before), summary_us(after, sent_after)],
+        "raw_echo_blocks_us": [summary_us(r, k) for r, k in floor],
         "udp_loopback_raw_echo_round_trip_us": udp_s,
-        "bridge_round_trip_us": e2e_s, "bridge_response_us": resp_s,
-        "bridge_command_send_us": send_s,
+        "bridge_round_trip_us": e2e_s,
+        "bridge_blocks_us": [summary_us(r) for r in br.round_trips_ns],
+        "bridge_response_us": resp_s,
+        "bridge_command_send_us": br.send.summary(),
         "loop_lateness_us": late_s, "loop_overruns": st["overruns"], "loop_skipped": st["skipped"],
         "cyclictest_us": ct if ct else None,
         "cyclictest_note": None if ct else (unavailable_reason() or "cyclictest failed"),
@@ -174,27 +222,31 @@ def run(args, cfg, bench: str) -> int:
               f"{name.split('_samples')[0]}: only {d['count']} round trips of {expected:.0f} "
               "expected: the measurement is not valid")
     # the root fault of the two sides (a rig's CMD_TIMEOUT, not the RIG_FAULT that follows)
-    out["controller"] = {"controller_first_fault": node.stats()["controller_first_fault"]}
-    out["rig"] = {"rig_first_fault": rig_stats.get("rig_first_fault")}
-    vd.check_faults(v, out["controller"]["controller_first_fault"],
-                    out["rig"]["rig_first_fault"], None)
+    out["controller"] = {"controller_first_fault": br.controller_first_fault}
+    out["rig"] = {"rig_first_fault": br.rig_first_fault}
+    vd.check_faults(v, br.controller_first_fault, br.rig_first_fault, None)
     out["verdict"] = v.as_dict()
     if args.json:          # the files first: a reader gone (| head) must not cost them
         report.write_json(args.json, out)
     if args.plot:
         _plot(args.plot, raw, e2e, sched.lateness.values_ns(), ct)
-    _print(out, args, rt_desc, ct)
+    _print(out, args, br.rt_desc, ct)
     return vd.exit_status(None, v)
 
 
 def _print(out, args, rt_desc, ct) -> None:
     f, lat = summary._f, summary._lat
+    udp = out["udp_loopback_raw_echo_round_trip_us"]
     lines = summary.verdict_lines(out["verdict"]) + [
-        f"bench     {out['bench']} on {out['bus']}, {args.seconds:g} s each; {rt_desc}",
-        "raw echo  " + lat(out["raw_echo_round_trip_us"], "round trip") + " (p50 "
-        + " before / ".join(f(h["p50_us"]) for h in out["raw_echo_before_after_us"])
-        + " after the bridge)",
-        "bridge    " + lat(out["bridge_round_trip_us"], "round trip (report -> command, by the rig)"),
+        f"bench     {out['bench']} on {out['bus']}, {args.seconds:g} s of each; {rt_desc}",
+        f"          the bridge in {out['blocks']} block(s), between "
+        f"{len(out['raw_echo_blocks_us'])} of the raw echo",
+        "raw echo  " + lat(out["raw_echo_round_trip_us"], "round trip") + "; p50 by block "
+        + " / ".join(f(h["p50_us"]) for h in out["raw_echo_blocks_us"]),
+        *(["udp       " + lat(udp, "round trip, sma_udp_loopback")
+           + f"; this bus / udp p50 {f(out['bus_ratio_p50_vs_udp_loopback'])}"] if udp else []),
+        "bridge    " + lat(out["bridge_round_trip_us"], "round trip (report -> command, by the rig)")
+        + "; p50 by block " + " / ".join(f(h["p50_us"]) for h in out["bridge_blocks_us"]),
         "          " + lat(out["bridge_response_us"], "own cost, report received -> command sent"),
         "          " + lat(out["bridge_command_send_us"], "of which the command's send call"),
         "loop      " + lat(out["loop_lateness_us"], "lateness") + f", overruns {out['loop_overruns']}",
@@ -202,10 +254,6 @@ def _print(out, args, rt_desc, ct) -> None:
         f"ratios    round trip p50 {f(out['round_trip_ratio_p50'])} (goal <= {GOAL_RATIO_P50:g}), "
         f"p99 {f(out['round_trip_ratio_p99'])}; bridge's own cost p50 goal <= "
         f"{GOAL_RESPONSE_P50_US:g} us: {'met' if out['goal_response_p50_within_15us'] else 'not met'}"]
-    if out["udp_loopback_raw_echo_round_trip_us"]:
-        lines.insert(3, "udp       " + lat(out["udp_loopback_raw_echo_round_trip_us"],
-                                           "round trip, sma_udp_loopback") +
-                     f"; this bus / udp p50 {f(out['bus_ratio_p50_vs_udp_loopback'])}")
     print("\n".join(lines))
     if getattr(args, "verbose", False):
         print(report.table(summary.flat({k: x for k, x in out.items() if k != "verdict"}),
