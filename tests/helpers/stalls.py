@@ -9,6 +9,9 @@ or a latency measurement short of samples), nothing else — is started again, a
 report naming what the earlier attempt measured.  The same policy as the fault matrix's
 process rows (hil/app/fault_process.py).  A slow bridge fails every attempt; a wrong
 trace, a wrong figure or a crash fails the first.
+
+A user's test that bounds a *figure* of a real-time run (the examples' steady-state error)
+has no verdict to read: :func:`trace_stall` finds the stall in its bench's trace instead.
 """
 from __future__ import annotations
 
@@ -46,6 +49,33 @@ def stall_reason(returncode: int, out: Path) -> str | None:
     return (f"{v.get('headline', 'NOT HELD')}; missed reports {c.get('missed_reports')} "
             f"(at most {c.get('max_missed_reports_in_a_row')} in a row), tick work max "
             f"{(loop.get('work_us') or {}).get('max_us')} us")
+
+
+STALL_GAP_S = 0.010     # the default bench's report staleness: 10 periods of 1 ms
+
+
+def trace_stall(path: Path) -> str | None:
+    """A stall in a bench's trace (the plugin's ``sma_bench-N.log``, candump): the longest
+    gap between two frames of one ID that is sent every period (EncoderReport,
+    HeaterCommand), if it is ``STALL_GAP_S`` or more; None if there is none (or no
+    trace)."""
+    import can
+    from firmware_model import dbc_frames
+    periodic = (dbc_frames.EncoderReport_ID, dbc_frames.HeaterCommand_ID)
+    last, gap = {}, {fid: 0.0 for fid in periodic}
+    try:
+        for msg in can.LogReader(str(path)):
+            fid = msg.arbitration_id
+            if fid in gap:
+                if fid in last:
+                    gap[fid] = max(gap[fid], msg.timestamp - last[fid])
+                last[fid] = msg.timestamp
+    except (OSError, ValueError):
+        return None
+    fid = max(gap, key=gap.get)
+    if gap[fid] < STALL_GAP_S:
+        return None
+    return f"a {gap[fid] * 1e3:.1f} ms gap between two frames 0x{fid:x} in {Path(path).name}"
 
 
 def again(what: str, attempt: int, why: str) -> bool:
