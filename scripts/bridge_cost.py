@@ -4,6 +4,7 @@
     python scripts/bridge_cost.py pairs [--rounds 5]     # compiled frames off / on, alternating
     python scripts/bridge_cost.py cold-start             # a ControllerNode on an empty numba cache
     python scripts/bridge_cost.py dispatch [--calls 3000] # a compiled call, dispatched or not
+    python scripts/bridge_cost.py hot                    # the report -> command path, hot and cold
 
 ``stages`` runs the bridge phase of ``sma-hil latency`` with clock probes around the
 report's handling, the tick, the compiled call and sma_local's socket call, and prints
@@ -15,6 +16,9 @@ run's own cost p50.  ``cold-start`` builds a ControllerNode in a child process w
 times the controller's two compiled calls through numba's dispatcher and through their
 entry points (``firmware_model.jit.entry_point``), each call after 0.9 ms asleep (cold
 caches, as in the 1 kHz loop) and back to back (hot), at SCHED_FIFO when permitted.
+``hot`` feeds one controller, running, reports in its own process (``handle``, then
+``command`` with its send to a peer on sma_local that does not sleep), back to back and
+then each after 0.9 ms asleep, and prints both stages' p50.
 """
 from __future__ import annotations
 
@@ -197,6 +201,51 @@ def dispatch(calls: int) -> None:
               f"   hot mean {hot:5.2f} us")
 
 
+def hot(reports: int = 3000) -> None:
+    import can
+    from drivers.protocol import load_protocol
+    from firmware_model.dbc_facts import RigState
+    proto, channel = load_protocol(), f"hot-{os.getpid()}"
+    bus = can.Bus(interface="sma_local", channel=channel)
+    peer = can.Bus(interface="sma_local", channel=channel)
+    try:
+        bus.send_data(0x10, b"x")                         # linked both ways
+        peer.recv(1.0)
+        node = ctl.ControllerNode(config.load(benches.resolve(BENCH)), proto, bus)
+        node.arm()
+        node.rig_state, node.rig_status_tick = int(RigState.ARMED), 0
+        snd = proto.sender("EncoderReport")
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(80))
+        except OSError:
+            pass
+        clock = time.perf_counter_ns
+        for mode, n in (("hot", 3 * reports), ("cold", reports)):
+            handled, commanded = [], []
+            for k in range(n):
+                msg = can.Message(arbitration_id=dbc_frames.EncoderReport_ID, is_extended_id=False,
+                                  data=snd.encode((k & 0xFF, 0.1, 0.0)))
+                while peer.recv(0) is not None:
+                    pass
+                if mode == "cold":
+                    time.sleep(0.0009)
+                node.rig_status_tick = node.ticks
+                t0 = clock()
+                node.handle(msg, t0)
+                t1 = clock()
+                node.command(t1)
+                t2 = clock()
+                node.finish(t1)
+                handled.append(t1 - t0)
+                commanded.append(t2 - t1)
+            assert node.fw.ran, "the controller did not run its law"
+            h, c = (np.median(np.array(x[n // 10:])) / 1e3 for x in (handled, commanded))
+            print(f"{mode:4s}: handle p50 {h:6.2f} us, command (with its send) p50 {c:6.2f} us")
+    finally:
+        bus.shutdown()
+        peer.shutdown()
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -205,6 +254,7 @@ def main() -> int:
     sub.add_parser("pairs").add_argument("--rounds", type=int, default=5)
     sub.add_parser("cold-start")
     sub.add_parser("dispatch").add_argument("--calls", type=int, default=3000)
+    sub.add_parser("hot")
     a = ap.parse_args()
     if a.what == "stages":
         stages(a.seconds)
@@ -212,6 +262,8 @@ def main() -> int:
         pairs(a.rounds)
     elif a.what == "dispatch":
         dispatch(a.calls)
+    elif a.what == "hot":
+        hot()
     else:
         cold_start()
     return 0
