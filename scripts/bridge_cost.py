@@ -7,7 +7,8 @@
     python scripts/bridge_cost.py hot                    # the report -> command path, hot and cold
 
 ``stages`` runs the bridge phase of ``sma-hil latency`` with clock probes around the
-report's handling, the tick, the compiled call and sma_local's socket call, and prints
+report's handling, the tick, the compiled call and sma_local's socket call (a proxy of
+each link's socket, in this process), and prints
 each stage's p50 / p90.  The probes cost ~1 µs each on a cold cache, so the stages sum
 to more than a plain run's own cost.  ``pairs`` runs that bridge phase with
 ``ControllerNode(compiled_frames=False)`` and ``True`` in turn (3 s each) and prints each
@@ -99,12 +100,32 @@ def stages(seconds: float) -> None:
             return r
         return probed
     ctl.entry_point = probed_entry
-    wrap(lb.LocalBus, "_send_on", "s0", "s1",       # the HeaterCommand's record: ID 0x120
-         lambda self, link, record: record[4:6] == dbc_frames.HeaterCommand_ID.to_bytes(2, "little"))
+    command_id = dbc_frames.HeaterCommand_ID.to_bytes(2, "little")   # in a record's bytes 4-5
+
+    class ProbedSocket:          # a link's socket, its send of a HeaterCommand timed
+        def __init__(self, sock):
+            self._sock = sock
+
+        def send(self, record, flags=0):
+            if record[4:6] != command_id:
+                return self._sock.send(record, flags)
+            rec["s0"].append(mono())
+            r = self._sock.send(record, flags)
+            rec["s1"].append(mono())
+            return r
+
+        def __getattr__(self, name):
+            return getattr(self._sock, name)
+    link_init = lb._Link.__init__
+
+    def probed_link(self, sock, *a, **k):
+        link_init(self, sock, *a, **k)
+        self.sock = ProbedSocket(sock)
+    lb._Link.__init__ = probed_link
     try:
         _bridge(seconds)
     finally:
-        ctl.entry_point = entry
+        ctl.entry_point, lb._Link.__init__ = entry, link_init
     a = {k: np.array(v, dtype=np.int64) for k, v in rec.items()}
 
     def after(t, later):               # each t's first event in ``later`` at or after it
