@@ -241,13 +241,8 @@ class LocalBus(can.BusABC):
         with self._lock:    # a peer joined: link it before this frame goes out; the lock
             if self._lpoll.poll(0):     # also waits for an accept under way in a reader
                 self._accept_locked()
-        for link in self._peers:        # _send_on, written out: one call fewer per frame
-            try:
-                link.sock.send(record, _SEND)
-            except BlockingIOError:
-                self.tx_dropped += 1
-            except OSError:     # EPIPE, ECONNRESET, EBADF (closed by the other thread)
-                self._lost(link)
+        for link in self._peers:
+            self._send_on(link, record)
         if self._own_tx is not None:
             try:
                 self._own_tx.send(record, _SEND)
