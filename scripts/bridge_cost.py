@@ -64,17 +64,19 @@ def stages(seconds: float) -> None:
     mono, rec = time.monotonic_ns, {k: [] for k in ("stamp", "h0", "h1", "c0", "f0", "f1",
                                                     "s0", "s1", "t1")}
 
-    def wrap(cls, name, before, after, only=lambda *a: True):
-        orig = getattr(cls, name)
-
+    def timed(fn, before, after, only=lambda *a: True):
+        """``fn`` with a clock read before and after each call that ``only`` selects."""
         def probed(*a):
             if not only(*a):
-                return orig(*a)
+                return fn(*a)
             rec[before].append(mono())
-            r = orig(*a)
+            r = fn(*a)
             rec[after].append(mono())
             return r
-        setattr(cls, name, probed)
+        return probed
+
+    def wrap(cls, name, before, after, only=lambda *a: True):
+        setattr(cls, name, timed(getattr(cls, name), before, after, only))
 
     handle = ctl.ControllerNode.handle
 
@@ -90,29 +92,14 @@ def stages(seconds: float) -> None:
 
     def probed_entry(fn, *args):
         held = entry(fn, *args)
-        if fn is not frames.command_out:
-            return held
-
-        def probed(*a):
-            rec["f0"].append(mono())
-            r = held(*a)
-            rec["f1"].append(mono())
-            return r
-        return probed
+        return timed(held, "f0", "f1") if fn is frames.command_out else held
     ctl.entry_point = probed_entry
     command_id = dbc_frames.HeaterCommand_ID.to_bytes(2, "little")   # in a record's bytes 4-5
 
     class ProbedSocket:          # a link's socket, its send of a HeaterCommand timed
         def __init__(self, sock):
             self._sock = sock
-
-        def send(self, record, flags=0):
-            if record[4:6] != command_id:
-                return self._sock.send(record, flags)
-            rec["s0"].append(mono())
-            r = self._sock.send(record, flags)
-            rec["s1"].append(mono())
-            return r
+            self.send = timed(sock.send, "s0", "s1", lambda record, flags=0: record[4:6] == command_id)
 
         def __getattr__(self, name):
             return getattr(self._sock, name)
