@@ -130,9 +130,8 @@ def cmd_latency(args) -> int:
     _outputs(args, json="json", plot="plot")
     args.seconds = _number(args.seconds, "--seconds", 0.0, 3600.0)
     from hil.app import latency
-    if args.blocks is not None:
-        args.blocks = latency.blocks_for(args.seconds, _number(args.blocks, "--blocks", 1, 36000,
-                                                               lo_open=False, integer=True))
+    args.blocks = latency.blocks_for(args.seconds, None if args.blocks is None else _number(
+        args.blocks, "--blocks", 1, 36000, lo_open=False, integer=True))
     bench, cfg = _load(args, realtime=True)
     return latency.run(args, cfg, bench)
 

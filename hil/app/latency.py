@@ -169,7 +169,7 @@ def bridge(cfg, path: str, seconds: float, extra=(), into: Bridge | None = None)
 def run(args, cfg, bench: str) -> int:
     bus_cfg, child_sets = claim(cfg.bus)            # a channel of this benchmark's own
     cfg = dataclasses.replace(cfg, bus=bus_cfg)
-    n = blocks_for(args.seconds, getattr(args, "blocks", None))
+    n = args.blocks                                 # blocks_for's, checked by the CLI
     table, echo_s, bridge_s = _table(cfg.bus), args.seconds / (n + 1), args.seconds / n
     extra = [a for o in (*(args.set or ()), *child_sets) for a in ("--set", o)]
     floor = [raw_echo(cfg, table, echo_s)]
