@@ -5,8 +5,9 @@ The default bench latches on a 10 ms gap in reports and a 20 ms gap in commands,
 must; a CI machine with two shared vCPUs stalls a process that long now and then (22 ms
 in an hour's soak: docs/realtime.md).  A run that did not hold *only* because of timing —
 every failed check is a latched timeout or overrun (or the stepped fraction those leave,
-or a latency measurement short of samples), nothing else — is started again, at most ``ATTEMPTS`` times, with a warning in the test
-report naming what the earlier attempt measured.  The same policy as the fault matrix's
+or a latency measurement short of samples), nothing else — is started again, at most
+``ATTEMPTS`` times, with a warning in the test report naming what the earlier attempt
+measured.  The same policy as the fault matrix's
 process rows (hil/app/fault_process.py).  A slow bridge fails every attempt; a wrong
 trace, a wrong figure or a crash fails the first.
 
