@@ -18,8 +18,10 @@ times the controller's two compiled calls through numba's dispatcher and through
 entry points (``firmware_model.jit.entry_point``), each call after 0.9 ms asleep (cold
 caches, as in the 1 kHz loop) and back to back (hot), at SCHED_FIFO when permitted.
 ``hot`` feeds one controller, running, reports in its own process (``handle``, then
-``command`` with its send to a peer on sma_local that does not sleep), back to back and
-then each after 0.9 ms asleep, and prints both stages' p50.
+``command`` with its send to a peer on sma_local that does not sleep): back to back
+(hot), each after 0.9 ms asleep (cold: the CPU may go idle, as in the 1 kHz loop), and
+each after 0.9 ms of spinning (spun: as long a wait, the CPU kept busy), and prints both
+stages' p50.  Cold against spun isolates what an idle CPU costs the next report.
 """
 from __future__ import annotations
 
@@ -228,15 +230,21 @@ def hot(reports: int = 3000) -> None:
         except OSError:
             pass
         clock = time.perf_counter_ns
-        for mode, n in (("hot", 3 * reports), ("cold", reports)):
+
+        def spin(s):                 # the same wait without letting the CPU go idle
+            end = time.perf_counter() + s
+            while time.perf_counter() < end:
+                pass
+        for mode, n, wait in (("hot", 3 * reports, None), ("cold", reports, time.sleep),
+                              ("spun", reports, spin)):
             handled, commanded = [], []
             for k in range(n):
                 msg = can.Message(arbitration_id=dbc_frames.EncoderReport_ID, is_extended_id=False,
                                   data=snd.encode((k & 0xFF, 0.1, 0.0)))
                 while peer.recv(0) is not None:
                     pass
-                if mode == "cold":
-                    time.sleep(0.0009)
+                if wait is not None:
+                    wait(0.0009)
                 node.rig_status_tick = node.ticks
                 t0 = clock()
                 node.handle(msg, t0)

@@ -29,9 +29,9 @@ def test_the_latency_command_times_only_the_commands_send():
     assert rec.count == 1 and rec.summary()["max_us"] == 30.0
 
 
-@pytest.mark.parametrize("seconds, blocks", [(5.0, 5), (0.5, 1), (0.3, 1), (2.6, 3), (1.49, 1),
-                                             (1.5, 2), (60.0, 60)])
-def test_the_default_is_a_block_of_the_bridge_per_second(seconds, blocks):
+@pytest.mark.parametrize("seconds, blocks", [(5.0, 20), (0.5, 2), (0.3, 1), (2.6, 10),
+                                             (0.37, 1), (0.375, 2), (60.0, 240)])
+def test_the_default_is_four_blocks_of_the_bridge_per_second(seconds, blocks):
     assert blocks_for(seconds, None) == blocks
 
 
@@ -39,3 +39,14 @@ def test_blocks_asked_for_are_kept_unless_shorter_than_the_minimum():
     assert blocks_for(0.6, 2) == 2 and blocks_for(1.0, 10) == 10
     with pytest.raises(ConfigError, match="at most 10 for --seconds 1"):
         blocks_for(1.0, 11)
+
+
+@pytest.mark.parametrize("interval, said", [([1.1, 1.25], "below the goal"),
+                                            ([1.1, 1.3], "below the goal"),
+                                            ([1.2, 1.4], "across the goal: undecided"),
+                                            ([1.31, 1.5], "above the goal"),
+                                            (None, "one block a side: no interval")])
+def test_the_printout_says_what_the_interval_decides(interval, said):
+    from hil.app.latency import GOAL_RATIO_P50, _against_goal
+    assert GOAL_RATIO_P50 == 1.3
+    assert _against_goal(interval) == said

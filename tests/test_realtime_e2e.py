@@ -253,6 +253,9 @@ def test_latency_command_reports_ratios(bench, tmp_path):
     assert all(b["count"] > 100 for b in floor) and all(b["count"] > 150 for b in bridge)
     assert sum(b["count"] for b in floor) == m["raw_echo_round_trip_us"]["count"]
     assert sum(b["count"] for b in bridge) == m["bridge_round_trip_us"]["count"]
+    # the ratio's interval from the spread of those blocks, and what it says of the goal
+    lo, hi = m["round_trip_ratio_p50_interval95"]
+    assert 0 < lo <= hi and "95 % interval from the blocks" in text
     send, own = m["bridge_command_send_us"], m["bridge_response_us"]
     assert send["count"] >= own["count"] - 5 and 0 < send["p50_us"] < own["p50_us"]
     if m["cyclictest_us"] is None:                 # rt-tests not installed: said, not faked

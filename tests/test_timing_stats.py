@@ -7,7 +7,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from hil.measure import cyclictest
+from hil.measure import cyclictest, timing_stats
 from hil.measure.timing_stats import LatencyRecorder, safe_ratio
 
 FIXTURE = pathlib.Path(__file__).parent / "fixtures" / "cyclictest_h200.txt"
@@ -152,3 +152,63 @@ def test_real_cyclictest_short_run():
     res = cyclictest.run_cyclictest(0.2)  # 200 cycles; None if e.g. not privileged
     if res is not None:
         assert res["count"] == 200 and 0 <= res["p50_us"] <= res["p99_us"] <= res["max_us"]
+
+
+def _blocks(rng, n, shift):
+    """``n`` blocks of 200 round trips, each block's level drawn apart (log sd 0.2), as the
+    floor and the bridge vary from one block to the next on a shared machine."""
+    return [200.0 * np.exp(rng.normal(shift, 0.2)) * rng.normal(1.0, 0.1, 200) for _ in range(n)]
+
+
+def test_the_block_interval_agrees_with_scipys_bootstrap():
+    """Oracle: scipy.stats.bootstrap resampling the block indices of each side (unpaired,
+    percentile method) with the same statistic.  Tolerance: with 4000 resamples a 2.5 %
+    quantile is known to +-0.25 % in probability, about 0.04 sd of the bootstrap
+    distribution (near normal); two independent estimates differ by ~0.06 sd, and 5 of
+    those are allowed, sd taken as the 95 % width / 3.92."""
+    from scipy import stats
+    rng = np.random.default_rng(3)
+    num, den = _blocks(rng, 20, 0.15), _blocks(rng, 21, 0.0)
+    lo, hi = timing_stats.pooled_ratio_interval(num, den, resamples=4000)
+
+    def pooled_ratio(i, j):
+        return (np.percentile(np.concatenate([num[int(k)] for k in i]), 50)
+                / np.percentile(np.concatenate([den[int(k)] for k in j]), 50))
+    ref = stats.bootstrap((np.arange(20), np.arange(21)), pooled_ratio, vectorized=False,
+                          paired=False, n_resamples=4000, method="percentile",
+                          confidence_level=0.95, random_state=1).confidence_interval
+    tol = 5 * 0.06 * (hi - lo) / 3.92
+    assert abs(lo - ref.low) < tol and abs(hi - ref.high) < tol, (lo, hi, ref)
+    point = np.percentile(np.concatenate(num), 50) / np.percentile(np.concatenate(den), 50)
+    assert lo < point < hi
+
+
+def test_identical_blocks_give_no_spread_and_one_block_gives_no_interval():
+    block = np.array([100.0, 200.0, 300.0])
+    # every resample pools copies of the same block: the same percentiles, the same ratio
+    assert timing_stats.pooled_ratio_interval([2 * block] * 3, [block] * 4) == (2.0, 2.0)
+    assert timing_stats.pooled_ratio_interval([block], [block, block]) is None
+    assert timing_stats.pooled_ratio_interval([block, []], [block, block]) is None  # empty: none
+    rng = np.random.default_rng(0)
+    num, den = _blocks(rng, 5, 0.1), _blocks(rng, 6, 0.0)
+    once = timing_stats.pooled_ratio_interval(num, den, seed=7)
+    assert once == timing_stats.pooled_ratio_interval(num, den, seed=7)      # deterministic
+    assert once[0] < once[1]
+
+
+def test_the_interval_is_as_wide_as_the_blocks_spread_says():
+    """Closed form: were the pooled median the mean of the blocks' log medians, its 95 %
+    interval would be 2 * 1.96 * sqrt(s_num^2 / n_num + s_den^2 / n_den) wide in log (s:
+    the spread of the blocks' log medians); were it the median of the block levels,
+    sqrt(pi / 2) = 1.25 times that.  A pooled median lies between the two, nearer the
+    mean the more each block spreads within itself (here 0.1 within, 0.2 between), so
+    the width must be 1 to 1.25 times the first (with 5 % for the resampling's own
+    error).  A bootstrap over samples instead of blocks would be ~10 times narrower, and
+    so would one that ignored how many blocks there are."""
+    rng = np.random.default_rng(11)
+    for n_num, n_den in ((20, 21), (40, 41), (80, 81)):
+        num, den = _blocks(rng, n_num, 0.1), _blocks(rng, n_den, 0.0)
+        lo, hi = timing_stats.pooled_ratio_interval(num, den, resamples=4000)
+        s_num, s_den = (np.std([np.log(np.median(b)) for b in x]) for x in (num, den))
+        mean_form = 2 * 1.96 * np.sqrt(s_num ** 2 / n_num + s_den ** 2 / n_den)
+        assert 0.95 < np.log(hi / lo) / mean_form < 1.25 * 1.05, (n_num, np.log(hi / lo), mean_form)

@@ -181,12 +181,14 @@ def build_parser() -> argparse.ArgumentParser:
         description="Measure, in one run: a raw python-can echo round trip over the bench's bus "
                     "(the bus's floor), the bridge's end-to-end latency measured by the rig and its "
                     "own cost, and cyclictest at the same period when rt-tests is installed "
-                    "(the machine's floor). Prints figures and ratios.")
+                    "(the machine's floor). Prints figures and ratios, the round-trip ratio with "
+                    "its 95 %% interval from the blocks. A 5 s run takes about a minute.")
     lt.add_argument("--seconds", default="5", help="each measurement's length (default %(default)s)")
     lt.add_argument("--blocks", default=None,
                     help="interleave the bridge and the raw echo in this many blocks of the "
-                         "bridge, each between two of the echo (default: one per second of "
-                         "--seconds; each at least 0.1 s)")
+                         "bridge, each between two of the echo (default: four per second of "
+                         "--seconds; each at least 0.1 s). The ratio's 95 %% interval comes "
+                         "from the spread between the blocks")
 
     fm = _command(
         sub, "faults", cmd_faults, (("json", {"help": 'write {"verdict": ..., "rows": [...]}'}),

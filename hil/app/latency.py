@@ -8,10 +8,14 @@ Measured in one run, each for ``--seconds`` in all:
    received: a round trip through another process, like the raw echo), and the bridge's
    own cost, report received -> command sent, measured in the controller, with the part
    of it spent in the command's send call (the kernel wakes the rig there);
-   the two interleaved in ``--blocks`` (default: one per second of ``--seconds``): floor,
-   bridge, floor, ..., bridge, floor, each side's blocks pooled.  A shared machine's
-   background moves the floor by 30 % within seconds (docs/realtime.md): measured once
-   before the bridge, or in halves before and after it, the ratio moved with that;
+   the two interleaved in ``--blocks`` (default: four per second of ``--seconds``):
+   floor, bridge, floor, ..., bridge, floor, each side's blocks pooled.  A shared
+   machine's background moves the floor by 30 % within seconds (docs/realtime.md):
+   measured once before the bridge, or in halves before and after it, the ratio moved
+   with that.  One block's median differs from the next's by 15-20 %, independently of
+   the one before, so the round-trip ratio is given with a 95 % interval from a
+   bootstrap over the blocks (``pooled_ratio_interval``), and the printout says whether
+   that interval is below the goal, above it or across it;
 3. on the default ``sma_local`` bus, the same raw echo over ``sma_udp_loopback`` (the bus
    it replaced), after the first floor block;
 4. the machine's floor: cyclictest at the same period and CPU (rt-tests installed).
@@ -36,7 +40,7 @@ from firmware_model import dbc_frames
 from hil.app import report, summary, verdict as vd
 from hil.app.run import loop_clock, read_rig, rt_settings
 from hil.measure.cyclictest import run_cyclictest, unavailable_reason
-from hil.measure.timing_stats import LatencyRecorder, safe_ratio
+from hil.measure.timing_stats import LatencyRecorder, pooled_ratio_interval, safe_ratio
 from hil.nodes.controller import ControllerNode
 from hil.runtime.loops import StopFlag, run_controller
 from hil.runtime.scheduler import ReportPaced
@@ -45,7 +49,9 @@ from hil.runtime.rtsetup import restore, settle_memory
 
 MIN_SAMPLE_FRACTION = 0.9    # a measurement with fewer round trips than this is not valid
 GOAL_RATIO_P50, GOAL_RESPONSE_P50_US = 1.3, 15.0
-BLOCK_S = 1.0                # the default blocks: one per this many seconds
+BLOCK_S = 0.25               # the default blocks: one per this many seconds (docs/realtime.md:
+                             # block medians vary independently, so the ratio's spread falls
+                             # as 1/sqrt(blocks); 0.25 s: ~0.05, 1 s: ~0.10)
 MIN_BLOCK_S = 0.1            # shorter, a bridge block is mostly its start-up handshake
 
 
@@ -204,6 +210,7 @@ def run(args, cfg, bench: str) -> int:
         "cyclictest_us": ct if ct else None,
         "cyclictest_note": None if ct else (unavailable_reason() or "cyclictest failed"),
         "round_trip_ratio_p50": safe_ratio(e2e_s["p50_us"], raw_s["p50_us"]),
+        "round_trip_ratio_p50_interval95": _interval(br.round_trips_ns, [r for r, _ in floor]),
         "round_trip_ratio_p99": safe_ratio(e2e_s["p99_us"], raw_s["p99_us"]),
         "bus_ratio_p50_vs_udp_loopback": None if udp_s is None
         else safe_ratio(raw_s["p50_us"], udp_s["p50_us"]),
@@ -213,18 +220,22 @@ def run(args, cfg, bench: str) -> int:
         else out["round_trip_ratio_p50"] <= GOAL_RATIO_P50
     out["goal_response_p50_within_15us"] = None if resp_s["p50_us"] is None \
         else resp_s["p50_us"] <= GOAL_RESPONSE_P50_US
-    expected = args.seconds * 1000.0
+    # 1 kHz over the blocks that ran (a fault ends the run early: that is its verdict)
+    expected = {"raw_echo_samples": len(floor) * echo_s * 1000.0,
+                "bridge_samples": len(br.round_trips_ns) * bridge_s * 1000.0,
+                "udp_loopback_samples": args.seconds * 1000.0}
     v = vd.Verdict("latency measurement")
+    # the root fault of the two sides (a rig's CMD_TIMEOUT, not the RIG_FAULT that
+    # follows) first: a faulted block ends the run, and its fault is what the verdict says
+    vd.check_faults(v, br.controller_first_fault, br.rig_first_fault, None)
     for name, d in (("raw_echo_samples", raw_s), ("bridge_samples", e2e_s),
                     *((("udp_loopback_samples", udp_s),) if udp_s else ())):
-        v.add(name, d["count"] >= MIN_SAMPLE_FRACTION * expected, d["count"],
-              f">= {MIN_SAMPLE_FRACTION * expected:.0f}",
-              f"{name.split('_samples')[0]}: only {d['count']} round trips of {expected:.0f} "
-              "expected: the measurement is not valid")
-    # the root fault of the two sides (a rig's CMD_TIMEOUT, not the RIG_FAULT that follows)
+        want = MIN_SAMPLE_FRACTION * expected[name]
+        v.add(name, d["count"] >= want, d["count"], f">= {want:.0f}",
+              f"{name.split('_samples')[0]}: only {d['count']} round trips of "
+              f"{expected[name]:.0f} expected: the measurement is not valid")
     out["controller"] = {"controller_first_fault": br.controller_first_fault}
     out["rig"] = {"rig_first_fault": br.rig_first_fault}
-    vd.check_faults(v, br.controller_first_fault, br.rig_first_fault, None)
     out["verdict"] = v.as_dict()
     if args.json:          # the files first: a reader gone (| head) must not cost them
         report.write_json(args.json, out)
@@ -234,9 +245,25 @@ def run(args, cfg, bench: str) -> int:
     return vd.exit_status(None, v)
 
 
+def _interval(bridge_blocks, floor_blocks) -> list[float] | None:
+    iv = pooled_ratio_interval(bridge_blocks, floor_blocks)
+    return None if iv is None else list(iv)
+
+
+def _against_goal(iv) -> str:
+    """Whether a run's 95 % interval decides the ratio goal."""
+    if iv is None:
+        return "one block a side: no interval"
+    if iv[1] <= GOAL_RATIO_P50:
+        return "below the goal"
+    return "above the goal" if iv[0] > GOAL_RATIO_P50 else "across the goal: undecided"
+
+
 def _print(out, args, rt_desc, ct) -> None:
     f, lat = summary._f, summary._lat
     udp = out["udp_loopback_raw_echo_round_trip_us"]
+    iv = out["round_trip_ratio_p50_interval95"]
+    interval = "-" if iv is None else f"{f(iv[0])}-{f(iv[1])}"
     lines = summary.verdict_lines(out["verdict"]) + [
         f"bench     {out['bench']} on {out['bus']}, {args.seconds:g} s of each; {rt_desc}",
         f"          the bridge in {out['blocks']} block(s), between "
@@ -252,7 +279,8 @@ def _print(out, args, rt_desc, ct) -> None:
         "loop      " + lat(out["loop_lateness_us"], "lateness") + f", overruns {out['loop_overruns']}",
         "machine   " + (lat(ct, "cyclictest lateness") if ct else f"cyclictest: {out['cyclictest_note']}"),
         f"ratios    round trip p50 {f(out['round_trip_ratio_p50'])} (goal <= {GOAL_RATIO_P50:g}), "
-        f"p99 {f(out['round_trip_ratio_p99'])}; bridge's own cost p50 goal <= "
+        f"95 % interval from the blocks {interval}: {_against_goal(iv)}",
+        f"          round trip p99 {f(out['round_trip_ratio_p99'])}; bridge's own cost p50 goal <= "
         f"{GOAL_RESPONSE_P50_US:g} us: {'met' if out['goal_response_p50_within_15us'] else 'not met'}"]
     print("\n".join(lines))
     if getattr(args, "verbose", False):

@@ -163,3 +163,29 @@ def safe_ratio(value: float | None, baseline: float | None) -> float | None:
     if value is None or baseline is None or baseline == 0:
         return None
     return value / baseline
+
+
+def pooled_ratio_interval(numerator_blocks, denominator_blocks, q: float = 50.0,
+                          level: float = 0.95, resamples: int = 2000,
+                          seed: int = 0) -> tuple[float, float] | None:
+    """How precisely a ratio of pooled percentiles is known, from the spread between the
+    blocks it was pooled from: a block bootstrap (resample whole blocks of each side with
+    replacement, pool, take the ``q`` percentile of each side, divide), its central
+    ``level`` interval by the percentile method.  Blocks, not samples, are resampled
+    because on a shared machine the samples of one block move together (one block's
+    median differs from the next by 15-20 %, docs/realtime.md) and are not independent.
+    None when a side has fewer than two non-empty blocks: one block says nothing about
+    the spread.  Deterministic for a given ``seed``."""
+    num = [np.asarray(b, dtype=float) for b in numerator_blocks if len(b)]
+    den = [np.asarray(b, dtype=float) for b in denominator_blocks if len(b)]
+    if len(num) < 2 or len(den) < 2:
+        return None
+    rng = np.random.default_rng(seed)
+    ratios = np.empty(resamples)
+    for k in range(resamples):
+        a = np.concatenate([num[i] for i in rng.integers(0, len(num), len(num))])
+        b = np.concatenate([den[i] for i in rng.integers(0, len(den), len(den))])
+        ratios[k] = np.percentile(a, q) / np.percentile(b, q)
+    tail = 50.0 * (1.0 - level)
+    lo, hi = np.percentile(ratios, (tail, 100.0 - tail))
+    return float(lo), float(hi)
