@@ -50,3 +50,11 @@ def test_the_printout_says_what_the_interval_decides(interval, said):
     from hil.app.latency import GOAL_RATIO_P50, _against_goal
     assert GOAL_RATIO_P50 == 1.3
     assert _against_goal(interval) == said
+
+
+def test_many_blocks_are_printed_as_their_range_and_quartiles():
+    from hil.app.latency import _by_block
+    few = [{"p50_us": v} for v in (100.0, 200.0, 150.0)]
+    assert _by_block(few) == "p50 by block 100 / 200 / 150"
+    many = [{"p50_us": float(v)} for v in range(100, 121)]          # 21 blocks
+    assert _by_block(many) == "p50 of its 21 blocks 100 to 120, quartiles 105 / 110 / 115"

@@ -259,6 +259,17 @@ def _against_goal(iv) -> str:
     return "above the goal" if iv[0] > GOAL_RATIO_P50 else "across the goal: undecided"
 
 
+def _by_block(blocks, listed: int = 12) -> str:
+    """Each block's p50, or with more than ``listed`` blocks their range and quartiles (the
+    JSON has every block)."""
+    f, p50 = summary._f, [h["p50_us"] for h in blocks if h["p50_us"] is not None]
+    if len(blocks) <= listed or not p50:
+        return "p50 by block " + " / ".join(f(h["p50_us"]) for h in blocks)
+    q1, q2, q3 = np.percentile(p50, (25, 50, 75))
+    return (f"p50 of its {len(blocks)} blocks {f(min(p50))} to {f(max(p50))}, "
+            f"quartiles {f(q1)} / {f(q2)} / {f(q3)}")
+
+
 def _print(out, args, rt_desc, ct) -> None:
     f, lat = summary._f, summary._lat
     udp = out["udp_loopback_raw_echo_round_trip_us"]
@@ -268,12 +279,12 @@ def _print(out, args, rt_desc, ct) -> None:
         f"bench     {out['bench']} on {out['bus']}, {args.seconds:g} s of each; {rt_desc}",
         f"          the bridge in {out['blocks']} block(s), between "
         f"{len(out['raw_echo_blocks_us'])} of the raw echo",
-        "raw echo  " + lat(out["raw_echo_round_trip_us"], "round trip") + "; p50 by block "
-        + " / ".join(f(h["p50_us"]) for h in out["raw_echo_blocks_us"]),
+        "raw echo  " + lat(out["raw_echo_round_trip_us"], "round trip") + "; "
+        + _by_block(out["raw_echo_blocks_us"]),
         *(["udp       " + lat(udp, "round trip, sma_udp_loopback")
            + f"; this bus / udp p50 {f(out['bus_ratio_p50_vs_udp_loopback'])}"] if udp else []),
         "bridge    " + lat(out["bridge_round_trip_us"], "round trip (report -> command, by the rig)")
-        + "; p50 by block " + " / ".join(f(h["p50_us"]) for h in out["bridge_blocks_us"]),
+        + "; " + _by_block(out["bridge_blocks_us"]),
         "          " + lat(out["bridge_response_us"], "own cost, report received -> command sent"),
         "          " + lat(out["bridge_command_send_us"], "of which the command's send call"),
         "loop      " + lat(out["loop_lateness_us"], "lateness") + f", overruns {out['loop_overruns']}",
