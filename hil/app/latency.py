@@ -49,9 +49,10 @@ from hil.runtime.rtsetup import restore, settle_memory
 
 MIN_SAMPLE_FRACTION = 0.9    # a measurement with fewer round trips than this is not valid
 GOAL_RATIO_P50, GOAL_RESPONSE_P50_US = 1.3, 15.0
-BLOCK_S = 0.25               # the default blocks: one per this many seconds (docs/realtime.md:
-                             # block medians vary independently, so the ratio's spread falls
-                             # as 1/sqrt(blocks); 0.25 s: ~0.05, 1 s: ~0.10)
+BLOCK_S = 0.25               # the default blocks: one per this many seconds.  Block medians
+                             # vary independently, so more blocks narrow the ratio's interval:
+                             # a 5 s run's was 0.35-0.54 wide with 20 blocks, 0.42-0.71 with 5
+                             # (docs/realtime.md, "How precisely one run knows the ratio")
 MIN_BLOCK_S = 0.1            # shorter, a bridge block is mostly its start-up handshake
 
 
