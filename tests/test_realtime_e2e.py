@@ -249,7 +249,7 @@ def test_latency_command_reports_ratios(bench, tmp_path):
     # floor, bridge, floor, bridge, floor: 0.2 s and 0.3 s blocks, each side pooled; the
     # send call is part of the cost
     floor, bridge = m["raw_echo_blocks_us"], m["bridge_blocks_us"]
-    assert m["blocks"] == 2 and len(floor) == 3 and len(bridge) == 2
+    assert m["blocks"] == m["blocks_run"] == 2 and len(floor) == 3 and len(bridge) == 2
     assert all(b["count"] > 100 for b in floor) and all(b["count"] > 150 for b in bridge)
     assert sum(b["count"] for b in floor) == m["raw_echo_round_trip_us"]["count"]
     assert sum(b["count"] for b in bridge) == m["bridge_round_trip_us"]["count"]
@@ -273,5 +273,8 @@ def test_latency_names_the_rigs_fault_too(bench, tmp_path):
     p = cli("latency", cfg, "--seconds", "0.5", "--json", out,
             "--set", "thermal.temp_limit_K=1.0", "--set", "safety.derate_start_K=0.5")
     rc, text = ended(p, 120)
-    headline = json.loads(out.read_text())["verdict"]["headline"]
+    m = json.loads(out.read_text())
+    headline = m["verdict"]["headline"]
     assert rc == 1 and headline.startswith("NOT HELD") and "rig OVERTEMP" in headline, text
+    # the fault ended the run in its first block of two, and the printout says so
+    assert (m["blocks"], m["blocks_run"]) == (2, 1) and "1 ran: a block latched a fault" in text

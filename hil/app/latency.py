@@ -199,7 +199,7 @@ def run(args, cfg, bench: str) -> int:
     late_s, resp_s = st["lateness"], st["response"]
     out = {
         "bench": bench, "bus": cfg.bus.describe(), "seconds": args.seconds, "realtime": br.rt_desc,
-        "blocks": n,
+        "blocks": n, "blocks_run": len(br.round_trips_ns),
         "raw_echo_round_trip_us": raw_s,
         "raw_echo_blocks_us": [summary_us(r, k) for r, k in floor],
         "udp_loopback_raw_echo_round_trip_us": udp_s,
@@ -279,7 +279,9 @@ def _print(out, args, rt_desc, ct) -> None:
     lines = summary.verdict_lines(out["verdict"]) + [
         f"bench     {out['bench']} on {out['bus']}, {args.seconds:g} s of each; {rt_desc}",
         f"          the bridge in {out['blocks']} block(s), between "
-        f"{len(out['raw_echo_blocks_us'])} of the raw echo",
+        f"{len(out['raw_echo_blocks_us'])} of the raw echo" + (
+            "" if out["blocks_run"] == out["blocks"] else
+            f"; {out['blocks_run']} ran: a block latched a fault, which ended the run"),
         "raw echo  " + lat(out["raw_echo_round_trip_us"], "round trip") + "; "
         + _by_block(out["raw_echo_blocks_us"]),
         *(["udp       " + lat(udp, "round trip, sma_udp_loopback")
