@@ -203,8 +203,7 @@ def test_the_interval_is_as_wide_as_the_blocks_spread_says():
     sqrt(pi / 2) = 1.25 times that.  A pooled median lies between the two, nearer the
     mean the more each block spreads within itself (here 0.1 within, 0.2 between), so
     the width must be 1 to 1.25 times the first (with 5 % for the resampling's own
-    error).  A bootstrap over samples instead of blocks would be ~10 times narrower, and
-    so would one that ignored how many blocks there are."""
+    error).  A bootstrap over samples instead of blocks would be ~10 times narrower."""
     rng = np.random.default_rng(11)
     for n_num, n_den in ((20, 21), (40, 41), (80, 81)):
         num, den = _blocks(rng, n_num, 0.1), _blocks(rng, n_den, 0.0)
