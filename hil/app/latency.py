@@ -211,7 +211,8 @@ def run(args, cfg, bench: str) -> int:
         "cyclictest_us": ct if ct else None,
         "cyclictest_note": None if ct else (unavailable_reason() or "cyclictest failed"),
         "round_trip_ratio_p50": safe_ratio(e2e_s["p50_us"], raw_s["p50_us"]),
-        "round_trip_ratio_p50_interval95": _interval(br.round_trips_ns, [r for r, _ in floor]),
+        "round_trip_ratio_p50_interval95": pooled_ratio_interval(br.round_trips_ns,
+                                                                 [r for r, _ in floor]),
         "round_trip_ratio_p99": safe_ratio(e2e_s["p99_us"], raw_s["p99_us"]),
         "bus_ratio_p50_vs_udp_loopback": None if udp_s is None
         else safe_ratio(raw_s["p50_us"], udp_s["p50_us"]),
@@ -244,11 +245,6 @@ def run(args, cfg, bench: str) -> int:
         _plot(args.plot, raw, e2e, sched.lateness.values_ns(), ct)
     _print(out, args, br.rt_desc, ct)
     return vd.exit_status(None, v)
-
-
-def _interval(bridge_blocks, floor_blocks) -> list[float] | None:
-    iv = pooled_ratio_interval(bridge_blocks, floor_blocks)
-    return None if iv is None else list(iv)
 
 
 def _against_goal(iv) -> str:

@@ -52,12 +52,11 @@ def listen(node, bus, clock, until_ns: int, until_fresh: bool = False) -> None:
         node.handle(msg, clock.now_ns())
 
 
-def take_queued(node, bus, clock, until_ns: int | None = None, probe=None) -> None:
+def take_queued(node, bus, clock, until_ns: int | None = None) -> None:
     """Whatever is already queued, without waiting; never past ``until_ns`` (a flood the
-    node cannot keep up with must not stop the loop).  ``probe``: the bus's
-    ``drivers.bus.queued_probe``, asked first (cheaper than a recv when nothing is)."""
-    if probe is not None and not probe():
-        return
+    node cannot keep up with must not stop the loop).  A loop that drains every tick asks
+    the bus's ``drivers.bus.queued_probe`` first, itself (cheaper than a recv when nothing
+    is queued, and than this call)."""
     msg = recv(bus, 0.0)
     while msg is not None:
         now = clock.now_ns()
@@ -102,7 +101,8 @@ def run_rig(node, bus, clock, stop: StopFlag, duration_s: float | None = None,
         # then was taken, even if this process is preempted after the drain (a stall of
         # 20 ms there latched a false CMD_TIMEOUT with three benches on two vCPUs).
         drained = clock.now_ns()
-        take_queued(node, bus, clock, now + period, probe)
+        if probe is None or probe():
+            take_queued(node, bus, clock, now + period)
         if measure is None:
             node.tick(clock.now_ns())
         else:                    # the report's latency runs from when it goes out
