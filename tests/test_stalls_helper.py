@@ -82,18 +82,8 @@ def test_rerun_on_stall_runs_again_only_while_the_failure_is_timing(tmp_path, re
     assert r.returncode == 1 and results == [1, 1, 1]        # ATTEMPTS, then the failure stands
 
 
-def candump(path, gap_at=None, gap_s=0.0, n=50):
-    """A bench's trace: a report and its command every 1 ms; one longer gap if asked."""
-    t, lines = 1_700_000_000.0, []
-    for k in range(n):
-        t += 0.001 + (gap_s if k == gap_at else 0.0)
-        lines += [f"({t:.6f}) bench 110#0011223344556677", f"({t + 0.0003:.6f}) bench 120#00112233"]
-    path.write_text("\n".join(lines) + "\n")
-    return path
-
-
 def test_a_trace_stall_is_a_gap_of_a_periodic_frame_of_10_ms_or_more(tmp_path):
-    from tests.helpers.stalls import trace_stall
+    from tests.helpers.stalls import candump, trace_stall
     assert trace_stall(candump(tmp_path / "a.log")) is None
     assert trace_stall(candump(tmp_path / "b.log", gap_at=20, gap_s=0.0085)) is None   # 9.5 ms
     why = trace_stall(candump(tmp_path / "c.log", gap_at=20, gap_s=0.0140))              # 15 ms

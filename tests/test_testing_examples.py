@@ -74,7 +74,7 @@ def test_three_benches_in_parallel_do_not_disturb_each_other(pytester):
 
 
 def test_a_figures_failure_reads_as_a_stall_only_with_one_in_that_tests_trace(tmp_path):
-    from tests.test_stalls_helper import candump
+    from tests.helpers.stalls import candump
 
     class R:
         def __init__(self, *failed):

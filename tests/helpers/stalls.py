@@ -79,6 +79,17 @@ def trace_stall(path: Path) -> str | None:
     return f"a {gap[fid] * 1e3:.1f} ms gap between two frames 0x{fid:x} in {Path(path).name}"
 
 
+def candump(path, gap_at=None, gap_s=0.0, n=50):
+    """A bench's trace for the tests of :func:`trace_stall` (candump format): a report and
+    its command every 1 ms; one longer gap if asked."""
+    t, lines = 1_700_000_000.0, []
+    for k in range(n):
+        t += 0.001 + (gap_s if k == gap_at else 0.0)
+        lines += [f"({t:.6f}) bench 110#0011223344556677", f"({t + 0.0003:.6f}) bench 120#00112233"]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
 def again(what: str, attempt: int, why: str) -> bool:
     """Warn and say whether to start ``what`` again after ``attempt`` failed on timing."""
     if attempt >= ATTEMPTS:
