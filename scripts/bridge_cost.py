@@ -5,6 +5,7 @@
     python scripts/bridge_cost.py cold-start             # a ControllerNode on an empty numba cache
     python scripts/bridge_cost.py dispatch [--calls 3000] # a compiled call, dispatched or not
     python scripts/bridge_cost.py hot                    # the report -> command path, hot and cold
+    python scripts/bridge_cost.py floor                  # a responder that does no work at all
 
 ``stages`` runs the bridge phase of ``sma-hil latency`` with clock probes around the
 report's handling, the tick, the compiled call and sma_local's socket call (a proxy of
@@ -22,6 +23,14 @@ caches, as in the 1 kHz loop) and back to back (hot), at SCHED_FIFO when permitt
 (hot), each after 0.9 ms asleep (cold: the CPU may go idle, as in the 1 kHz loop), and
 each after 0.9 ms of spinning (spun: as long a wait, the CPU kept busy), and prints both
 stages' p50.  Cold against spun isolates what an idle CPU costs the next report.
+``floor`` is the least any Python responder costs on this machine: two processes on a
+``SOCK_SEQPACKET`` pair (what each sma_local link is), one sending a record at 1 kHz as
+the rig does, the other answering each with a record and doing nothing else, both at
+SCHED_FIFO 80 when permitted and not pinned, as the default bench runs.  It prints the
+responder's own cost (record received -> answer sent) and its send call, as ``sma-hil
+latency`` prints the bridge's: with both ends waiting asleep (as the bridge and the rig
+do), then both busy-waiting (no idle CPU, no wake-up in the send; the responder then
+keeps a CPU busy for the whole run), and what the first leaves of the 15 µs goal.
 """
 from __future__ import annotations
 
@@ -262,6 +271,80 @@ def hot(reports: int = 3000) -> None:
         peer.shutdown()
 
 
+def _bare_responder(sock, n: int, busy: bool) -> None:
+    """The child: answer ``n`` records, timing each answer; send the medians back."""
+    import socket
+    now, buf, own, snd = time.perf_counter_ns, bytearray(64), [], []
+    for _ in range(n):
+        while busy:
+            try:
+                k = sock.recv_into(buf, 64, socket.MSG_DONTWAIT)
+                break
+            except BlockingIOError:
+                pass
+        else:
+            k = sock.recv_into(buf, 64)
+        t0 = now()
+        answer = bytes(buf[:k])
+        t1 = now()
+        sock.send(answer)
+        t2 = now()
+        own.append(t2 - t0)
+        snd.append(t2 - t1)
+    sock.send(f"{np.median(own) / 1e3} {np.median(snd) / 1e3}".encode())
+
+
+def floor(reports: int = 3000) -> None:
+    import socket
+    from drivers.local_wire import RECORD_SIZE
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(80))   # inherited by the child
+        rt = "SCHED_FIFO 80"
+    except OSError:
+        rt = "not real-time (not permitted)"
+    print(f"a bare responder on a SOCK_SEQPACKET pair, {reports} records at 1 kHz, {rt}, not pinned")
+    asleep = None
+    for label, busy in (("both asleep, as the bridge and the rig wait", False),
+                        ("both busy-waiting", True)):
+        rig, resp = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        pid = os.fork()
+        if pid == 0:                                    # the responder: the bridge's place
+            try:
+                rig.close()
+                _bare_responder(resp, reports, busy)
+            finally:
+                os._exit(0)
+        resp.close()
+        now, record, rts = time.perf_counter_ns, bytes(RECORD_SIZE), []
+        due = now() + 10_000_000
+        for _ in range(reports):
+            wait = due - now()
+            if wait > 0:
+                time.sleep(wait / 1e9)
+            due += 1_000_000
+            t0 = now()
+            rig.send(record)
+            while busy:
+                try:
+                    rig.recv(64, socket.MSG_DONTWAIT)
+                    break
+                except BlockingIOError:
+                    pass
+            else:
+                rig.recv(64)
+            rts.append(now() - t0)
+        own, snd = (float(x) for x in rig.recv(64).split())
+        os.waitpid(pid, 0)
+        rig.close()
+        print(f"{label:44s}: own cost p50 {own:5.1f} us, of which the send call {snd:5.1f} us;"
+              f" round trip p50 {np.median(rts) / 1e3:5.1f} us")
+        asleep = own if asleep is None else asleep
+    goal = latency.GOAL_RESPONSE_P50_US
+    print(f"the own-cost goal, {goal:g} us p50, leaves {goal - asleep:.1f} us with both ends asleep "
+          "for all the bridge does between the two: the report's decode, the law, the command's "
+          "encode (`dispatch` times the compiled two after 0.9 ms asleep)")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -271,6 +354,7 @@ def main() -> int:
     sub.add_parser("cold-start")
     sub.add_parser("dispatch").add_argument("--calls", type=int, default=3000)
     sub.add_parser("hot")
+    sub.add_parser("floor").add_argument("--reports", type=int, default=3000)
     a = ap.parse_args()
     if a.what == "stages":
         stages(a.seconds)
@@ -280,6 +364,8 @@ def main() -> int:
         dispatch(a.calls)
     elif a.what == "hot":
         hot()
+    elif a.what == "floor":
+        floor(a.reports)
     else:
         cold_start()
     return 0
