@@ -199,3 +199,88 @@ def test_a_long_tick_never_turns_a_queued_report_into_a_miss():
     finally:
         STALL_P = saved
     assert node.missed == 0 and node.tripped == []
+
+
+class ScriptBus:
+    """Frames at scripted arrival times, in order; ``recv`` moves the simulated clock to
+    the next arrival within its timeout.  ``queued`` is the backend's probe."""
+
+    def __init__(self, clock, frames):
+        self.clock, self.frames = clock, list(frames)      # (arrival_ns, kind, n)
+
+    def queued(self):
+        return bool(self.frames) and self.frames[0][0] <= self.clock.now_ns()
+
+    def recv(self, timeout):
+        now = self.clock.now_ns()
+        if self.frames and self.frames[0][0] <= now + timeout * 1e9:
+            at, kind, n = self.frames.pop(0)
+            self.clock.advance(max(0, at - now))
+            return (kind, n)
+        self.clock.advance(int(timeout * 1e9))
+        return None
+
+
+class OrderNode(Node):
+    """Records the order of what the loop did: ("report", n), ("status", n), ("tick", n)."""
+
+    def __init__(self):
+        super().__init__()
+        self.events, self.seq = [], None
+
+    def handle(self, msg, now_ns):
+        kind, n = msg
+        self.events.append(msg)
+        if kind == "report":
+            self.fresh, self.last_report_ns, self.seq = True, now_ns, n
+
+    def tick(self, now_ns):
+        self.events.append(("tick", self.seq if self.fresh else None))
+        self.fresh = False
+        self.ticks += 1
+
+
+def _ordered(frames, seconds):
+    clock = SimClock()
+    node = OrderNode()
+    run_controller(node, ScriptBus(clock, frames), clock, StopFlag(), seconds)
+    return node.events
+
+
+def test_an_on_time_report_is_answered_before_the_status_behind_it():
+    """The rig sends its status right after a report every status period: the command
+    must not wait for the status to be handled (hil/runtime/loops.py)."""
+    frames = []
+    for k in range(1, 40):
+        frames.append((k * P, "report", k))
+        if k % 10 == 0:
+            frames.append((k * P, "status", k))  # queued behind it by the time it is read
+    ev = _ordered(frames, 0.03)
+    for k in (10, 20, 30):
+        i = ev.index(("report", k))
+        assert ev[i + 1] == ("tick", k) and ev[i + 2] == ("status", k), ev[i - 1:i + 4]
+
+
+def test_after_reports_were_held_up_the_newest_queued_one_wins():
+    """Reports 5-8 held up on their way and delivered together: ticks were missed, so the
+    loop drains what is queued and answers only the newest, 8 (the same as after a stall
+    of this process)."""
+    frames = [(k * P, "report", k) for k in range(1, 5)]
+    frames += [(8 * P, "report", k) for k in range(5, 9)]
+    frames += [(k * P, "report", k) for k in range(9, 20)]
+    ev = _ordered(frames, 0.015)
+    ticks = [e[1] for e in ev if e[0] == "tick"]
+    assert ticks[:4] == [1, 2, 3, 4] and None in ticks[4:8], ticks    # 5-7 not yet there
+    answered = [t for t in ticks if t is not None]
+    assert answered[:6] == [1, 2, 3, 4, 8, 9], answered               # 5, 6, 7: drained
+
+
+def test_a_backlog_behind_an_on_time_report_is_drained_after_its_command():
+    """Reports 5-8 delivered together, on time (as at the start, when the rig's first
+    reports wait for the link to be accepted): 5 is answered at once, 6 and 7 are drained
+    after its command, and 8, the newest, is the next answered."""
+    frames = [(k * P, "report", k) for k in range(1, 5)]
+    frames += [(5 * P, "report", k) for k in range(5, 9)]
+    frames += [(k * P, "report", k) for k in range(9, 20)]
+    answered = [e[1] for e in _ordered(frames, 0.015) if e[0] == "tick" and e[1] is not None]
+    assert answered[:7] == [1, 2, 3, 4, 5, 8, 9], answered

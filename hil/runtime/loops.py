@@ -52,18 +52,19 @@ def listen(node, bus, clock, until_ns: int, until_fresh: bool = False) -> None:
         node.handle(msg, clock.now_ns())
 
 
-def take_queued(node, bus, clock, until_ns: int | None = None) -> None:
+def take_queued(node, bus, clock, until_ns: int | None = None) -> bool:
     """Whatever is already queued, without waiting; never past ``until_ns`` (a flood the
-    node cannot keep up with must not stop the loop).  A loop that drains every tick asks
-    the bus's ``drivers.bus.queued_probe`` first, itself (cheaper than a recv when nothing
-    is queued, and than this call)."""
+    node cannot keep up with must not stop the loop): False if that bound ended it.  A
+    loop that drains every tick asks the bus's ``drivers.bus.queued_probe`` first, itself
+    (cheaper than a recv when nothing is queued, and than this call)."""
     msg = recv(bus, 0.0)
     while msg is not None:
         now = clock.now_ns()
         node.handle(msg, now)
         if until_ns is not None and now >= until_ns:
-            return
+            return False
         msg = recv(bus, 0.0)
+    return True
 
 
 def run_rig(node, bus, clock, stop: StopFlag, duration_s: float | None = None,
@@ -203,6 +204,9 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float | None,
         probe = queued_probe(bus)
         command = getattr(node, "command", None)      # looked up once, not per tick
         deadline = _tick(node, command, sched, clock, clock.now_ns(), first, period, False)
+        on_time = True                                # the last tick answered a report
+        if probe is None or probe():                  # (as after each such tick, below)
+            on_time = take_queued(node, bus, clock, clock.now_ns() + period // 4)
         next_progress = first + 1_000_000_000
         while not stop.set:
             listen(node, bus, clock, deadline, until_fresh=True)
@@ -210,15 +214,24 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float | None,
             if end is not None and now >= end:
                 sched.ended = "duration"
                 break
-            # what is queued (the deadline may have passed while a long tick ran, with a
-            # report waiting): a backlog's newest report wins.  Nothing queued (almost
-            # always): the tick starts at ``now``, one clock read fewer on the report's way
-            if probe is None or probe():
+            # A report on time (before the staleness deadline, the tick before answered a
+            # report too) is answered at once, and what is queued is taken after the
+            # command: the rig's status that follows a report every status period cost
+            # those ticks ~35 us when it was decoded first.  Reports queued behind it (read
+            # quickly, a backlog looks on time: at the start, or held up on the way for
+            # less than the deadline) are drained then too, so the next one answered is the
+            # newest (or, if that drain ran out of time, taken first at the next report).
+            # After missed ticks or a late return here (a stall of this process), what is
+            # queued is taken first: a backlog's newest report wins at once.
+            if not (node.fresh and on_time and now < deadline) and (probe is None or probe()):
                 take_queued(node, bus, clock, now + period // 4)
                 now = clock.now_ns()
-            if node.fresh:
+            on_time = node.fresh
+            if on_time:
                 deadline = _tick(node, command, sched, clock, now, node.last_report_ns, period,
                                  False)
+                if probe is None or probe():
+                    on_time = take_queued(node, bus, clock, clock.now_ns() + period // 4)
             else:
                 _tick(node, command, sched, clock, now, deadline, period, True)
                 # the next report's slot, then one a period; never a burst after a stall
