@@ -20,12 +20,18 @@ def test_the_latency_command_times_only_the_commands_send():
             clock.advance(30_000 if fid == dbc_frames.HeaterCommand_ID else 5_000)
             return fid != 0x150
 
+        def finish(self, now_ns):
+            calls.append("finish")
+
     node = Node()
     rec = LatencyRecorder()
     _time_the_command_send(node, clock, rec)
     assert node.transmit(dbc_frames.HeaterCommand_ID, b"x") is True
     assert node.transmit(0x150, b"y") is False                 # results pass through
-    assert calls == [dbc_frames.HeaterCommand_ID, 0x150]
+    assert rec.count == 0                       # recorded by the tick's finish, not on the way
+    node.finish(0)
+    node.finish(0)                              # a tick without a command records nothing
+    assert calls == [dbc_frames.HeaterCommand_ID, 0x150, "finish", "finish"]
     assert rec.count == 1 and rec.summary()["max_us"] == 30.0
 
 

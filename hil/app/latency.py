@@ -108,18 +108,26 @@ def _time_the_command_send(node, clock, rec: LatencyRecorder) -> None:
     """The part of the bridge's own cost spent handing the HeaterCommand to the bus (the
     backend's send and its kernel call, which wakes the rig's process), recorded in
     ``rec`` from the node's ``transmit``: two clock reads per command more than a plain
-    run makes."""
-    transmit, command_id = node.transmit, dbc_frames.HeaterCommand_ID
-    now = clock.now_ns
+    run makes.  The figure is kept in a cell and recorded by the tick's ``finish``, after
+    the loop has stamped the command sent, so that recording it is not on the report's
+    way (a command sent outside a tick, heaters off at the end, is not counted)."""
+    transmit, finish, command_id = node.transmit, node.finish, dbc_frames.HeaterCommand_ID
+    now, cell = clock.now_ns, [None]
 
     def timed(fid: int, data: bytes) -> bool:
         if fid != command_id:
             return transmit(fid, data)
         t0 = now()
         ok = transmit(fid, data)
-        rec.record(now() - t0)
+        cell[0] = now() - t0
         return ok
-    node.transmit = timed
+
+    def finished(now_ns: int) -> None:
+        took, cell[0] = cell[0], None
+        if took is not None:
+            rec.record(took)
+        finish(now_ns)
+    node.transmit, node.finish = timed, finished
 
 
 @dataclasses.dataclass
