@@ -34,8 +34,10 @@ refused at ``send`` (``ValueError``).  Timestamps: receive time, never decreasin
 own bus; its children join).  ``receive_own_messages=True`` also hands a bus its own
 frames (``is_rx`` False).  Joining is serialised by ``flock`` on the channel directory so
 two buses opening at once still link; a lock held over ``LOCK_WAIT_S`` is an error.
-``send`` never waits; ``recv(None)`` waits in ``SLICE_S`` slices, so a ``shutdown()`` from
-another thread ends it (closing an epoll does not wake a thread waiting on it).
+``send`` never waits; ``recv(0)`` returns a frame already queued, also one behind a
+peer's hello or on a link not accepted yet; ``recv(None)`` waits in ``SLICE_S`` slices,
+so a ``shutdown()`` from another thread ends it (closing an epoll does not wake a thread
+waiting on it).
 """
 from __future__ import annotations
 
@@ -252,6 +254,7 @@ class LocalBus(can.BusABC):
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         end = None if timeout is None else time.monotonic() + timeout
         wait = -1.0 if timeout is None else max(0.0, timeout)
+        again = 2 * MAX_PEERS + 2      # passes past the timeout: an accept, a hello per peer
         while True:
             if self._closed:    # (also: shut down by another thread while this one waited)
                 raise can.CanOperationError(f"{self._where}: the bus is shut down")
@@ -272,7 +275,16 @@ class LocalBus(can.BusABC):
             if end is not None:
                 wait = end - time.monotonic()
                 if wait <= 0:
-                    return None, False
+                    if not events or again == 0:
+                        return None, False
+                    # this pass only accepted a link or read a record that is not a frame
+                    # (a hello, garbage): a frame may be queued behind it, or on the link
+                    # just accepted, and a recv(0) must not miss it (the controller's
+                    # first drain did, and answered a report 10 ms old).  Look again, a
+                    # bounded number of times (a peer sending only garbage must not hold
+                    # a recv past its timeout for long).
+                    again -= 1
+                    wait = 0.0
 
     def _wait(self, timeout_s: float) -> list:
         """Events within ``timeout_s``, to the microsecond: ``epoll.poll`` rounds its

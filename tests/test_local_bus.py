@@ -157,6 +157,19 @@ def test_a_frame_sent_right_after_a_peer_opened_reaches_it(rt):
                 assert [number(m) for m in got] == [i]
 
 
+def test_a_recv_without_wait_finds_a_frame_from_a_peer_that_just_joined(rt):
+    """``recv(0)`` returns what is queued, even on a link still to be accepted whose first
+    record is the peer's hello: a drain must not leave the frame for a later call (the
+    controller's drain before its first report did, and answered a report 10 ms old)."""
+    with local("n") as a:
+        for i in range(10):
+            with local("n") as b:                 # the last one's link: gone, not a frame
+                b.send(msg(i))                    # in a's kernel queue once send returns
+                m = a.recv(0)
+                assert m is not None and number(m) == i
+                assert a.recv(0) is None
+
+
 def test_receive_own_messages_hands_the_sender_its_frames_marked_tx(rt):
     with local("own", receive_own_messages=True) as a, local("own") as b:
         a.send(msg(7))
