@@ -6,6 +6,7 @@
     python scripts/bridge_cost.py dispatch [--calls 3000] # a compiled call, dispatched or not
     python scripts/bridge_cost.py hot                    # the report -> command path, hot and cold
     python scripts/bridge_cost.py floor                  # a responder that does no work at all
+    python scripts/bridge_cost.py blocks [--count 3]     # each bridge block's first round trips
 
 ``stages`` runs the bridge phase of ``sma-hil latency`` with clock probes around the
 report's handling, the tick, the compiled call and sma_local's socket call (a proxy of
@@ -271,19 +272,23 @@ def hot(reports: int = 3000) -> None:
         peer.shutdown()
 
 
+def _receive(sock, buf: bytearray, busy: bool) -> int:
+    """One record into ``buf``: waiting asleep in the kernel, or spinning on a
+    non-blocking receive (``busy``)."""
+    import socket
+    while busy:
+        try:
+            return sock.recv_into(buf, len(buf), socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            pass
+    return sock.recv_into(buf, len(buf))
+
+
 def _bare_responder(sock, n: int, busy: bool) -> None:
     """The child: answer ``n`` records, timing each answer; send the medians back."""
-    import socket
     now, buf, own, snd = time.perf_counter_ns, bytearray(64), [], []
     for _ in range(n):
-        while busy:
-            try:
-                k = sock.recv_into(buf, 64, socket.MSG_DONTWAIT)
-                break
-            except BlockingIOError:
-                pass
-        else:
-            k = sock.recv_into(buf, 64)
+        k = _receive(sock, buf, busy)
         t0 = now()
         answer = bytes(buf[:k])
         t1 = now()
@@ -315,7 +320,7 @@ def floor(reports: int = 3000) -> None:
             finally:
                 os._exit(0)
         resp.close()
-        now, record, rts = time.perf_counter_ns, bytes(RECORD_SIZE), []
+        now, record, buf, rts = time.perf_counter_ns, bytes(RECORD_SIZE), bytearray(64), []
         due = now() + 10_000_000
         for _ in range(reports):
             wait = due - now()
@@ -324,14 +329,7 @@ def floor(reports: int = 3000) -> None:
             due += 1_000_000
             t0 = now()
             rig.send(record)
-            while busy:
-                try:
-                    rig.recv(64, socket.MSG_DONTWAIT)
-                    break
-                except BlockingIOError:
-                    pass
-            else:
-                rig.recv(64)
+            _receive(rig, buf, busy)
             rts.append(now() - t0)
         own, snd = (float(x) for x in rig.recv(64).split())
         os.waitpid(pid, 0)
@@ -345,6 +343,18 @@ def floor(reports: int = 3000) -> None:
           "encode (`dispatch` times the compiled two after 0.9 ms asleep)")
 
 
+def blocks(count: int) -> None:
+    """``count`` bridge blocks of 0.25 s, as ``sma-hil latency`` runs them: each block's
+    first round trips (the rig's, report sent -> command received) and how many of its
+    round trips took over 1 ms.  A block whose first answer went to a stale report
+    starts at ~10 ms (the rig's backlog while the controller started)."""
+    for k in range(count):
+        rt = np.asarray(_bridge(0.25).round_trips_ns[-1]) / 1e3
+        first = " ".join(f"{x:.0f}" for x in rt[:4])
+        print(f"block {k + 1}: {len(rt)} round trips, p50 {np.median(rt):.0f} us, first four "
+              f"{first} us, over 1 ms: {int((rt > 1000).sum())}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -355,6 +365,7 @@ def main() -> int:
     sub.add_parser("dispatch").add_argument("--calls", type=int, default=3000)
     sub.add_parser("hot")
     sub.add_parser("floor").add_argument("--reports", type=int, default=3000)
+    sub.add_parser("blocks").add_argument("--count", type=int, default=3)
     a = ap.parse_args()
     if a.what == "stages":
         stages(a.seconds)
@@ -366,6 +377,8 @@ def main() -> int:
         hot()
     elif a.what == "floor":
         floor(a.reports)
+    elif a.what == "blocks":
+        blocks(a.count)
     else:
         cold_start()
     return 0

@@ -203,10 +203,9 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float | None,
         end = None if duration_s is None else first + int(duration_s * 1e9)
         probe = queued_probe(bus)
         command = getattr(node, "command", None)      # looked up once, not per tick
-        deadline = _tick(node, command, sched, clock, clock.now_ns(), first, period, False)
-        on_time = True                                # the last tick answered a report
-        if probe is None or probe():                  # (as after each such tick, below)
-            on_time = take_queued(node, bus, clock, clock.now_ns() + period // 4)
+        # the first report is answered by the loop's first pass (listen returns at once:
+        # it is fresh), as an on-time one, then what queued behind it is drained
+        deadline, on_time = first + period + period // 2, True
         next_progress = first + 1_000_000_000
         while not stop.set:
             listen(node, bus, clock, deadline, until_fresh=True)
