@@ -13,7 +13,8 @@ import pytest
 
 from drivers.protocol import load_protocol
 from tests.helpers.procs import tree
-from tests.helpers.stalls import ATTEMPTS, again, rerun_on_stall, stall_reason
+from hil.measure.runqueue import RunQueueWatch
+from tests.helpers.stalls import ATTEMPTS, Stall, again, rerun_on_stall, stall_reason
 
 NOBODY = 65534
 
@@ -173,13 +174,15 @@ def test_three_benches_at_once_all_hold(tmp_path):
     for attempt in range(1, ATTEMPTS + 1):       # the three again if one failed on timing
         for f in tmp_path.glob("*.json"):         # alone (tests/helpers/stalls.py)
             f.unlink()
-        ps = [run("--duration", "3", "--json", tmp_path / f"{i}.json", cwd=tmp_path)
-              for i in range(3)]
-        results = [p.communicate(timeout=120) for p in ps]
+        with RunQueueWatch() as watch:
+            ps = [run("--duration", "3", "--json", tmp_path / f"{i}.json", cwd=tmp_path)
+                  for i in range(3)]
+            results = [p.communicate(timeout=120) for p in ps]
         whys = [stall_reason(p.returncode, tmp_path / f"{i}.json") for i, p in enumerate(ps)]
         stalled = [w for w in whys if w is not None]
         others = [p for p, w in zip(ps, whys) if p.returncode != 0 and w is None]
-        if others or not stalled or not again("three benches at once", attempt, "; ".join(stalled)):
+        if others or not stalled or not again("three benches at once", attempt,
+                                              Stall.all_of(stalled), watch):
             break
     for i, (p, (out, err)) in enumerate(zip(ps, results)):
         assert p.returncode == 0, out + err

@@ -161,21 +161,70 @@ def test_a_process_row_starts_only_from_a_loop_that_has_not_faulted_on_its_own(s
         t.join(5)
 
 
-def test_a_drift_run_is_started_again_only_after_a_timing_latch(monkeypatch):
-    """At most PROCESS_ATTEMPTS runs; a fault that is not timing is the row's at once."""
+class FakeWatch:
+    """hil.measure.runqueue.RunQueueWatch with a hold the test sets."""
+    hold_s = 1.0
+
+    def __init__(self, *a, **k):
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        pass
+
+    def longest_hold(self, window_s):
+        from hil.measure.runqueue import Hold
+        return Hold(FakeWatch.hold_s, "pid 1 (fake) task 1 (SCHED_FIFO)")
+
+
+def test_a_drift_run_is_started_again_only_after_a_timing_latch_the_machine_explains(monkeypatch):
+    """At most PROCESS_ATTEMPTS runs; a fault that is not timing is the row's at once, and
+    so is a timing fault no process was held back for (a slow bridge)."""
     runs = []
 
     def fake(bench, ppm, extra):
         return {"controller": {"controller_first_fault": runs.pop(0)},
                 "rig": {"rig_first_fault": "NONE"}}
     monkeypatch.setattr(fp, "_drift_run", fake)
+    monkeypatch.setattr(fp, "RunQueueWatch", FakeWatch)
+    FakeWatch.hold_s = 1.0
     runs[:] = ["OVERRUN", "NONE"]
-    d = fp._drift_attempts("b", 200.0, ())
-    assert d["earlier_attempts"] == ["controller OVERRUN"] and not runs
+    d = fp._drift_attempts(str(ROOT / "bench_configs" / "virtual_rig.toml"), 200.0, ())
+    assert len(d["earlier_attempts"]) == 1 and not runs
+    assert d["earlier_attempts"][0].startswith("controller:OVERRUN, pid 1 (fake)")
     runs[:] = ["OUT_OF_RANGE", "NONE"]
-    d = fp._drift_attempts("b", 200.0, ())
+    d = fp._drift_attempts(str(ROOT / "bench_configs" / "virtual_rig.toml"), 200.0, ())
     assert d["earlier_attempts"] == [] and d["controller"]["controller_first_fault"] == "OUT_OF_RANGE"
     runs[:] = ["OVERRUN"] * fp.PROCESS_ATTEMPTS + ["NONE"]
-    d = fp._drift_attempts("b", 200.0, ())
+    d = fp._drift_attempts(str(ROOT / "bench_configs" / "virtual_rig.toml"), 200.0, ())
     assert len(d["earlier_attempts"]) == fp.PROCESS_ATTEMPTS - 1 and runs == ["NONE"]
     assert d["controller"]["controller_first_fault"] == "OVERRUN"     # the last one counts
+    # ten ticks over the period latch OVERRUN: a hold just short of 10 ms does not explain it
+    FakeWatch.hold_s = 0.0099
+    runs[:] = ["OVERRUN", "NONE"]
+    d = fp._drift_attempts(str(ROOT / "bench_configs" / "virtual_rig.toml"), 200.0, ())
+    assert d["earlier_attempts"] == [] and runs == ["NONE"]
+    # the drift rows widen the timeouts: ENCODER_TIMEOUT there needs a 50 ms hold
+    FakeWatch.hold_s = 0.049
+    runs[:] = ["ENCODER_TIMEOUT", "NONE"]
+    assert fp._drift_attempts(str(ROOT / "bench_configs" / "virtual_rig.toml"), 200.0, ())["earlier_attempts"] == []
+
+
+def test_a_killed_row_whose_loop_latched_on_its_own_is_retried_only_on_the_machines_hold(monkeypatch):
+    cfg, attempts = BASE, []
+
+    def fake(bench, cfg, fault, expected, expect, extra):
+        attempts.append(1)
+        return "rig:CMD_TIMEOUT"
+    monkeypatch.setattr(fp, "_killed_attempt", fake)
+    monkeypatch.setattr(fp, "RunQueueWatch", FakeWatch)
+    FakeWatch.hold_s = 0.019                         # CMD_TIMEOUT is 20 ms on this bench
+    fault, expected, expect = fp.KILLED[0]
+    row = fp.killed_row("virtual_rig", cfg, fault, expected, expect)
+    assert attempts == [1] and not row.passed and "no process of it was held back" in row.observed
+    attempts.clear()
+    FakeWatch.hold_s = 0.020
+    row = fp.killed_row("virtual_rig", cfg, fault, expected, expect)
+    assert attempts == [1] * fp.PROCESS_ATTEMPTS and not row.passed and "all 3 attempts" in row.observed

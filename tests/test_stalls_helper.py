@@ -3,6 +3,8 @@ import json
 
 import pytest
 
+from hil.measure.runqueue import Hold
+from tests.helpers import stalls
 from tests.helpers.stalls import rerun_on_stall, stall_reason
 
 
@@ -55,31 +57,128 @@ def test_a_crash_or_bad_input_or_no_figures_is_never_retried(tmp_path):
     assert stall_reason(1, tmp_path / "missing.json") is None
 
 
-def test_rerun_on_stall_runs_again_only_while_the_failure_is_timing(tmp_path, recwarn):
+class FakeWatch:
+    """A RunQueueWatch whose longest hold is set by the test (no thread, no /proc)."""
+    hold_s = 0.0
+
+    def __init__(self, *a, **k):
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        pass
+
+    def longest_hold(self, window_s):
+        return Hold(FakeWatch.hold_s, "pid 1 (fake) task 1")
+
+
+@pytest.fixture
+def fake_watch(monkeypatch):
+    monkeypatch.setattr(stalls, "RunQueueWatch", FakeWatch)
+    monkeypatch.setattr(stalls, "_retries", 0)
+    FakeWatch.hold_s = 1.0
+    return FakeWatch
+
+
+def scripted(tmp_path, outcomes, results):
     class R:
         def __init__(self, rc):
             self.returncode = rc
+
+    def once():
+        rc, checks, cf = outcomes.pop(0)
+        verdict(tmp_path, checks, cf, "NONE")
+        results.append(rc)
+        return R(rc)
+    return once
+
+
+def test_rerun_on_stall_runs_again_only_while_the_failure_is_timing(tmp_path, recwarn, fake_watch):
     stalled = {"fault": (False, "x")}
     results = []
-
-    def run(outcomes):
-        def once():
-            rc, checks, cf = outcomes.pop(0)
-            verdict(tmp_path, checks, cf, "NONE")
-            results.append(rc)
-            return R(rc)
-        return once
     out = tmp_path / "m.json"
-    r = rerun_on_stall(run([(1, stalled, "OVERRUN"), (0, {"fault": (True, "none")}, "NONE")]),
-                       out, "x")
+    r = rerun_on_stall(scripted(tmp_path, [(1, stalled, "OVERRUN"), (0, {"fault": (True, "none")}, "NONE")],
+                                results), out, "x")
     ours = [w for w in recwarn if "failed on timing alone" in str(w.message)]
     assert r.returncode == 0 and results == [1, 0] and len(ours) == 1   # other libraries' too
     results.clear()
-    r = rerun_on_stall(run([(1, {"trace_complete": (False, 1)}, "NONE"), (0, {}, "NONE")]), out, "x")
+    r = rerun_on_stall(scripted(tmp_path, [(1, {"trace_complete": (False, 1)}, "NONE"), (0, {}, "NONE")],
+                                results), out, "x")
     assert r.returncode == 1 and results == [1]              # not timing: no second run
     results.clear()
-    r = rerun_on_stall(run([(1, stalled, "OVERRUN")] * 5), out, "x")
+    r = rerun_on_stall(scripted(tmp_path, [(1, stalled, "OVERRUN")] * 5, results), out, "x")
     assert r.returncode == 1 and results == [1, 1, 1]        # ATTEMPTS, then the failure stands
+
+
+@pytest.mark.parametrize("fault,needed_s", [("OVERRUN", 0.010), ("ENCODER_TIMEOUT", 0.010),
+                                            ("RIG_FAULT", 0.020)])   # rig CMD_TIMEOUT is the root below
+def test_a_timing_failure_without_the_machines_hold_is_not_run_again(tmp_path, recwarn, fake_watch,
+                                                                     fault, needed_s):
+    """The evidence must reach the timeout that latched (the default bench's): a hold
+    just short of it is the code's lateness, not the machine's."""
+    results = []
+    out = tmp_path / "m.json"
+
+    def once():
+        verdict(tmp_path, {"fault": (False, "x")}, fault, "CMD_TIMEOUT" if fault == "RIG_FAULT" else "NONE")
+        results.append(1)
+
+        class R:
+            returncode = 1
+        return R()
+    fake_watch.hold_s = needed_s * 0.9
+    assert rerun_on_stall(once, out, "x").returncode == 1 and results == [1]
+    assert any("held back by the machine" in str(w.message) for w in recwarn)
+    results.clear()
+    fake_watch.hold_s = needed_s
+    rerun_on_stall(once, out, "x")
+    assert results == [1, 1, 1]
+
+
+def test_the_session_budget_ends_the_retries(tmp_path, recwarn, fake_watch):
+    results = []
+    stalled = {"fault": (False, "x")}
+    for _ in range(2):       # 2 retries in the first, then the budget of 3 allows one more
+        rerun_on_stall(scripted(tmp_path, [(1, stalled, "OVERRUN")] * 3, results), tmp_path / "m.json", "x")
+    assert stalls._retries == stalls.SESSION_RETRIES and len(results) == 3 + 2
+    assert any("budget" in str(w.message) for w in recwarn)
+
+
+SLOW_CONTROLLER = r"""
+import sys, time
+from hil.nodes import controller
+command, n = controller.ControllerNode.command, [0]
+def slow(self, now_ns):            # 15 ms of work per tick from the 200th on
+    n[0] += 1
+    if n[0] >= 200:
+        time.sleep(0.015)
+    return command(self, now_ns)
+controller.ControllerNode.command = slow
+from hil.app.cli import main
+sys.exit(main(["run", "--duration", "0.5", "--json", sys.argv[1], "--quiet"]))
+"""
+
+
+def test_a_controller_slow_on_purpose_is_not_run_again_and_fails(tmp_path, recwarn, monkeypatch):
+    """The regression the retries must not hide: a controller that takes 15 ms per tick
+    latches the same timing faults as a stalled machine, but none of its processes waits
+    to run: one attempt, and it fails."""
+    import subprocess
+    import sys
+    monkeypatch.setattr(stalls, "_retries", 0)
+    out, attempts = tmp_path / "slow.json", []
+
+    def once():
+        attempts.append(1)
+        return subprocess.run([sys.executable, "-c", SLOW_CONTROLLER, str(out)], cwd=tmp_path,
+                              capture_output=True, text=True, timeout=120)
+    r = rerun_on_stall(once, out, "a slow controller")
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert stall_reason(1, out) is not None          # it reads as timing...
+    assert attempts == [1]                           # ...and was not started again
+    assert any("held back by the machine" in str(w.message) for w in recwarn)
 
 
 def test_a_trace_stall_is_a_gap_of_a_periodic_frame_of_10_ms_or_more(tmp_path):
@@ -87,5 +186,6 @@ def test_a_trace_stall_is_a_gap_of_a_periodic_frame_of_10_ms_or_more(tmp_path):
     assert trace_stall(candump(tmp_path / "a.log")) is None
     assert trace_stall(candump(tmp_path / "b.log", gap_at=20, gap_s=0.0085)) is None   # 9.5 ms
     why = trace_stall(candump(tmp_path / "c.log", gap_at=20, gap_s=0.0140))              # 15 ms
-    assert why is not None and "15.0 ms" in why and "c.log" in why
+    assert why is not None and "15.0 ms" in str(why) and "c.log" in str(why)
+    assert why.needed_s == 0.010                     # the machine must show a hold that long
     assert trace_stall(tmp_path / "missing.log") is None

@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 
 from hil.app.fault_process import DRIFT_SETTINGS
-from tests.helpers.stalls import ATTEMPTS, again, trace_stall
+from hil.measure.runqueue import RunQueueWatch
+from tests.helpers.stalls import ATTEMPTS, Stall, again, trace_stall
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples" / "tests"
@@ -28,21 +29,22 @@ def copy_examples(pytester) -> None:
 FIGURE_TESTS = {"test_setpoint.py::test_flap_reaches_the_setpoint"}
 
 
-def stalled_figures(r, attempt_dir) -> str | None:
+def stalled_figures(r, attempt_dir) -> Stall | None:
     """Why a real-time run's failures read as this machine's stall: every failed test is
     one of FIGURE_TESTS and its bench's trace shows a stall; None otherwise."""
     failed = {line.split()[1] for line in r.outlines if line.startswith("FAILED ")}
     if not failed or not failed <= FIGURE_TESTS:
         return None
-    whys = []
+    whys, names = [], []
     for test in failed:
         name = test.split("::")[1][:30]          # pytest cuts a tmp_path's name there
         traces = sorted(attempt_dir.glob(f"{name}*/sma_bench-*.log"))
         why = next((w for w in map(trace_stall, traces) if w), None)
         if why is None:
             return None
-        whys.append(f"{test}: {why}")
-    return "; ".join(whys)
+        whys.append(why)
+        names.append(f"{test}: ")
+    return Stall.all_of(whys, names)
 
 
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])
@@ -50,13 +52,14 @@ def test_the_examples_pass(pytester, mode):
     copy_examples(pytester)
     for attempt in range(1, ATTEMPTS + 1):
         basetemp = pytester.path / f"attempt-{attempt}"
-        r = pytester.runpytest_subprocess("--sma-mode", mode, "-p", "no:xdist",
-                                          f"--basetemp={basetemp}",
-                                          *(SHARED_MACHINE if mode == "realtime" else ()))
+        with RunQueueWatch() as watch:
+            r = pytester.runpytest_subprocess("--sma-mode", mode, "-p", "no:xdist",
+                                              f"--basetemp={basetemp}",
+                                              *(SHARED_MACHINE if mode == "realtime" else ()))
         if r.ret == 0 or mode != "realtime":
             break
         why = stalled_figures(r, basetemp)
-        if why is None or not again(f"the examples in {mode}", attempt, why):
+        if why is None or not again(f"the examples in {mode}", attempt, why, watch):
             break
     r.assert_outcomes(passed=EXAMPLE_TESTS)
 
@@ -85,6 +88,6 @@ def test_a_figures_failure_reads_as_a_stall_only_with_one_in_that_tests_trace(tm
     candump(run / "sma_bench-1.log")
     assert stalled_figures(R(setpoint), tmp_path) is None               # no stall: its failure
     candump(run / "sma_bench-1.log", gap_at=10, gap_s=0.02)
-    assert "ms gap" in stalled_figures(R(setpoint), tmp_path)
+    assert "ms gap" in str(stalled_figures(R(setpoint), tmp_path))
     assert stalled_figures(R(setpoint, "test_sensor_dropout.py::test_x"), tmp_path) is None
     assert stalled_figures(R(), tmp_path) is None

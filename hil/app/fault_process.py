@@ -3,8 +3,10 @@
 Killed: rig and controller run as two commands (``sma-hil rig`` + ``sma-hil run
 --external-rig``) on one channel of the bench's bus; once the loop is settled one is
 SIGKILLed and the other must latch the named fault.  A loop that latched on its own
-before the kill (a stall of this shared machine longer than the bench's timeouts) is
-started again, at most ``PROCESS_ATTEMPTS`` times, and the row says so.
+before the kill is started again, at most ``PROCESS_ATTEMPTS`` times, and the row says
+so, only when the machine is seen to have held one of its processes back as long as the
+timeout that latched (a stall of this shared machine: hil/measure/runqueue.py); without
+that evidence the row fails, since a slow bridge latches the same faults.
 
 Drift: ``sma-hil run`` for ``DRIFT_S`` with the virtual rig's crystal off by
 ``rig.clock_skew_ppm`` (+200, -200) against the no-skew row measured just before, in the
@@ -13,7 +15,7 @@ the no-skew row's, and no burst of missed reports (see the bounds below).  The d
 this replaced (a grid aligned once to the first report) measured 2.0-2.2x the no-skew
 row's latency p99 on these rows: the bound has teeth (tests/test_clock_drift.py shows
 the same on simulated time).  A drift run whose loop latched a timing fault on its own
-(OVERRUN, a timeout: this machine stalled it) is started again like a killed row's.
+(OVERRUN, a timeout) is started again like a killed row's, on the same evidence.
 """
 from __future__ import annotations
 
@@ -32,6 +34,7 @@ from hil.app import verdict as vd
 from hil.app.fault_matrix import Row
 from hil.nodes.faults import Fault
 from hil.nodes.rig import ARMED as RIG_ARMED
+from hil.measure.runqueue import RunQueueWatch, machine_late
 from hil.runtime.rigproc import RunDir
 
 PROCESS_ATTEMPTS = 3
@@ -52,6 +55,17 @@ KILLED = [
     (Fault("rig_killed", 0.0, 1.0), "controller ENCODER_TIMEOUT, zero-duty commands",
      "controller:ENCODER_TIMEOUT"),
 ]
+
+
+def latched_timeout_s(fault: str, cfg) -> float:
+    """How long a process must have been held back for ``fault`` (one of STALL_FAULTS)
+    to latch on the bench ``cfg``: the timeout it names (OVERRUN: its ticks in a row)."""
+    from hil.runtime.loops import OVERRUN_TRIP_TICKS
+    return {"OVERRUN": OVERRUN_TRIP_TICKS / cfg.controller.rate_Hz,
+            "ENCODER_TIMEOUT": cfg.runner.watchdog_s,
+            "CMD_TIMEOUT": cfg.rig.command_timeout_s,
+            "CTRL_STATUS_TIMEOUT": cfg.rig.ctrl_status_timeout_s,
+            "RIG_STATUS_TIMEOUT": cfg.safety.rig_status_timeout_s}[fault]
 
 
 def _cli(*args):
@@ -100,16 +114,38 @@ def _settled(bus_cfg, timeout_s: float = 30.0, settle_s: float = 0.5) -> bool:
 
 
 def killed_row(bench, cfg, fault: Fault, expected: str, expect: str, extra=()) -> Row:
+    earlier = []
     for attempt in range(1, PROCESS_ATTEMPTS + 1):
-        row = _killed_attempt(bench, cfg, fault, expected, expect, extra)
-        if row is not None:
-            if attempt > 1:
+        with RunQueueWatch() as watch:
+            row = _killed_attempt(bench, cfg, fault, expected, expect, extra)
+        if isinstance(row, Row):
+            if earlier:
                 row.observed += (f" (attempt {attempt} of {PROCESS_ATTEMPTS}: the loop latched "
-                                 "on its own before the kill in the earlier ones)")
+                                 f"on its own before the kill in the earlier ones: {'; '.join(earlier)})")
             return row
+        why = _machine_stalled(row, cfg, watch)
+        if why is None:
+            return Row(fault.kind, "-", expected, expect, "-", None, f"the loop latched {row or 'a fault'} "
+                       "on its own before the kill, and no process of it was held back by the "
+                       "machine that long: the code, not the machine, was late", None, None,
+                       math.nan, None, None, 0, False, ["latched before the kill"])
+        earlier.append(why)
     return Row(fault.kind, "-", expected, expect, "-", None, f"the loop faulted before the kill "
                f"in all {PROCESS_ATTEMPTS} attempts (machine stalls longer than the bench's "
-               "timeouts)", None, None, math.nan, None, None, 0, False, ["never settled"])
+               f"timeouts: {'; '.join(earlier)})", None, None, math.nan, None, None, 0, False,
+               ["never settled"])
+
+
+def _machine_stalled(root: str, cfg, watch) -> str | None:
+    """Why a loop that latched ``root`` on its own reads as the machine's stall: a timing
+    fault, and a process held back at least its timeout (hil/measure/runqueue.py); None
+    otherwise (the row then fails: a retry must not hide a slow bridge)."""
+    fault = root.split(":")[-1]
+    if fault not in STALL_FAULTS:
+        return None
+    t = latched_timeout_s(fault, cfg)
+    hold = machine_late(watch, t, t)
+    return None if hold is None else f"{root}, {hold}"
 
 
 def _killed_attempt(bench, cfg, fault, expected, expect, extra) -> Row | None:
@@ -129,6 +165,12 @@ def _killed_attempt(bench, cfg, fault, expected, expect, extra) -> Row | None:
                 p.kill()
                 p.wait()
             raise
+        if not settled:
+            for p in (ctl, rig):
+                p.send_signal(signal.SIGTERM)
+            for p in (ctl, rig):
+                p.wait(30)
+            return _latched(w)
         victim = ctl if fault.kind == "controller_killed" else rig
         victim.send_signal(signal.SIGKILL)
         victim.wait(10)
@@ -136,8 +178,6 @@ def _killed_attempt(bench, cfg, fault, expected, expect, extra) -> Row | None:
         other = rig if victim is ctl else ctl
         other.send_signal(signal.SIGTERM if other is rig else signal.SIGINT)
         other.wait(30)
-        if not settled:
-            return None
         problems = []
         if fault.kind == "controller_killed":
             r = json.loads(open(f"{w}/rig.json").read())
@@ -167,6 +207,20 @@ def _killed_attempt(bench, cfg, fault, expected, expect, extra) -> Row | None:
                    recorded, counted, not problems, problems)
 
 
+def _latched(w: str) -> str:
+    """The root fault the two commands of an attempt latched on their own ("" if none
+    could be read)."""
+    def first(name, key):
+        try:
+            m = json.loads(open(f"{w}/{name}").read())
+        except (OSError, ValueError):
+            return None
+        return (m.get("controller") or {}).get(key) if name == "ctl.json" else m.get(key)
+    root, _ = vd.root_fault(first("ctl.json", "controller_first_fault") or "NONE",
+                            first("rig.json", "rig_first_fault"))
+    return root or ""
+
+
 def drift_rows(bench, extra=()) -> list[Row]:
     base = _drift_attempts(bench, 0.0, extra)
     rows = [_drift_row(base, None)]
@@ -179,15 +233,21 @@ def _drift_attempts(bench, ppm, extra) -> dict:
     """A drift run, started again (at most ``PROCESS_ATTEMPTS`` times) when its loop
     latched a timing fault the widened timeouts do not cover (OVERRUN: ten ticks in a row
     over the period, which the controller's ~70 us of work per tick does not do unless
-    the machine stalls it), as the process rows are; the row names the earlier ones."""
-    latched, d = [], _drift_run(bench, ppm, extra)
-    while len(latched) < PROCESS_ATTEMPTS - 1:
-        root, why = vd.root_fault(d["controller"]["controller_first_fault"],
-                                  (d.get("rig") or {}).get("rig_first_fault"))
-        if not root or root.split(":")[-1] not in STALL_FAULTS:
+    the machine stalls it) AND a process of it was held back by the machine that long,
+    as the process rows are; the row names the earlier ones."""
+    from hil.bench import config
+    sets = [*DRIFT_SETTINGS, *(v for k, v in zip(extra[::2], extra[1::2]) if k == "--set")]
+    cfg = config.load(bench, sets)
+    latched = []
+    while True:
+        with RunQueueWatch() as watch:
+            d = _drift_run(bench, ppm, extra)
+        root, _ = vd.root_fault(d["controller"]["controller_first_fault"],
+                                (d.get("rig") or {}).get("rig_first_fault"))
+        why = _machine_stalled(root or "", cfg, watch) if root else None
+        if why is None or len(latched) >= PROCESS_ATTEMPTS - 1:
             break
         latched.append(why)
-        d = _drift_run(bench, ppm, extra)
     d["earlier_attempts"] = latched
     return d
 

@@ -3,37 +3,76 @@ trace is complete, benches do not disturb each other), not this machine's timing
 
 The default bench latches on a 10 ms gap in reports and a 20 ms gap in commands, as it
 must; a CI machine with two shared vCPUs stalls a process that long now and then (22 ms
-in an hour's soak: docs/realtime.md).  A run that did not hold *only* because of timing —
-every failed check is a latched timeout or overrun (or the stepped fraction those leave,
-or a latency measurement short of samples), nothing else — is started again, at most
-``ATTEMPTS`` times, with a warning in the test report naming what the earlier attempt
-measured.  The same policy as the fault matrix's
-process rows (hil/app/fault_process.py).  A slow bridge fails every attempt; a wrong
-trace, a wrong figure or a crash fails the first.
+in an hour's soak: docs/realtime.md).  A run is started again only when both hold:
+- it did not hold *only* because of timing: every failed check is a latched timeout or
+  overrun (or the stepped fraction those leave, or a latency measurement short of
+  samples), nothing else (:func:`stall_reason`);
+- the machine, not the code, was late: while it ran, one of its processes sat runnable
+  without running (or its CPU was taken by the host) for at least the timeout that
+  latched (hil/measure/runqueue.py; evidence from outside the product).  A controller
+  that is slow, or stops answering, is not waiting to run: it is never retried.
+At most ``ATTEMPTS`` times per run, at most ``SESSION_RETRIES`` in a test session (past
+that, the failure stands and says so), with a warning in the test report naming what
+the earlier attempt measured and the evidence.  The fault matrix's process rows
+(hil/app/fault_process.py) follow the same rule.
 
 A user's test that bounds a *figure* of a real-time run (the examples' steady-state error)
-has no verdict to read: :func:`trace_stall` finds the stall in its bench's trace instead.
+has no verdict to read: :func:`trace_stall` finds the stall in its bench's trace instead,
+and the same evidence decides.
 """
 from __future__ import annotations
 
 import json
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 from hil.app.fault_process import STALL_FAULTS as TIMING_FAULTS   # the matrix's own set
+from hil.app.fault_process import latched_timeout_s
 from hil.app.verdict import root_fault
+from hil.measure.runqueue import RunQueueWatch, machine_late
 
 ATTEMPTS = 3
+SESSION_RETRIES = 3       # more retries than this in one test session: the machine, or the code, is too slow
+_retries = 0
 # a latched fault (judged below), the stepped fraction it leaves, and a measurement of
 # `sma-hil latency` short of its samples (pings unanswered within 5 ms: a stall of the
 # echo's or the bridge's process; a broken echo loses them all, on every attempt)
 TIMING_CHECKS = {"fault", "stepped", "raw_echo_samples", "udp_loopback_samples",
                  "bridge_samples"}
+PING_TIMEOUT_S = 0.005    # sma-hil latency: a ping unanswered this long is lost
+STEPPED_MIN_PCT = 95.0    # the verdict's bound on the stepped fraction
 
 
-def stall_reason(returncode: int, out: Path) -> str | None:
+@dataclass(frozen=True)
+class Stall:
+    """A failure that reads as timing alone, and the hold that would explain it: some
+    process held back ``needed_s`` within ``window_s``."""
+    reason: str
+    needed_s: float
+    window_s: float
+
+    def __str__(self) -> str:
+        return self.reason
+
+    @staticmethod
+    def all_of(stalls, names=None) -> "Stall":
+        """Several runs' stalls as one: the evidence must cover the longest hold."""
+        names = names or [""] * len(stalls)
+        worst = max(stalls, key=lambda s: s.needed_s)
+        return Stall("; ".join(f"{n}{s.reason}" for n, s in zip(names, stalls)),
+                     worst.needed_s, worst.window_s)
+
+
+def _bench_config(m: dict, settings):
+    from hil.bench import benches, config
+    return config.load(benches.resolve(m.get("bench") or "virtual_rig"), settings)
+
+
+def stall_reason(returncode: int, out: Path, settings=()) -> Stall | None:
     """What makes this failed run read as a stall of the machine; None if it held, or
-    failed for anything else (then it is the test's failure)."""
+    failed for anything else (then it is the test's failure).  ``settings``: the run's
+    ``--set`` overrides (its timeouts)."""
     if returncode != 1 or not Path(out).exists():
         return None
     m = json.loads(Path(out).read_text())
@@ -47,19 +86,66 @@ def stall_reason(returncode: int, out: Path) -> str | None:
     if "fault" in failed and (root is None or root.split(":")[-1] not in TIMING_FAULTS):
         return None
     loop = m.get("loop") or {}
-    return (f"{v.get('headline', 'NOT HELD')}; missed reports {c.get('missed_reports')} "
+    text = (f"{v.get('headline', 'NOT HELD')}; missed reports {c.get('missed_reports')} "
             f"(at most {c.get('max_missed_reports_in_a_row')} in a row), tick work max "
             f"{(loop.get('work_us') or {}).get('max_us')} us")
+    cfg = _bench_config(m, settings)
+    if "fault" in failed:
+        t = latched_timeout_s(root.split(":")[-1], cfg)
+        return Stall(text, t, t)
+    if failed & {"raw_echo_samples", "udp_loopback_samples", "bridge_samples"}:
+        return Stall(text, PING_TIMEOUT_S, PING_TIMEOUT_S)
+    # the stepped fraction alone: the ticks short of the bound, held back over the run
+    ticks, period = loop.get("ticks") or 0, 1.0 / cfg.controller.rate_Hz
+    short = max(1.0, (STEPPED_MIN_PCT - float(m.get("stepped_pct") or 0.0)) / 100.0 * ticks)
+    return Stall(text, short * period, float("inf"))
+
+
+def again(what: str, attempt: int, why, watch: RunQueueWatch) -> bool:
+    """Warn and say whether to start ``what`` again after ``attempt`` failed on timing
+    (``why``: a :class:`Stall`); only on the watch's evidence that the machine was late,
+    and within the attempts and the session's budget."""
+    global _retries
+    hold = machine_late(watch, why.needed_s, why.window_s)
+    if hold is None:
+        warnings.warn(f"{what}: attempt {attempt} failed on timing ({why}), but no process "
+                      f"of the run was held back by the machine for {why.needed_s * 1e3:.1f} ms "
+                      f"(longest: {watch.longest_hold(why.window_s)}): not started again",
+                      stacklevel=2)
+        return False
+    if attempt >= ATTEMPTS:
+        return False
+    if _retries >= SESSION_RETRIES:
+        warnings.warn(f"{what}: not started again: this test session already retried "
+                      f"{_retries} runs (its budget)", stacklevel=2)
+        return False
+    _retries += 1
+    warnings.warn(f"{what}: attempt {attempt} of {ATTEMPTS} failed on timing alone, started "
+                  f"again: {why}; evidence: {hold}", stacklevel=2)
+    return True
+
+
+def rerun_on_stall(run, out: Path, what: str, settings=()):
+    """``run()`` (returns an object with ``returncode``, having written ``out``), started
+    again while it failed on timing alone and the machine was seen to be late; the last
+    result.  ``settings``: the run's ``--set`` overrides."""
+    for attempt in range(1, ATTEMPTS + 1):
+        with RunQueueWatch() as watch:
+            r = run()
+        why = stall_reason(r.returncode, out, settings)
+        if why is None or not again(what, attempt, why, watch):
+            return r
 
 
 STALL_GAP_S = 0.010     # the default bench's report staleness: 10 periods of 1 ms
 
 
-def trace_stall(path: Path) -> str | None:
+def trace_stall(path: Path) -> Stall | None:
     """A stall in a bench's trace (the plugin's ``sma_bench-N.log``, candump): the longest
     gap between two frames of one ID that is sent every period (EncoderReport,
     HeaterCommand), if it is ``STALL_GAP_S`` or more; None if there is none (or no
-    trace)."""
+    trace).  A controller that stops answering leaves such a gap too: the gap alone is
+    no evidence, :func:`again` asks the machine for a hold as long."""
     import can
     from firmware_model import dbc_frames
     periodic = (dbc_frames.EncoderReport_ID, dbc_frames.HeaterCommand_ID)
@@ -76,7 +162,8 @@ def trace_stall(path: Path) -> str | None:
     fid = max(gap, key=gap.get)
     if gap[fid] < STALL_GAP_S:
         return None
-    return f"a {gap[fid] * 1e3:.1f} ms gap between two frames 0x{fid:x} in {Path(path).name}"
+    return Stall(f"a {gap[fid] * 1e3:.1f} ms gap between two frames 0x{fid:x} in "
+                 f"{Path(path).name}", STALL_GAP_S, gap[fid])
 
 
 def candump(path, gap_at=None, gap_s=0.0, n=50):
@@ -88,22 +175,3 @@ def candump(path, gap_at=None, gap_s=0.0, n=50):
         lines += [f"({t:.6f}) bench 110#0011223344556677", f"({t + 0.0003:.6f}) bench 120#00112233"]
     path.write_text("\n".join(lines) + "\n")
     return path
-
-
-def again(what: str, attempt: int, why: str) -> bool:
-    """Warn and say whether to start ``what`` again after ``attempt`` failed on timing."""
-    if attempt >= ATTEMPTS:
-        return False
-    warnings.warn(f"{what}: attempt {attempt} of {ATTEMPTS} failed on timing alone, started "
-                  f"again: {why}", stacklevel=2)
-    return True
-
-
-def rerun_on_stall(run, out: Path, what: str):
-    """``run()`` (returns an object with ``returncode``, having written ``out``), started
-    again while it failed on timing alone; the last result."""
-    for attempt in range(1, ATTEMPTS + 1):
-        r = run()
-        why = stall_reason(r.returncode, out)
-        if why is None or not again(what, attempt, why):
-            return r
