@@ -208,7 +208,8 @@ def config_header(bench: Path) -> str:
 
 
 def render(bench: Path) -> dict[str, str]:
-    return {**cantools_sources(), **protocol_sources(), "rig_config.h": config_header(bench)}
+    config = config_header(bench)              # first: a bench it cannot take fails at once
+    return {**cantools_sources(), **protocol_sources(), "rig_config.h": config}
 
 
 def main(argv=None) -> int:

@@ -6,8 +6,8 @@
  *   optional header "CFG1" + rig_config_t's fields (the test's benches), else
  *   rig_config.h's; then records, each an op byte (its value mod 4):
  *     0 frame : u8 flags (bit 0 extended), u32 id, u8 len (any), 8 data bytes,
- *               u16 µs before the next step (its arrival)
- *     1 step  : u16 dt_us, i32 counts, i32 temp_pos_mK, i32 temp_neg_mK,
+ *               u32 µs before the next step (its arrival)
+ *     1 step  : u32 dt_us, i32 counts, i32 temp_pos_mK, i32 temp_neg_mK,
  *               u8 valid bits, u16 judge µs before now (0: not given)
  *     2 serial: u8 n, n bytes into the serial link of a rig_app, then one iteration
  *     3 app   : the pending frames into the scripted HAL's CAN queue, one iteration
@@ -98,7 +98,7 @@ int main(void)
     hal_script_reset();
     rig_app_init(&app, &cfg, RIG_LINK_CAN | RIG_LINK_SERIAL);
     rig_rx_t pending[MAX_PENDING];
-    uint16_t back_us[MAX_PENDING];
+    uint32_t back_us[MAX_PENDING];
     size_t n_pending = 0;
     uint64_t now_us = 1000u;
     unsigned long steps = 0, iterations = 0;
@@ -114,7 +114,7 @@ int main(void)
             for (int i = 0; i < 8; i++) {
                 rx.frame.data[i] = (uint8_t)take(1);
             }
-            uint16_t back = (uint16_t)take(2);
+            uint32_t back = (uint32_t)take(4);
             if (n_pending < MAX_PENDING) {
                 back_us[n_pending] = back;
                 pending[n_pending++] = rx;
@@ -122,7 +122,7 @@ int main(void)
             break;
         }
         case 1: {
-            now_us += (uint16_t)take(2);
+            now_us += (uint32_t)take(4);
             rig_inputs_t in = {.frames = pending, .n_frames = n_pending};
             in.encoder_counts = (int32_t)take(4);
             in.temp_mK[0] = (int32_t)take(4);

@@ -40,9 +40,9 @@ int rig_mutant = RIG_RULE_NONE;
 const char *const rig_rule_names[RIG_RULE_COUNT] = {"NONE", RIG_RULES(RIG_RULE_NAME)};
 #endif
 
-static int64_t elapsed_us(uint64_t later, uint64_t earlier)
+static int64_t elapsed_us(uint64_t later, uint64_t earlier)   /* negative when earlier */
 {
-    return (int64_t)(later - earlier);
+    return later >= earlier ? (int64_t)(later - earlier) : -(int64_t)(earlier - later);
 }
 
 static int32_t round_to_int(float x)       /* half away from zero; |x| < 2^31 */
@@ -91,7 +91,8 @@ static void on_heater_command(rig_state_t *s, uint64_t t_us, const uint8_t *data
     struct sma_rig_heater_command_t m;
     (void)sma_rig_heater_command_unpack(&m, data, SMA_RIG_PROTO_HEATER_COMMAND_LENGTH);
     bool known = sent_valid(s, m.echo);
-    int64_t age_us = (int32_t)((uint32_t)t_us - s->sent_us[m.echo]);
+    uint32_t since = (uint32_t)t_us - s->sent_us[m.echo];          /* modulo 2^32 */
+    int64_t age_us = since <= INT32_MAX ? (int64_t)since : (int64_t)since - ((int64_t)1 << 32);
     if (known && RULE(ANSWER_ONCE)) {
         set_sent(s, m.echo, false);       /* each report answered once */
     }
