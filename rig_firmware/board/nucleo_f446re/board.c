@@ -161,7 +161,7 @@ static void can_init(void)
     pin(GPIOB, 8u, GPIO_MODE_AF, 9u);
     pin(GPIOB, 9u, GPIO_MODE_AF, 9u);
     CAN1->MCR = CAN_MCR_INRQ;           /* out of sleep, into initialisation */
-    while (!(CAN1->MSR & CAN_MSR_INAK)) {
+    for (uint32_t wait = 100000u; !(CAN1->MSR & CAN_MSR_INAK) && wait; wait--) {
     }
     CAN1->MCR = CAN_MCR_INRQ | CAN_MCR_ABOM | CAN_MCR_TXFP;   /* bus-off recovers; FIFO order */
     CAN1->BTR = CAN_BTR(APB1_HZ / (CAN_TQ_PER_BIT * RIG_CFG_CAN_BITRATE), 11u, 2u, 1u);
@@ -175,9 +175,7 @@ static void can_init(void)
     CAN1->FA1R = 1u;
     CAN1->FMR &= ~CAN_FMR_FINIT;
     CAN1->IER = CAN_IER_FMPIE0;
-    CAN1->MCR &= ~CAN_MCR_INRQ;
-    while (CAN1->MSR & CAN_MSR_INAK) {
-    }
+    CAN1->MCR &= ~CAN_MCR_INRQ;         /* joins the bus after 11 recessive bits: not waited */
     NVIC_ISER[IRQ_CAN1_RX0 / 32u] = 1u << (IRQ_CAN1_RX0 % 32u);
 }
 
