@@ -139,9 +139,11 @@ class RigNode(NodeBase):
 
     def _send_status(self) -> None:
         st, m, hw = self.hw.state, self.mcu, self.hw
+        ok_pos, ok_neg = st[2] == st[2], st[3] == st[3]     # NaN: that thermistor is unreadable
         self.send("RigStatus", (      # heater bits read back the outputs themselves
-            int(hw.p_pos > 0), int(hw.p_neg > 0), m.state, 1, 1,
-            min(max(st[2], TEMP_LO), TEMP_HI), min(max(st[3], TEMP_LO), TEMP_HI), m.fault,
+            int(hw.p_pos > 0), int(hw.p_neg > 0), m.state, int(ok_pos), int(ok_neg),
+            min(max(st[2], TEMP_LO), TEMP_HI) if ok_pos else 0.0,
+            min(max(st[3], TEMP_LO), TEMP_HI) if ok_neg else 0.0, m.fault,
             min(m.rejected_cmds, 255)))
 
     def shutdown(self) -> None:

@@ -6,8 +6,10 @@ front of the simulated hardware; a physical rig's MCU implements the same rules
 - DISARMED at start: heaters off until a valid ControllerStatus says ARMED;
 - no valid HeaterCommand for ``command_timeout_ns`` -> LATCHED_OFF (CMD_TIMEOUT);
 - a command with both duties non-zero -> LATCHED_OFF (BOTH_DUTIES);
-- a wire at ``temp_limit_K`` -> LATCHED_OFF (OVERTEMP) and the main relay opens: no
-  power reaches either wire, even through a heater stuck on; it stays open;
+- a wire at ``temp_limit_K``, or a wire whose temperature cannot be read (NaN: its
+  thermistor open or shorted; the rig cannot protect what it cannot measure) ->
+  LATCHED_OFF (OVERTEMP) and the main relay opens: no power reaches either wire, even
+  through a heater stuck on; it stays open;
 - no valid ControllerStatus for ``ctrl_status_timeout_ns``, or one saying FAULT ->
   LATCHED_OFF (CTRL_STATUS_TIMEOUT / CTRL_FAULT);
 - a ControllerStatus saying IDLE while armed is the controller's orderly disarm (its
@@ -105,7 +107,8 @@ class RigMcu:
         if self.state == ARMED and self.last_status_ns is not None \
                 and at - self.last_status_ns > self.lim.ctrl_status_timeout_ns:
             self._off(RigFault.CTRL_STATUS_TIMEOUT)
-        if temp_pos_K >= self.lim.temp_limit_K or temp_neg_K >= self.lim.temp_limit_K:
+        # "not below" rather than ">=": an unreadable wire (NaN) latches too
+        if not (temp_pos_K < self.lim.temp_limit_K and temp_neg_K < self.lim.temp_limit_K):
             self._off(RigFault.OVERTEMP)
         if self.state != ARMED and (self.duty_pos or self.duty_neg):
             self.heater_on_while_not_armed += 1      # must stay 0: checked by tests

@@ -37,9 +37,10 @@ void hal_pwm_set(int wire, uint16_t duty_e4);
 void hal_relay_set(bool open);
 /* The encoder's position in counts from the angle zero (2 pi = counts_per_rev). */
 int32_t hal_encoder_counts(void);
-/* A wire's temperature above ambient in mK; false when there is no valid reading (no
- * sensor, an open or shorted thermistor): the rig reports it invalid and does not judge
- * the limit on it. */
+/* A wire's temperature above ambient in mK; false when there is no valid reading (an
+ * open or shorted thermistor): the rig reports it invalid and latches OVERTEMP, since it
+ * cannot protect a wire it cannot measure.  A rig without thermistors returns a valid
+ * reading here on purpose, and is protected by the controller's thermal observer alone. */
 bool hal_temperature_mK(int wire, int32_t *mK);
 
 #endif

@@ -15,7 +15,8 @@
  *   (heaters off, nothing latched);
  * - no applied HeaterCommand for command_timeout_us: CMD_TIMEOUT; no valid
  *   ControllerStatus for ctrl_status_timeout_us: CTRL_STATUS_TIMEOUT; both duties
- *   non-zero: BOTH_DUTIES; a wire at temp_limit_mK: OVERTEMP and the relay opens for good;
+ *   non-zero: BOTH_DUTIES; a wire at temp_limit_mK, or one whose temperature cannot be
+ *   read: OVERTEMP and the relay opens for good;
  *   each latch turns the heaters off at once and the first fault since start is kept;
  * - a heating command answering a report older than max_command_age_us, or one this rig
  *   did not send, or one already answered, is refused; a zero-duty command is always
@@ -64,7 +65,7 @@ typedef struct {
     size_t n_frames;
     int32_t encoder_counts;            /* angle = counts * 2 pi / counts_per_rev */
     int32_t temp_mK[RIG_WIRES];        /* above ambient */
-    bool temp_valid[RIG_WIRES];        /* false: no sensor (or a failed one), not judged */
+    bool temp_valid[RIG_WIRES];        /* false: the thermistor failed: OVERTEMP (fail safe) */
     uint64_t judge_us;                 /* where the timeouts are judged: the instant the
                                           drain of received frames began; 0: now_us */
 } rig_inputs_t;

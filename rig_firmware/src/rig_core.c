@@ -202,7 +202,10 @@ static void check(rig_state_t *s, uint64_t now_us, const rig_inputs_t *in)
     }
     bool hot = false;
     for (int w = 0; w < RIG_WIRES; w++) {
-        hot = hot || (in->temp_valid[w] && in->temp_mK[w] >= cfg->temp_limit_mK);
+        /* a wire whose thermistor cannot be read is treated as hot: the rig cannot protect
+         * what it cannot measure (a board without thermistors must say so in its port) */
+        hot = hot || (in->temp_valid[w] ? in->temp_mK[w] >= cfg->temp_limit_mK
+                                        : RULE(TEMP_UNREADABLE));
     }
     if (hot && RULE(OVERTEMP)) {
         latch(s, F_OVERTEMP);

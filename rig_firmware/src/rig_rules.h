@@ -24,6 +24,7 @@
     X(CTRL_STATUS_TIMEOUT)     /* no valid ControllerStatus for the timeout: latch */ \
     X(JUDGE_AT_DRAIN)          /* timeouts judged where the drain began */ \
     X(OVERTEMP)                /* a wire at the limit: latch OVERTEMP */ \
+    X(TEMP_UNREADABLE)         /* a wire's temperature unreadable: latch OVERTEMP too */ \
     X(OVERTEMP_OPENS_RELAY)    /* ... and open the main relay */ \
     X(LATCH_HEATERS_OFF)       /* a latch turns both heaters off at once */ \
     X(FIRST_FAULT_KEPT)        /* the first fault since start is kept */ \

@@ -35,7 +35,7 @@ class Step:
     now_us: int
     frames: tuple = ()                 # (t_us, frame_id, extended, data bytes)
     counts: int = 0
-    temp_mK: tuple = (0, 0)
+    temp_mK: tuple = (0, 0)            # None: that wire's thermistor cannot be read
     judge_us: int = 0                  # 0: judged at now
 
 
@@ -101,7 +101,7 @@ class PyRig:
                                     check=False), t_us * 1000)
         s = hw.plant.state
         s[0] = st.counts * hw.q
-        s[2], s[3] = st.temp_mK[0] / 1000.0, st.temp_mK[1] / 1000.0
+        s[2], s[3] = (math.nan if t is None else t / 1000.0 for t in st.temp_mK)
         node.measure(st.now_us * 1000, st.judge_us * 1000 if st.judge_us else None)
         node.publish(st.now_us * 1000)
         sent, self.bus.sent = self.bus.sent, []
@@ -157,8 +157,8 @@ class CRig:
             rx[i].frame.data[0:len(data)] = data
         inp.frames, inp.n_frames = rx, len(st.frames)
         inp.encoder_counts = st.counts
-        inp.temp_mK = list(st.temp_mK)
-        inp.temp_valid = [True, True]
+        inp.temp_mK = [0 if t is None else t for t in st.temp_mK]
+        inp.temp_valid = [t is not None for t in st.temp_mK]
         inp.judge_us = st.judge_us
         self.lib.rig_step(s, st.now_us, inp, out)
         frames = [(out.frames[i].id, bytes(ffi.buffer(out.frames[i].data, out.frames[i].len)))

@@ -236,6 +236,27 @@ def overtemp_and_both():
     return s.steps, expect
 
 
+def thermistor_lost():
+    s = Script()
+    s.armed()
+    s.command(100, 0)
+    k_heating = s.tick()
+    s.temps = (None, 20_000)                               # the positive wire's sensor fails
+    k_lost = s.tick()
+    k_lost_end = s.tick(10)                                # a RigStatus goes out meanwhile
+    s.temps = (20_000, 20_000)                             # back: the latch stays
+    s.status(CS.ARMED)
+    k_after = s.tick(10)
+
+    def expect(o):
+        assert o[k_heating].state == RS.ARMED and o[k_heating].duty == (100, 0)
+        assert o[k_lost].fault == RF.OVERTEMP and o[k_lost].relay_open and o[k_lost].duty == (0, 0)
+        assert o[k_after].state == RS.LATCHED_OFF and o[k_after].relay_open
+        st = [v for v in (_status_values(o, k) for k in range(k_lost, k_lost_end + 1)) if v]
+        assert st and all(v["temp_pos_valid"] == 0 and v["temp_neg_valid"] == 1 for v in st)
+    return s.steps, expect
+
+
 def encoder_and_clamps():
     s = Script()
     s.counts = 1234                                        # the first sample: rate 0
@@ -280,6 +301,7 @@ SCENARIOS = {
     "stale_unknown_and_zero_duty": ((), stale_unknown_and_zero_duty),
     "e2e_checks": ((), e2e_checks),
     "overtemp_and_both": ((), overtemp_and_both),
+    "thermistor_lost": ((), thermistor_lost),
     "encoder_and_clamps": (HOT_BENCH, encoder_and_clamps),
     "strangers_on_the_bus": ((), strangers_on_the_bus),
 }
