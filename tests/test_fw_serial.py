@@ -67,10 +67,14 @@ def test_a_frame_on_the_wire_equals_sma_serial(kit):
     ffi, lib = kit
     out = ffi.new("uint8_t[]", lib.SERIAL_MAX_WIRE)
     # the wire bytes of docs/protocol.md, "Serial wire format": an EncoderReport (counter 0,
-    # seq 42, angle 0.1234567 rad, rate -35 rad/s)
-    report = bytes.fromhex("17002A87D6122AF9")
+    # seq 42, angle 0.1234567 rad, rate -3.5 rad/s), read from the doc itself
+    import re
+    doc = (rig_c.FW.parent / "docs" / "protocol.md").read_text()
+    assert "`A3 00 2A 87 D6 12 51 FF`" in doc
+    wire = re.search(r"the EncoderReport above on the wire:\s*`([0-9A-F ]+)`", doc).group(1)
+    report = bytes.fromhex("A3002A87D61251FF")
     k = lib.serial_encode_frame(c_frame(ffi, 0x110, report), out)
-    assert bytes(out[0:k]) == bytes.fromhex("05 10 01 08 17 09 2A 87 D6 12 2A F9 A8 FE 00")
+    assert bytes(out[0:k]) == bytes.fromhex(wire)
     rng = random.Random(4)
     f = ffi.new("rig_frame_t *")
     for _ in range(5000):
