@@ -59,10 +59,15 @@ class BusConfig:
     kwargs: tuple[tuple[str, Any], ...] = ()  # sorted (key, value) pairs: hashable
 
     @classmethod
-    def from_table(cls, table: Mapping[str, Any], where: str) -> "BusConfig":
-        """Validate a TOML ``[bus]`` table; ``where`` names the file for the error."""
+    def from_table(cls, table: Mapping[str, Any], where: str,
+                   default: Mapping[str, Any] | None = None) -> "BusConfig":
+        """Validate a TOML ``[bus]`` table; ``where`` names the file for the error.
+        ``default``: the bus a bench without ``[bus]`` runs on; a partial table (a file's
+        ``channel`` alone, or ``--set bus.channel=...``) is merged over it."""
         if not isinstance(table, Mapping):
             raise ConfigError(where, "bus", "expected a table")
+        if default is not None:
+            table = over_default(table, default)
         for key in table:
             if key not in TOP_KEYS:
                 raise ConfigError(where, f"bus.{key}", f"unknown key; allowed: "
@@ -109,6 +114,18 @@ class BusConfig:
         kw = {**dict(self.kwargs), **kwargs}
         return BusConfig(self.interface, self.channel if channel is None else channel,
                          self.bitrate, tuple(sorted(kw.items())))
+
+
+def over_default(table: Mapping[str, Any], default: Mapping[str, Any]) -> dict[str, Any]:
+    """``table`` merged over ``default`` (its ``kwargs`` too), unless it names another
+    interface: the default's channel and options then mean nothing for it."""
+    if "interface" in table and table["interface"] != default.get("interface"):
+        return dict(table)
+    merged = {**default, **table}
+    kw_default, kw = default.get("kwargs", {}), table.get("kwargs", {})
+    if isinstance(kw, Mapping) and kw_default:
+        merged["kwargs"] = {**kw_default, **kw}
+    return merged
 
 
 def claim(cfg: BusConfig, join: bool = False) -> tuple[BusConfig, list[str]]:

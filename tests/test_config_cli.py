@@ -83,6 +83,24 @@ def test_set_overrides_are_validated_like_the_file(capsys):
         assert len(err.splitlines()) == 1 and ("SECTION.KEY=VALUE" in err or "allowed" in err), err
 
 
+def test_a_partial_bus_table_is_merged_over_the_default_bus(tmp_path):
+    """A bench without [bus] runs on sma_local; --set bus.channel=... (what sma-hil run
+    passes its rig child) or a file's [bus] with a channel alone keeps that interface
+    instead of replacing the table; a table naming another interface is taken as it is."""
+    assert "[bus]" not in PRESET.read_text()
+    cfg = config.load(PRESET, ['bus.channel="bench-x"', "bus.kwargs.exclusive=false"])
+    assert (cfg.bus.interface, cfg.bus.channel, dict(cfg.bus.kwargs)) == \
+        ("sma_local", "bench-x", {"exclusive": False})
+    own = tmp_path / "own.toml"
+    own.write_text(PRESET.read_text() + '\n[bus]\nchannel = "mine"\n')
+    assert (config.load(own).bus.interface, config.load(own).bus.channel) == ("sma_local", "mine")
+    vcan = PRESET.parent / "virtual_rig_vcan0.toml"
+    cfg = config.load(vcan, ['bus.channel="vcan1"'])
+    assert (cfg.bus.interface, cfg.bus.channel) == ("socketcan", "vcan1")
+    cfg = config.load(PRESET, ["bus.interface=virtual", 'bus.channel="v"'])
+    assert (cfg.bus.interface, cfg.bus.channel, cfg.bus.kwargs) == ("virtual", "v", ())
+
+
 def test_missing_file(capsys):
     assert cli.main(["sim", "no/such/bench.toml"]) == 2
     assert "no/such/bench.toml" in capsys.readouterr().err

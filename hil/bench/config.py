@@ -271,7 +271,9 @@ def from_dict(raw: dict, path: str = "<config>", file: str | None = None) -> Ben
     if scen.kind == "sine" and not scen.freq_Hz > 0:
         raise ConfigError(path, "scenario.freq_Hz", "must be > 0 for kind = \"sine\"")
     from drivers.bus import BusConfig
-    bus = BusConfig.from_table(raw.get("bus", DEFAULT_BUS), path)
+    # merged: a bench without [bus] that gets --set bus.channel=... (as the rig child of
+    # sma-hil run does) stays on the default bus
+    bus = BusConfig.from_table(raw.get("bus", {}), path, default=DEFAULT_BUS)
     desc = raw.get("description", "")
     if not isinstance(desc, str):
         raise ConfigError(path, "description", "must be a string")
