@@ -301,6 +301,28 @@ def test_cli_end_to_end_files_reproduce_the_fit(tmp_path):
     assert fit["verdict"]["headline"].startswith("HELD: KP identification")
 
 
+def test_cli_default_outputs_go_to_the_current_directory_not_beside_the_data(tmp_path):
+    """The data may be the installed package's (sma-hil path data ...): the weights and the
+    snippet go where the command runs, and an output that cannot be written is refused
+    before the fit (exit 2, one line)."""
+    temps = record([50.0, 65.0, 80.0], 10.0, 110.0)
+    data_dir, here = tmp_path / "data", tmp_path / "here"
+    data_dir.mkdir(), here.mkdir()
+    p = write(data_dir, temps, strain_of(temps))
+    args = ("identify", str(p), "--temp-col", "T_K", "--output-col", "strain", "--temp-unit",
+            "K-above-ambient")
+    r = run_cli(*args, cwd=here)
+    assert r.returncode == 0, r.stderr
+    assert sorted(x.name for x in data_dir.iterdir()) == [p.name]
+    assert sorted(x.name for x in here.iterdir()) == ["loops_kp_weights.csv",
+                                                      "loops_kp_weights_hysteresis.toml"]
+    for extra, option in ((("-o", "no/such/dir/w.csv"), "--weights"),
+                          (("--snippet", "h.txt"), "--snippet"), (("--plot", "f.xyz"), "--plot")):
+        r = run_cli(*args, *extra, cwd=here)
+        assert r.returncode == 2 and option in r.stderr and "Traceback" not in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and r.stdout == ""
+
+
 def test_cli_a_fit_outside_its_bound_is_not_held_and_still_written(tmp_path):
     temps = record([50.0, 65.0, 80.0], 10.0, 110.0)
     strain = strain_of(temps) + 2e-4 * np.random.default_rng(1).standard_normal(len(temps))

@@ -256,6 +256,9 @@ def test_latency_command_reports_ratios(bench, tmp_path):
     # the ratio's interval from the spread of those blocks, and what it says of the goal
     lo, hi = m["round_trip_ratio_p50_interval95"]
     assert 0 < lo <= hi and "95 % interval from the blocks" in text
+    # the goals are figures unless asked: the headline says they were not judged
+    assert m["verdict"]["headline"].endswith("goals not judged: --max-ratio R judges the round trip)")
+    assert text.startswith(m["verdict"]["headline"] + "\n")
     send, own = m["bridge_command_send_us"], m["bridge_response_us"]
     assert send["count"] >= own["count"] - 5 and 0 < send["p50_us"] < own["p50_us"]
     if m["cyclictest_us"] is None:                 # rt-tests not installed: said, not faked
@@ -263,6 +266,24 @@ def test_latency_command_reports_ratios(bench, tmp_path):
     else:
         assert m["lateness_ratio_p99"] > 0
     assert (tmp_path / "lat.png").stat().st_size > 10_000
+
+
+def test_latency_judges_the_round_trip_ratio_when_asked(bench, tmp_path):
+    """--max-ratio R: a bound no bridge can meet (0.01: the bridge's round trip is a raw
+    echo's plus the controller) fails the run, and the headline says by how much."""
+    cfg, _ = bench
+    out = tmp_path / "lat.json"
+    for bad in ("0", "-1", "x"):
+        p = cli("latency", cfg, "--max-ratio", bad)
+        rc, text = ended(p, 30)
+        assert rc == 2 and "--max-ratio" in text and "Traceback" not in text, text
+    p = cli("latency", cfg, "--seconds", "0.4", "--max-ratio", "0.01", "--json", out)
+    rc, text = ended(p, 120)
+    m = json.loads(out.read_text())
+    assert rc == 1 and m["verdict"]["checks"]["round_trip_ratio_p50"]["ok"] is False, text
+    if m["verdict"]["reasons"][0].startswith("the round-trip ratio"):   # no stall came first
+        assert text.startswith("NOT HELD: latency measurement: the round-trip ratio p50 ")
+        assert "above --max-ratio 0.01" in text.splitlines()[0]
 
 
 def test_latency_names_the_rigs_fault_too(bench, tmp_path):

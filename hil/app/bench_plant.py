@@ -91,7 +91,8 @@ def run(args, cfg, bench: str) -> int:
     step, step_full, base = (statistics.median(x) for x in (t_fast, t_full, t_np))
     v = vd.Verdict("plant benchmark")
     v.add("same_state", same, "equal" if same else "differ", "O(K) = full update",
-          "the O(K) and the full KP step ended in different states")
+          "the O(K) and the full KP step ended in different states",
+          group="the O(K) step's state against the full update's")
     vd.check_faults(v, ControllerFault(loops[-1]["supervisor_first_fault"]).name, None, None)
     rows = {
         "K levels": cfg.hysteresis.levels, "plant dt [s]": cfg.sim.plant_dt_s,
@@ -109,8 +110,9 @@ def run(args, cfg, bench: str) -> int:
         "whole offline loop per tick [us] (median)":
             1e6 / (cfg.controller.rate_Hz * statistics.median(rtf)),
     }
-    if args.json:          # the file first: a reader gone (| head) must not cost it
-        report.write_json(args.json, dict(rows, bench=bench, verdict=v.as_dict()))
-    print("\n".join(summary.verdict_lines(v.as_dict())))
-    print(report.table(rows, f"plant benchmark ({bench})"))
-    return vd.exit_status(None, v)
+    writers = [("--json", args.json, lambda: report.write_json(
+        args.json, dict(rows, bench=bench, verdict=v.as_dict())))] if args.json else []
+    # the verdict first, then the file (hil/app/report.py, deliver)
+    return report.deliver([*summary.verdict_lines(v.as_dict()),
+                           report.table(rows, f"plant benchmark ({bench})")], writers,
+                          vd.exit_status(None, v))

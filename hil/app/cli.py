@@ -184,6 +184,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "(the machine's floor). Prints figures and ratios, the round-trip ratio with "
                     "its 95 %% interval from the blocks. A 5 s run takes about a minute.")
     lt.add_argument("--seconds", default="5", help="each measurement's length (default %(default)s)")
+    lt.add_argument("--max-ratio", metavar="R", help="judge the round trip: exit 1 unless the "
+                    "bridge's p50 is at most R times the raw echo's (the goal is 1.3; without "
+                    "this option the goals are figures, not judged)")
     lt.add_argument("--blocks", default=None,
                     help="interleave the bridge and the raw echo in this many blocks of the "
                          "bridge, each between two of the echo (default: four per second of "

@@ -129,6 +129,8 @@ def cmd_console(args) -> int:
 def cmd_latency(args) -> int:
     _outputs(args, json="json", plot="plot")
     args.seconds = _number(args.seconds, "--seconds", 0.0, 3600.0)
+    if args.max_ratio is not None:
+        args.max_ratio = _number(args.max_ratio, "--max-ratio", 0.0, 1e3)
     from hil.app import latency
     args.blocks = latency.blocks_for(args.seconds, None if args.blocks is None else _number(
         args.blocks, "--blocks", 1, 36000, lo_open=False, integer=True))

@@ -118,6 +118,7 @@ def run_all(case_list: list[Case], laws: list[str], extra: list[str]) -> list[di
         m = res.metrics
         v = sim_verdict(cfg, m, None, f"{law} on {c.scenario}")    # as `sma-hil sim` judges it
         rows.append({"scenario": c.scenario, "law": law, "held": v.held, "reasons": v.reasons,
+                     "acceptance_bounds": len(cfg.acceptance),
                      "figures": {k: m.get(k) for k, *_ in COLUMNS},
                      "fault": F(m["supervisor_first_fault"]).name,
                      "command": shlex.join(["sma-hil", "sim", c.bench,
@@ -176,23 +177,25 @@ def cmd_compare(args, laws: list[str], case_list: list[Case], extra: list[str]) 
     rows = run_all(case_list, laws, extra)
     failed = [r for r in rows if not r["held"]]
     n = len(rows)
-    head = (f"HELD: compare: {n} runs ({len(laws)} laws x {len(case_list)} scenarios), no fault, "
-            "every acceptance bound met" if not failed else
+    bounded = sum(1 for r in rows if r["acceptance_bounds"])
+    judged = ("faults only; no acceptance bounds set" if not bounded else
+              "faults and every acceptance bound" if bounded == n else
+              f"faults, and acceptance bounds in {bounded} of the {n} runs")
+    head = (f"HELD: compare: {n} runs ({len(laws)} laws x {len(case_list)} scenarios; {judged})"
+            if not failed else
             f"NOT HELD: compare: {len(failed)} of {n} runs did not hold; first: "
             f"{failed[0]['law']} on {failed[0]['scenario']}: {failed[0]['reasons'][0]}")
     lines = [head] + table(rows)
-    outputs = []
-    if args.plots:
-        outputs += plot(rows, args.plots)
-    if args.json:
+    outputs = [p for p in (args.plots, args.json) if p]
+    if outputs:
+        lines.append("outputs   " + ", ".join(outputs))
+
+    def json():
         report.write_json(args.json, {
             "verdict": {"held": not failed, "headline": head}, "laws": laws,
             "scenarios": [c.scenario for c in case_list],
             "rows": [{k: v for k, v in r.items() if k != "_series"} for r in rows]})
-        outputs.append(args.json)
-    if outputs:
-        lines.append("outputs   " + (", ".join(outputs) if len(outputs) < 4 else
-                                     f"{args.plots} ({len(outputs) - bool(args.json)} plots)"
-                                     + (f", {args.json}" if args.json else "")))
-    print("\n".join(lines))
-    return vd.EXIT_HELD if not failed else vd.EXIT_NOT_HELD
+    writers = [w for w in (("--plots", args.plots, lambda: plot(rows, args.plots)),
+                           ("--json", args.json, json)) if w[1]]
+    # the verdict first, then the files (hil/app/report.py, deliver)
+    return report.deliver(lines, writers, vd.EXIT_HELD if not failed else vd.EXIT_NOT_HELD)

@@ -25,7 +25,7 @@ from drivers.protocol import load_protocol
 from firmware_model.dbc_facts import ControllerFault, ControllerState
 from hil.app import summary, verdict as vd
 from hil.app.live import LiveWriter
-from hil.app.report import write_json
+from hil.app.report import deliver, write_json
 from hil.app.run import loop_clock, monitor_hint, rt_settings
 from hil.runtime.loops import StopFlag, run_controller
 from hil.runtime.rigproc import PARENT_DIED, die_with_parent, orphaned
@@ -92,11 +92,10 @@ def cmd_controller(args, cfg, bench: str) -> int:
                loop={k: loop[k] for k in ("ticks", "skipped", "overruns", "lateness", "work",
                                           "response")},
                live_lines_dropped=None if live is None else live.dropped, verdict=v.as_dict())
-    if args.json:
-        write_json(args.json, out)
-    if not args.quiet or not v.held:
-        print("\n".join(_lines(out)), file=sys.stderr if args.live else sys.stdout)
-    return vd.exit_status(stop.signal, v)
+    if not args.quiet or not v.held:       # the verdict first, then the file
+        print("\n".join(_lines(out)), file=sys.stderr if args.live else sys.stdout, flush=True)
+    writers = [("--json", args.json, lambda: write_json(args.json, out))] if args.json else []
+    return deliver([], writers, vd.exit_status(stop.signal, v))
 
 
 def _lines(out: dict) -> list[str]:

@@ -16,24 +16,23 @@ def run(args, base, bench: str) -> int:
     for r in rows:
         v.add(f"{r.fault}/{r.direction}", r.passed, r.observed, r.expect or "no fault",
               f"{r.fault} ({r.direction}): {'; '.join(r.problems)}")
-    if args.json:                  # the file first: a reader gone (| head) loses no figures
-        report.write_json(args.json, {"bench": bench, "verdict": v.as_dict(),
-                                      "rows": [dataclasses.asdict(r) for r in rows]})
-    print(v.headline())            # the verdict first, as every command says it
-    _print(rows)
-    return vd.exit_status(None, v)
+    out = {"bench": bench, "verdict": v.as_dict(), "rows": [dataclasses.asdict(r) for r in rows]}
+    writers = [("--json", args.json, lambda: report.write_json(args.json, out))] if args.json else []
+    # the verdict first, then the file (hil/app/report.py, deliver)
+    return report.deliver([v.headline(), *_lines(rows)], writers, vd.exit_status(None, v))
 
 
-def _print(rows) -> None:
+def _lines(rows) -> list[str]:
     def ms(v):
         return "-" if v is None else f"{v * 1e3:.1f}"
-    print(f"{'fault':<17} {'dir':<13} {'must latch':<27} {'det ms':>7} {'off ms':>7} "
-          f"{'peak K':>7} {'recov':<5} {'frames':>11} {'ok':<4} observed")
+    out = [f"{'fault':<17} {'dir':<13} {'must latch':<27} {'det ms':>7} {'off ms':>7} "
+           f"{'peak K':>7} {'recov':<5} {'frames':>11} {'ok':<4} observed"]
     for r in rows:
         rec = "-" if r.recovered is None else ("yes" if r.recovered else "no")
         fr = f"{'-' if r.frames_recorded is None else r.frames_recorded}/{r.frames_counted}"
-        print(f"{r.fault:<17} {r.direction:<13} {r.expect or 'no fault':<27} "
-              f"{ms(r.detection_latency_s):>7} {ms(r.heaters_off_after_s):>7} "
-              f"{r.peak_wire_temp_K:7.1f} {rec:<5} {fr:>11} {'PASS' if r.passed else 'FAIL':<4} "
-              f"{r.observed}")
-    print(f"{sum(r.passed for r in rows)} of {len(rows)} rows as expected")
+        out.append(f"{r.fault:<17} {r.direction:<13} {r.expect or 'no fault':<27} "
+                   f"{ms(r.detection_latency_s):>7} {ms(r.heaters_off_after_s):>7} "
+                   f"{r.peak_wire_temp_K:7.1f} {rec:<5} {fr:>11} "
+                   f"{'PASS' if r.passed else 'FAIL':<4} {r.observed}")
+    out.append(f"{sum(r.passed for r in rows)} of {len(rows)} rows as expected")
+    return out

@@ -22,7 +22,8 @@ Measured in one run, each for ``--seconds`` in all:
 Ratios (bridge / floor) are what to read: absolute figures move with the machine's load.
 Verdict: held when every measurement is valid (at least 90 % of the expected samples)
 and neither the controller nor the rig latched a fault in any block; the goals are
-figures, printed with their bounds.
+figures, printed with their bounds, and judged only when asked: ``--max-ratio R`` holds
+the run to a round-trip ratio p50 of at most R (the headline says "not judged" without it).
 """
 from __future__ import annotations
 
@@ -243,16 +244,27 @@ def run(args, cfg, bench: str) -> int:
         want = MIN_SAMPLE_FRACTION * expected[name]
         v.add(name, d["count"] >= want, d["count"], f">= {want:.0f}",
               f"{name.split('_samples')[0]}: only {d['count']} round trips of "
-              f"{expected[name]:.0f} expected: the measurement is not valid")
+              f"{expected[name]:.0f} expected: the measurement is not valid",
+              group="measurement validity")
+    ratio, iv = out["round_trip_ratio_p50"], out["round_trip_ratio_p50_interval95"]
+    if args.max_ratio is None:
+        v.note("goals not judged: --max-ratio R judges the round trip")
+    else:
+        v.add("round_trip_ratio_p50", ratio is not None and ratio <= args.max_ratio, ratio,
+              f"<= {args.max_ratio:g}", f"the round-trip ratio p50 {summary._f(ratio)} is above "
+              f"--max-ratio {args.max_ratio:g}" + ("" if iv is None else
+                                                   f" (95 % interval {iv[0]:.3g}-{iv[1]:.3g})")
+              if ratio is not None else "no round-trip ratio: a side has no samples",
+              group=f"the round-trip ratio p50 <= {args.max_ratio:g}")
     out["controller"] = {"controller_first_fault": br.controller_first_fault}
     out["rig"] = {"rig_first_fault": br.rig_first_fault}
     out["verdict"] = v.as_dict()
-    if args.json:          # the files first: a reader gone (| head) must not cost them
-        report.write_json(args.json, out)
-    if args.plot:
-        _plot(args.plot, raw, e2e, sched.lateness.values_ns(), ct)
-    _print(out, args, br.rt_desc, ct)
-    return vd.exit_status(None, v)
+    writers = [w for w in (("--json", args.json, lambda: report.write_json(args.json, out)),
+                           ("--plot", args.plot, lambda: _plot(args.plot, raw, e2e,
+                                                               sched.lateness.values_ns(), ct)))
+               if w[1]]
+    # the verdict first, then the files (hil/app/report.py, deliver)
+    return report.deliver(_lines(out, args, br.rt_desc, ct), writers, vd.exit_status(None, v))
 
 
 def _against_goal(iv) -> str:
@@ -275,7 +287,7 @@ def _by_block(blocks, listed: int = 12) -> str:
             f"quartiles {f(q1)} / {f(q2)} / {f(q3)}")
 
 
-def _print(out, args, rt_desc, ct) -> None:
+def _lines(out, args, rt_desc, ct) -> list[str]:
     f, lat = summary._f, summary._lat
     udp = out["udp_loopback_raw_echo_round_trip_us"]
     iv = out["round_trip_ratio_p50_interval95"]
@@ -297,13 +309,15 @@ def _print(out, args, rt_desc, ct) -> None:
         "loop      " + lat(out["loop_lateness_us"], "lateness") + f", overruns {out['loop_overruns']}",
         "machine   " + (lat(ct, "cyclictest lateness") if ct else f"cyclictest: {out['cyclictest_note']}"),
         f"ratios    round trip p50 {f(out['round_trip_ratio_p50'])} (goal <= {GOAL_RATIO_P50:g}), "
-        f"95 % interval from the blocks {interval}: {_against_goal(iv)}",
+        f"95 % interval from the blocks {interval}: {_against_goal(iv)}; " + (
+            "not judged" if args.max_ratio is None else f"judged against --max-ratio {args.max_ratio:g}"),
         f"          round trip p99 {f(out['round_trip_ratio_p99'])}; bridge's own cost p50 goal <= "
-        f"{GOAL_RESPONSE_P50_US:g} us: {'met' if out['goal_response_p50_within_15us'] else 'not met'}"]
-    print("\n".join(lines))
+        f"{GOAL_RESPONSE_P50_US:g} us: {'met' if out['goal_response_p50_within_15us'] else 'not met'}"
+        " (not judged)"]
     if getattr(args, "verbose", False):
-        print(report.table(summary.flat({k: x for k, x in out.items() if k != "verdict"}),
-                           "latency and jitter"))
+        lines.append(report.table(summary.flat({k: x for k, x in out.items() if k != "verdict"}),
+                                  "latency and jitter"))
+    return lines
 
 
 def _plot(path, raw, e2e, lateness, ct) -> None:

@@ -18,7 +18,7 @@ from drivers.protocol import load_protocol
 from firmware_model.dbc_facts import RigFault, RigState
 from hil.app import summary, verdict as vd
 from hil.runtime.loops import Memory, StopFlag, run_rig
-from hil.app.report import write_json
+from hil.app.report import deliver, write_json
 from hil.runtime.rigproc import PARENT_DIED, die_with_parent, orphaned
 from hil.runtime.rtsetup import restore
 from hil.app.run import loop_clock, rt_settings
@@ -94,21 +94,21 @@ def cmd_rig(args, cfg, bench: str) -> int:
           st["heater_on_while_not_armed"], 0)
     out = dict(st, loop=sched.stats(), ended=sched.ended, memory=mem.summary(),
                realtime=rt.describe() if rt else "off", verdict=v.as_dict())
-    if args.json:
-        write_json(args.json, out)
-    if args.series:
-        np.savez(args.series, latency_ns=node.latency.values_ns(), **node.series_dict())
-    if not args.quiet:
-        print("\n".join(summary.verdict_lines(out["verdict"]) + [
-            f"rig       {bench} on {cfg.bus.describe()}; ended: {sched.ended}",
-            f"state     {st['rig_state']} (first fault {st['rig_first_fault']}), commands "
-            f"applied {st['commands_applied']}, timeouts {st['command_timeouts']}",
-            f"frames    sent {st['frames_sent']}, received {st['frames_received']}, rejected "
-            f"{st['frames_rejected']}, stale commands refused {st['stale_commands_refused']}",
-            "latency   " + summary._lat(st["latency_us"], "report -> command")]))
+    lines = [] if args.quiet else summary.verdict_lines(out["verdict"]) + [
+        f"rig       {bench} on {cfg.bus.describe()}; ended: {sched.ended}",
+        f"state     {st['rig_state']} (first fault {st['rig_first_fault']}), commands "
+        f"applied {st['commands_applied']}, timeouts {st['command_timeouts']}",
+        f"frames    sent {st['frames_sent']}, received {st['frames_received']}, rejected "
+        f"{st['frames_rejected']}, stale commands refused {st['stale_commands_refused']}",
+        "latency   " + summary._lat(st["latency_us"], "report -> command")]
     if args.verbose:
-        print(summary.verbose(out, "virtual rig"))
-    return vd.exit_status(stop.signal, v)
+        lines.append(summary.verbose(out, "virtual rig"))
+    writers = [w for w in (
+        ("--json", args.json, lambda: write_json(args.json, out)),
+        ("--series", args.series, lambda: np.savez(args.series, latency_ns=node.latency.values_ns(),
+                                                   **node.series_dict()))) if w[1]]
+    # the verdict first, then the files (hil/app/report.py, deliver)
+    return deliver(lines, writers, vd.exit_status(stop.signal, v))
 
 
 def _orphan_cleanup(args) -> None:

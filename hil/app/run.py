@@ -19,14 +19,15 @@ from pathlib import Path
 import numpy as np
 
 from drivers.bus import claim, open_bus
-from drivers.errors import ConfigError, SmaHilError
+from drivers.errors import ConfigError, SmaHilError, TransportError
 from drivers.protocol import load_protocol
 from hil.app import summary, verdict as vd
-from hil.app.report import write_json
+from hil.app.report import deliver, write_json
 from hil.measure import endurance
 from hil.measure.metrics import tracking_metrics
 from hil.runtime.clock import MonotonicClock
 from hil.runtime.loops import Memory, StopFlag, run_controller
+from hil.runtime.scheduler import ReportPaced
 from hil.runtime.rigproc import PARENT_DIED, RigProcess, RunDir, die_with_parent, orphaned
 from hil.runtime.rtsetup import apply_realtime, restore, settle_memory
 
@@ -69,7 +70,7 @@ def cmd_run(args, cfg, bench: str) -> int:
     extra = [a for f in args.fault or () for a in ("--fault", f)] \
         + [a for o in (*(args.set or ()), *child_sets) for a in ("--set", o)]
     with RunDir() as work:
-        bus = open_bus(cfg.bus)
+        bus = open_bench_bus(cfg)
         if not args.quiet:
             print(f"sma-hil run: {monitor_hint(cfg.bus)}", file=sys.stderr, flush=True)
         try:
@@ -84,15 +85,19 @@ def cmd_run(args, cfg, bench: str) -> int:
                 rig = RigProcess(bench, work, duration + RIG_BACKSTOP_S, extra)
             rt = rt_settings(cfg, cfg.runner.cpu)
             mem = Memory()
+            sched = ReportPaced(node.period_ns)
             try:
-                sched = run_controller(
+                run_controller(
                     node, bus, loop_clock(cfg), stop, duration, memory=mem,
                     progress=_progress if duration > 3.0 and not args.quiet else None,
                     watch=_watch(rig, parent),
                     first_report_s=args.rig_wait_s,
                     on_wait=None if rig is not None or args.quiet else
                     (lambda s: print(f"waiting up to {s:g} s for the rig's first report on "
-                                     f"{cfg.bus.describe()} ...", file=sys.stderr, flush=True)))
+                                     f"{cfg.bus.describe()} ...", file=sys.stderr, flush=True)),
+                    sched=sched)
+            except TransportError as err:     # the bus failed under the loop: its verdict
+                sched.ended = f"the bus failed: {err}"
             finally:
                 restore(rt)
                 if duration > 3.0 and not args.quiet:
@@ -104,23 +109,43 @@ def cmd_run(args, cfg, bench: str) -> int:
             if rig is not None:
                 rig.stop()
         died = rig.died if rig is not None else None
-        rig_stats, rig_series = read_rig(work) if rig is not None and not died else ({}, None)
+        rig_stats, rig_series = {}, None
+        if rig is not None and not died:
+            try:
+                rig_stats, rig_series = read_rig(work)
+            except SmaHilError as err:         # judged below, like a death
+                died = str(err)
     out = merge(cfg, node, sched, rt.describe(), rig_stats, rig_series, trace)
     out["bench"], out["ended"], out["memory"] = bench, sched.ended, mem.summary()
+    out["rig_process"] = "external" if rig is None else "died" if died else "child"
     v = run_verdict(cfg, out, node, sched, expect, args, died, stop.signal)
     out["verdict"] = v.as_dict()
     out["outputs"] = [p for p in (args.json, args.plot, args.trace) if p]
-    if args.json:
-        write_json(args.json, out)
-    if args.plot:
-        from hil.app.plot import plot_run
-        plot_run(_plot_series(node, rig_series), args.plot, title=cfg.description or bench,
-                 latency_us=None if rig_series is None else rig_series["latency_ns"] / 1e3)
+    lines = summary.run_lines(out) if not args.quiet or not v.held else []
     if args.verbose:
-        print(summary.verbose(out, f"closed loop in real time ({bench})"))
-    if not args.quiet or not v.held:
-        print("\n".join(summary.run_lines(out)))
-    return vd.exit_status(stop.signal, v)
+        lines.append(summary.verbose(out, f"closed loop in real time ({bench})"))
+    writers = []
+    if args.json:
+        writers.append(("--json", args.json, lambda: write_json(args.json, out)))
+    if args.plot:
+        def plot():
+            from hil.app.plot import plot_run
+            plot_run(_plot_series(node, rig_series), args.plot, title=cfg.description or bench,
+                     latency_us=None if rig_series is None else rig_series["latency_ns"] / 1e3)
+        writers.append(("--plot", args.plot, plot))
+    # the verdict first, then the files (hil/app/report.py, deliver)
+    return deliver(lines, writers, vd.exit_status(stop.signal, v))
+
+
+def open_bench_bus(cfg):
+    """The bench's bus, before any work: one that cannot open (no such interface, a
+    serial port that is not there) is the bench's, or the machine's, bad input (exit 2)."""
+    try:
+        return open_bus(cfg.bus)
+    except TransportError as err:
+        hint = "" if cfg.bus.interface == "sma_local" else \
+            f" (is it there and up? the bench file says how: {cfg.file})"
+        raise ConfigError(cfg.path, "bus", f"{err}{hint}") from err
 
 
 def _open_trace(path: str, cfg):
@@ -133,32 +158,35 @@ def _open_trace(path: str, cfg):
 
 def run_verdict(cfg, out, node, sched, expect, args, died, signum) -> vd.Verdict:
     v = vd.Verdict("closed loop in real time", interrupted=vd.signal_name(signum))
-    if died:
-        v.add("rig_process", False, died, "alive until the end", died)
-    if sched.ended not in ("duration", None) and not str(sched.ended).startswith("interrupted"):
+    early = sched.ended not in ("duration", None) and not str(sched.ended).startswith("interrupted")
+    if died:              # why the run ended early too: said once
+        v.add("rig_process", False, "died", "alive until the end", died)
+    elif early:
         v.add("run_completed", False, sched.ended, "duration", f"the run ended early: {sched.ended}")
     c, r = out["controller"], out.get("rig") or {}
     vd.check_faults(v, c["controller_first_fault"], r.get("rig_first_fault"), expect)
     ticks = c["controller_ticks"]
     faulted = c["controller_first_fault"] != "NONE" or r.get("rig_first_fault", "NONE") != "NONE"
-    if expect is None and not faulted:       # a latched fault stops the stepping: said above
+    # a latched fault stops the stepping, a run cut short steps too few ticks: said above
+    if expect is None and not faulted and not (died or early):
         frac = c["firmware_steps"] / ticks if ticks else 0.0
         v.add("stepped", frac >= vd.MIN_STEPPED_FRACTION, round(100 * frac, 2),
               f">= {100 * vd.MIN_STEPPED_FRACTION:g} %", f"the controller stepped on "
-              f"{100 * frac:.1f} % of {ticks} ticks (at least {100 * vd.MIN_STEPPED_FRACTION:g} % needed)")
+              f"{100 * frac:.1f} % of {ticks} ticks (at least {100 * vd.MIN_STEPPED_FRACTION:g} % needed)",
+              group="stepping")
         vd.check_acceptance(v, cfg.acceptance, out["tracking"])
     if "trace" in out:
         t = out["trace"]
         v.add("trace_complete", t["frames_recorded"] == t["frames_counted"],
               t["frames_recorded"], t["frames_counted"],
               f"trace incomplete: {t['frames_recorded']} of {t['frames_counted']} frames recorded"
-              + (f" ({t['error']})" if t.get("error") else ""))
+              + (f" ({t['error']})" if t.get("error") else ""), group="trace completeness")
     if args.max_overrun_pct is not None:
         e = endurance.verdict(out, args.max_overrun_pct, args.max_rss_growth_MB)
         out["endurance"] = e
         for name, chk in e["checks"].items():
             v.add(f"soak.{name}", chk["ok"], chk["value"], chk["bound"],
-                  f"soak: {name} {chk['value']} (bound {chk['bound']})")
+                  f"soak: {name} {chk['value']} (bound {chk['bound']})", group="the soak's checks")
     return v
 
 

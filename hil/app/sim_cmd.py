@@ -70,19 +70,18 @@ def cmd_sim(args, cfg, bench: str) -> int:
     for key, enum in (("supervisor_state", S), ("supervisor_first_fault", F),
                       ("supervisor_fault", F)):
         m[key] = enum(m[key]).name
-    if args.json:
-        out = dict(m, bench=bench, verdict=v.as_dict(),
-                   design=None if d is None else dataclasses.asdict(d),
-                   affine_bounds=None if d is None else dataclasses.asdict(res.bench.bounds))
-        report.write_json(args.json, out)
-    if args.csv:
-        report.write_csv(args.csv, res.series)
-    if args.plot:
+    out = dict(m, bench=bench, verdict=v.as_dict(),
+               design=None if d is None else dataclasses.asdict(d),
+               affine_bounds=None if d is None else dataclasses.asdict(res.bench.bounds))
+
+    def plot():
         from hil.app import plot
         plot.plot_run(res.series, args.plot, title=cfg.description or bench)
-    # printed last: a reader that goes away (| head) must not cost the files
-    print("\n".join(lines))
-    return vd.exit_status(None, v)
+    writers = [w for w in (("--json", args.json, lambda: report.write_json(args.json, out)),
+                           ("--csv", args.csv, lambda: report.write_csv(args.csv, res.series)),
+                           ("--plot", args.plot, plot)) if w[1]]
+    # the verdict first, then the files; a reader gone (| head) does not cost them
+    return report.deliver(lines, writers, vd.exit_status(None, v))
 
 
 

@@ -44,18 +44,23 @@ def _lat(d: dict | None, name: str) -> str:
 
 
 def verdict_lines(v: dict) -> list[str]:
-    lines = [v["headline"]]
+    """The headline, then the failed checks it does not already say: each reason once."""
     failed = [f"  FAIL {k}: {_f(c['value'])} (bound {_f(c['bound'])})"
               for k, c in v["checks"].items() if not c["ok"]]
-    return lines + failed[:5] + ([f"  ... {len(failed) - 5} more failed checks"]
-                                 if len(failed) > 5 else [])
+    if not v.get("interrupted"):
+        failed = failed[1:]            # the first failed check is the headline's reason
+    return [v["headline"]] + failed[:5] + ([f"  ... {len(failed) - 5} more failed checks"]
+                                           if len(failed) > 5 else [])
 
 
 def run_lines(out: dict) -> list[str]:
     """The summary of ``sma-hil run``."""
     lp, c, r = out["loop"], out["controller"], out.get("rig") or {}
     lines = verdict_lines(out["verdict"])
-    lines.append(f"bench     {out['bench']} on {out['bus']}; ended: {out['ended']}")
+    ended = out["ended"]
+    if ended not in ("duration", None) and not str(ended).startswith("interrupted"):
+        ended = "early (why: the verdict above)"       # its reason, said once
+    lines.append(f"bench     {out['bench']} on {out['bus']}; ended: {ended}")
     lines.append(tracking_line(out["tracking"]))
     ticks = lp["ticks"] or 0
     pct = 100.0 * lp["overruns"] / ticks if ticks else 0.0
@@ -70,8 +75,10 @@ def run_lines(out: dict) -> list[str]:
         lines.append(f"          rig sent {r.get('frames_sent')}, received {r.get('frames_received')}, "
                      f"rejected {r.get('frames_rejected')}, stale commands refused "
                      f"{r.get('stale_commands_refused')}")
+    how = out.get("rig_process", "child" if r else "external")
     rig_part = (f"rig {r.get('rig_state')} (first fault {r.get('rig_first_fault')})" if r
-                else "rig: external, not seen")
+                else "rig: external, not seen" if how == "external"
+                else "rig: its process died, its state unknown")
     lines.append(f"faults    controller {c['controller_state']} (first fault "
                  f"{c['controller_first_fault']}), {rig_part}")
     mem, rmem = out.get("memory") or {}, r.get("memory") or {}

@@ -44,20 +44,53 @@ class Check:
     value: object
     bound: object
     reason: str = ""          # one line, for a failed check
+    group: str = ""           # what it judges, for the headline ("faults", "stepping")
 
     def line(self) -> str:
         return f"{'ok  ' if self.ok else 'FAIL'} {self.name}: {_fmt(self.value)} (bound {_fmt(self.bound)})"
 
 
+ACCEPTANCE = "acceptance bounds"      # the group counted in the headline
+
+
 @dataclass
 class Verdict:
+    """Held says only what was judged: the headline names the checks' groups and what was
+    not judged (``not_judged``: "no acceptance bounds set"), so that a HELD where only the
+    faults were checked does not read as "the figures are good"."""
     what: str                       # "closed loop in real time", "offline simulation", ...
     checks: list[Check] = field(default_factory=list)
     interrupted: str | None = None  # "SIGINT" / "SIGTERM"
+    not_judged: list[str] = field(default_factory=list)
 
-    def add(self, name: str, ok: bool, value, bound, reason: str = "") -> None:
+    def add(self, name: str, ok: bool, value, bound, reason: str = "", group: str = "") -> None:
         self.checks.append(Check(name, bool(ok), value, bound, reason or f"{name} {_fmt(value)}"
-                                 f" outside its bound {_fmt(bound)}"))
+                                 f" outside its bound {_fmt(bound)}", group))
+
+    def note(self, text: str) -> None:
+        """Something this run could have judged and did not (said in the headline)."""
+        self.not_judged.append(text)
+
+    def judged(self) -> str:
+        """The checks' groups in order ("faults and 2 acceptance bounds"), ungrouped ones
+        counted; "N checks passed" when no check has a group and nothing is noted."""
+        n = len(self.checks)
+        if not self.not_judged and not any(c.group for c in self.checks):
+            return f"{n} check{'' if n == 1 else 's'} passed"
+        counts: dict[str, int] = {}
+        for c in self.checks:
+            counts[c.group] = counts.get(c.group, 0) + 1
+        parts = []
+        for g, k in counts.items():
+            if g == ACCEPTANCE:
+                parts.append(f"{k} acceptance bound{'' if k == 1 else 's'}")
+            elif g:
+                parts.append(g)
+            else:
+                parts.append(f"{k} other check{'' if k == 1 else 's'}")
+        text = ("nothing judged" if not parts else f"{parts[0]} only" if len(parts) == 1
+                else ", ".join(parts[:-1]) + " and " + parts[-1])
+        return "; ".join([text, *self.not_judged])
 
     @property
     def held(self) -> bool:
@@ -70,14 +103,13 @@ class Verdict:
 
     def headline(self) -> str:
         if self.held:
-            n = len(self.checks)
-            return f"HELD: {self.what} ({n} check{'' if n == 1 else 's'} passed)"
+            return f"HELD: {self.what} ({self.judged()})"
         word = "INTERRUPTED" if self.interrupted else "NOT HELD"
         return f"{word}: {self.what}: {self.reasons[0]}"
 
     def as_dict(self) -> dict:
         return {"held": self.held, "headline": self.headline(), "reasons": self.reasons,
-                "interrupted": self.interrupted,
+                "interrupted": self.interrupted, "not_judged": list(self.not_judged),
                 "checks": {c.name: {"ok": c.ok, "value": c.value, "bound": c.bound}
                            for c in self.checks}}
 
@@ -137,24 +169,28 @@ def check_faults(v: Verdict, controller_fault: str, rig_fault: str | None,
                  expected: ExpectedFault | None) -> None:
     root, why = root_fault(controller_fault, rig_fault)
     if expected is None:
-        v.add("fault", root == "", why, "none", f"fault latched: {why}")
+        v.add("fault", root == "", why, "none", f"fault latched: {why}", group="faults")
     else:
         v.add("expected_fault", root == str(expected), why, str(expected),
-              f"expected {expected} only, observed {why}")
+              f"expected {expected} only, observed {why}", group=f"the expected fault {expected}")
 
 
 def check_acceptance(v: Verdict, acceptance: dict, metrics: dict) -> None:
-    """The bench's ``[acceptance]`` bounds (``<figure>_max`` / ``<figure>_min``)."""
+    """The bench's ``[acceptance]`` bounds (``<figure>_max`` / ``<figure>_min``); none set
+    is said in the headline."""
+    if not acceptance:
+        v.note("no acceptance bounds set")
     for key, bound in acceptance.items():
         name, _, side = key.rpartition("_")
         value = metrics.get(name)
         if value is None:
             v.add(name, False, None, f"{'<=' if side == 'max' else '>='} {bound:g}",
-                  f"{name} does not exist for this run (bound {side} {bound:g})")
+                  f"{name} does not exist for this run (bound {side} {bound:g})", ACCEPTANCE)
             continue
         ok = value <= bound if side == "max" else value >= bound
         v.add(name, ok, value, f"{'<=' if side == 'max' else '>='} {bound:g}",
-              f"{name} {_fmt(value)} {'above' if side == 'max' else 'below'} its bound {bound:g}")
+              f"{name} {_fmt(value)} {'above' if side == 'max' else 'below'} its bound {bound:g}",
+              ACCEPTANCE)
 
 
 def _fmt(x) -> str:

@@ -162,7 +162,6 @@ def run(args) -> int:
     finally:
         close()
 
-    results.write(args.parquet, spec, out.rows)
     cols = results.columns(spec, out.rows)
     timing = {"wall_s": out.wall_s, "startup_s": startup, "workers": out.workers,
               "batch": out.batch, "tasks": out.tasks,
@@ -170,18 +169,21 @@ def run(args) -> int:
     s = summary.compute(spec, cols, acceptance,
                         lambda i: sampling.command(spec, sampling.values(spec, i)),
                         timing, args.min_pass_rate, out.signal)
-    outputs = [args.parquet] + [p for p in (args.json,) if p]
-    if args.plots:
-        from hil.campaign import plots
-        outputs += plots.write(args.plots, spec, cols)
+    outputs = [p for p in (args.parquet, args.json, args.plots) if p]
     s["outputs"] = outputs
-    if args.json:
+
+    def plots():
+        from hil.campaign import plots
+        s["plots"] = plots.write(args.plots, spec, cols)
+
+    def json():
         from hil.app.report import write_json
         write_json(args.json, s)
-    print("\n".join(summary.lines(s, outputs)))
-    print()
-    print(summary.tables(s, spec.keys))
-    from hil.app import verdict as vd
-    if out.signal is not None:
-        return vd.exit_status(out.signal, None)
-    return vd.EXIT_HELD if s["verdict"]["held"] else vd.EXIT_NOT_HELD
+    from hil.app import report, verdict as vd
+    writers = [w for w in (("--parquet", args.parquet, lambda: results.write(args.parquet, spec, out.rows)),
+                           ("--plots", args.plots, plots), ("--json", args.json, json)) if w[1]]
+    status = vd.exit_status(out.signal, None) if out.signal is not None else \
+        vd.EXIT_HELD if s["verdict"]["held"] else vd.EXIT_NOT_HELD
+    # the verdict first, then the files (hil/app/report.py, deliver)
+    return report.deliver([*summary.lines(s, outputs), "", summary.tables(s, spec.keys)],
+                          writers, status)

@@ -107,12 +107,16 @@ def compute(spec, cols: dict, acceptance: dict, command, timing: dict,
     v = vd.Verdict("campaign", interrupted=vd.signal_name(signum))
     errs = [i for i, s in enumerate(cols["status"]) if s == "error"]
     first = f" (first: #{cols['index'][errs[0]]} {cols['error'][errs[0]]})" if errs else ""
-    v.add("samples_raised", not errs, len(errs), 0, f"{len(errs)} of {n} samples raised{first}")
+    v.add("samples_raised", not errs, len(errs), 0, f"{len(errs)} of {n} samples raised{first}",
+          group="errors")
+    pr = out["pass_rate"] or 0.0
     if min_pass_rate is not None:
-        pr = out["pass_rate"] or 0.0
         v.add("pass_rate", pr >= min_pass_rate, pr, f">= {min_pass_rate:g}",
               f"pass rate {pr:.4g} below --min-pass-rate {min_pass_rate:g} "
-              f"({held} of {n} samples held the acceptance)")
+              f"({held} of {n} samples held the acceptance)",
+              group=f"the pass rate {100 * pr:.4g} % >= {100 * min_pass_rate:.4g} %")
+    else:
+        v.note(f"the pass rate {100 * pr:.4g} % not judged: --min-pass-rate judges it")
     out["verdict"] = v.as_dict()
 
     figures, worst, sens = {}, {}, {}

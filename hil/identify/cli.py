@@ -74,7 +74,8 @@ def add_arguments_identify(p: argparse.ArgumentParser) -> None:
     p.add_argument("--linear-per-K", type=_float, metavar="M",
                    help="fix the linear term m [1/K] in (0, 0.1) instead of fitting it")
     p.add_argument("-o", "--weights", metavar="PATH",
-                   help="weights CSV to write (default: DATA_kp_weights.csv beside the data)")
+                   help="weights CSV to write (default: DATA_kp_weights.csv in the current "
+                        "directory, DATA the data file's name)")
     p.add_argument("--snippet", metavar="PATH",
                    help="[hysteresis] section to write (default: the weights path with "
                         "_hysteresis.toml)")
@@ -137,10 +138,25 @@ def _check_bound(path: str, option: str, b: float) -> None:
 
 
 def _outputs(args) -> tuple[Path, Path]:
+    """The weights and snippet paths, checked before any work (exit 2).  By default in the
+    current directory: never beside the data, which may be the installed package's."""
+    from drivers.errors import ConfigError
+    from hil.app.outputs import check
     data = Path(args.data)
-    w = Path(args.weights) if args.weights else data.with_name(data.stem + "_kp_weights.csv")
+    w = Path(args.weights) if args.weights else Path(data.stem + "_kp_weights.csv")
     s = Path(args.snippet) if args.snippet else w.with_name(w.stem + "_hysteresis.toml")
+    check("--weights", str(w), "csv")
+    if s.suffix.lower() != ".toml":
+        raise ConfigError("--snippet", str(s), f"suffix {s.suffix or '(none)'!r} not allowed; "
+                          "allowed: .toml")
+    check("--snippet", str(s.with_suffix(".json")), "json")    # the directory's checks
     return w, s
+
+
+def _check_outputs(args) -> None:
+    from hil.app.outputs import check
+    check("--json", args.json, "json")
+    check("--plot", args.plot, "plot")
 
 
 def _command(args, grid, smooth, inverted) -> str:
@@ -169,6 +185,8 @@ def run_identify(args) -> int:
 
     _check_bound(args.data, "--max-rms-pct", args.max_rms_pct)
     smooth = _options(args)
+    _check_outputs(args)
+    w_path, s_path = _outputs(args)
     wanted = {"--temp-col": args.temp_col, "--output-col": args.output_col}
     if args.time_col:
         wanted["--time-col"] = args.time_col
@@ -190,11 +208,9 @@ def run_identify(args) -> int:
                           f"the fitted m = {f.m:.3g} 1/K is not < {kp.M_MAX:g} (the bench "
                           "file's limit): the output keeps rising outside the loop; fix m "
                           "with --linear-per-K")
-    w_path, s_path = _outputs(args)
-    kp.write_weights(w_path, f.weights)
     rel = os.path.relpath(w_path, s_path.parent)
     source = _command(args, grid, smooth, inverted)
-    s_path.write_text(kp.bench_snippet(f, rel, source))
+    snippet = kp.bench_snippet(f, rel, source)
     n_rev = kp.significant_reversals(temps)
     rows = {
         "points": len(temps),
@@ -217,24 +233,26 @@ def run_identify(args) -> int:
     v.add("rms_pct", bool(f.rms_pct <= bound), round(f.rms_pct, 4), f"<= {bound:g} %",
           f"the fit's rms error is {f.rms_pct:.3g} % of the output span (at most {bound:g} % "
           "allowed)")
-    if args.json:
-        report.write_json(args.json, {
-            "verdict": v.as_dict(),
-            "data": args.data, "points": len(temps), "rms_pct": f.rms_pct,
-            "max_error_pct": f.max_error_pct, "levels": grid.levels, "t_min_K": grid.t_min_K,
-            "t_max_K": grid.t_max_K, "a_K": grid.a_K, "grid_rule": grid_rule,
-            "smooth": smooth, "linear_per_K": f.m, "m_fitted": f.m_fitted,
-            "inverted": inverted, "sign_reason": reason, "temp_unit": args.temp_unit,
-            "ambient_C": args.ambient_C, "temperature_reversals": n_rev,
-            "output_min": o_lo, "output_max": o_hi, "weights": str(w_path),
-            "snippet": str(s_path)})
-    if args.plot:
-        kp.plot_fit(args.plot, temps, f, f"KP fit of {Path(args.data).name}")
-    print(v.headline())
-    print(report.table(rows, f"KP identification of {args.data}"))
-    print(f"  use: copy the [hysteresis] section of {s_path} into a bench file beside "
-          f"{w_path.name}")
-    return vd.exit_status(None, v)
+    out = {"verdict": v.as_dict(),
+           "data": args.data, "points": len(temps), "rms_pct": f.rms_pct,
+           "max_error_pct": f.max_error_pct, "levels": grid.levels, "t_min_K": grid.t_min_K,
+           "t_max_K": grid.t_max_K, "a_K": grid.a_K, "grid_rule": grid_rule,
+           "smooth": smooth, "linear_per_K": f.m, "m_fitted": f.m_fitted,
+           "inverted": inverted, "sign_reason": reason, "temp_unit": args.temp_unit,
+           "ambient_C": args.ambient_C, "temperature_reversals": n_rev,
+           "output_min": o_lo, "output_max": o_hi, "weights": str(w_path),
+           "snippet": str(s_path)}
+    writers = [("--weights", str(w_path), lambda: kp.write_weights(w_path, f.weights)),
+               ("--snippet", str(s_path), lambda: s_path.write_text(snippet))]
+    writers += [w for w in (
+        ("--json", args.json, lambda: report.write_json(args.json, out)),
+        ("--plot", args.plot, lambda: kp.plot_fit(args.plot, temps, f,
+                                                  f"KP fit of {Path(args.data).name}"))) if w[1]]
+    lines = [v.headline(), report.table(rows, f"KP identification of {args.data}"),
+             f"  use: copy the [hysteresis] section of {s_path} into a bench file beside "
+             f"{w_path.name}"]
+    # the verdict first, then the files (hil/app/report.py, deliver)
+    return report.deliver(lines, writers, vd.exit_status(None, v))
 
 
 def run_thermal(args) -> int:
@@ -242,6 +260,7 @@ def run_thermal(args) -> int:
     from hil.identify import data, thermal
 
     _check_bound(args.data, "--max-rel-se-pct", args.max_rel_se_pct)
+    _check_outputs(args)
     cols = data.read_columns(args.data, {"--time-col": args.time_col,
                                          "--power-col": args.power_col,
                                          "--temp-col": args.temp_col})
@@ -260,18 +279,18 @@ def run_thermal(args) -> int:
               f"> 0, s.e. <= {bound:g} %", f"{name} = {value:.4g} +/- {se:.2g}: "
               + ("not positive" if value <= 0 else f"s.e. {rel:.3g} % of it (at most "
                  f"{bound:g} %: the record does not determine it)"))
-    if args.json:
-        report.write_json(args.json, {
-            "verdict": v.as_dict(),
-            "data": args.data, "points": f.n, "cooling_rate_per_s": f.a, "se_a": f.se_a,
-            "heating_gain_K_per_J": f.b, "se_b": f.se_b, "t0_K": f.t0, "se_t0": f.se_t0,
-            "rms_K": f.rms_K, "max_error_K": f.max_error_K,
-            "residual_lag1": f.residual_lag1, "initial_guess": list(f.initial_guess),
-            "uncertainty": "least-squares covariance standard errors",
-            "temp_unit": args.temp_unit, "ambient_C": args.ambient_C})
-    if args.plot:
-        thermal.plot_fit(args.plot, t, p, temp, f, f"eq. (3) fit of {Path(args.data).name}")
-    print(v.headline())
-    print(report.table(rows, f"eq. (3) identification of {args.data}"))
-    print(f"  bench: [thermal] cooling_rate_per_s = {f.a:.5g}, heating_gain_K_per_J = {f.b:.5g}")
-    return vd.exit_status(None, v)
+    out = {"verdict": v.as_dict(),
+           "data": args.data, "points": f.n, "cooling_rate_per_s": f.a, "se_a": f.se_a,
+           "heating_gain_K_per_J": f.b, "se_b": f.se_b, "t0_K": f.t0, "se_t0": f.se_t0,
+           "rms_K": f.rms_K, "max_error_K": f.max_error_K,
+           "residual_lag1": f.residual_lag1, "initial_guess": list(f.initial_guess),
+           "uncertainty": "least-squares covariance standard errors",
+           "temp_unit": args.temp_unit, "ambient_C": args.ambient_C}
+    writers = [w for w in (
+        ("--json", args.json, lambda: report.write_json(args.json, out)),
+        ("--plot", args.plot, lambda: thermal.plot_fit(args.plot, t, p, temp, f,
+                                                       f"eq. (3) fit of {Path(args.data).name}")))
+        if w[1]]
+    lines = [v.headline(), report.table(rows, f"eq. (3) identification of {args.data}"),
+             f"  bench: [thermal] cooling_rate_per_s = {f.a:.5g}, heating_gain_K_per_J = {f.b:.5g}"]
+    return report.deliver(lines, writers, vd.exit_status(None, v))
