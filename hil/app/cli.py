@@ -16,8 +16,8 @@ import sys
 
 from drivers.errors import ConfigError, SmaHilError
 from hil.app.commands import (cmd_bench_plant, cmd_benches, cmd_compare, cmd_console,
-                              cmd_controller, cmd_faults, cmd_latency, cmd_rig, cmd_run,
-                              cmd_schema, cmd_send_reference, cmd_sim)
+                              cmd_controller, cmd_faults, cmd_latency, cmd_path, cmd_rig,
+                              cmd_run, cmd_schema, cmd_send_reference, cmd_sim)
 from hil.measure.endurance import DEFAULT_MAX_RSS_GROWTH_MB     # a plain module: nothing heavy
 
 COMPARE_DESCRIPTION = (
@@ -244,7 +244,22 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--levels", default="20", help="KP grid size K (default %(default)s)")
     b.add_argument("--steps", default="200000", help="plant steps to time (default %(default)s)")
 
-    _command(sub, "benches", cmd_benches, bench=None, help="list the packaged benches")
+    bl = _command(sub, "benches", cmd_benches, bench=None,
+                  help="list the packaged benches, or copy one to start a bench of your own")
+    bl.add_argument("--copy", nargs=2, metavar=("NAME", "DEST"),
+                    help="copy packaged bench NAME to DEST (a .toml file or a directory), with "
+                         "the files it names (KP weights) beside it; never overwrites")
+    pa = _command(sub, "path", cmd_path, bench=None,
+                  help="print where an installed file is: the DBC, a bench, example data, a "
+                       "campaign spec",
+                  description="Print the installed path of a file the package carries, e.g. "
+                              "cantools monitor -i sma_local -c CH \"$(sma-hil path dbc)\"; "
+                              "sma-hil identify \"$(sma-hil path data flexinol_50MPa_isobaric)\" "
+                              "... A bad NAME: exit 2 with the valid names.")
+    pa.add_argument("kind", choices=("dbc", "bench", "data", "spec"),
+                    help="dbc (the rig protocol), bench, data (sma-hil identify's example "
+                         "records and fits), spec (campaign specs)")
+    pa.add_argument("name", nargs="?", metavar="NAME", help="the file's name, without suffix")
     _command(sub, "schema", cmd_schema, bench=None,
              help="print the bench file's JSON Schema (for editors)")
     return p

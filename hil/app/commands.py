@@ -173,8 +173,21 @@ def cmd_schema(args) -> int:
     return 0
 
 
+def cmd_path(args) -> int:
+    from hil.bench import benches
+    print(benches.where(args.kind, args.name))
+    return 0
+
+
 def cmd_benches(args) -> int:
     from hil.bench import benches
+    if args.copy:
+        name, dest = args.copy
+        for p in benches.copy(name, dest):
+            print(f"wrote {p}")
+        print(f"run it with: sma-hil run {benches.copied_bench(name, dest)}  (every key is "
+              "checked at load; sma-hil schema describes them)")
+        return 0
     rows = benches.describe()
     w = max(len(n) for n, _ in rows)
     print(f"packaged benches ({benches.packaged_dir()}); use a name or a path of your own:")

@@ -49,7 +49,8 @@ def _fraction(text: str) -> float:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("spec", metavar="SPEC.toml", help="the campaign spec (docs/campaign.md)")
+    p.add_argument("spec", metavar="SPEC", help="the campaign spec: a packaged one by name "
+                   "(sma-hil path spec lists them) or a TOML file (docs/campaign.md)")
     p.add_argument("--parquet", metavar="PATH",
                    help="the results, one row per sample (default: SPEC's name .parquet, here)")
     p.add_argument("--json", metavar="PATH", help="write the summary as JSON")
@@ -144,8 +145,9 @@ def run(args) -> int:
                           + ", ".join(missing) + "; install them with: pip install "
                           "'sma-hil[campaign]' (or: pip install " + " ".join(
                               f"'{m}'" if "[" in m else m for m in missing) + ")")
-    from hil.bench import config
+    from hil.bench import benches, config
     from hil.campaign import spec as spec_mod
+    args.spec = benches.resolve_spec(args.spec)
     spec = spec_mod.load(args.spec, args.set or (), args.samples)
     if args.parquet is None:
         args.parquet = Path(args.spec).stem + ".parquet"
