@@ -90,10 +90,10 @@ def run(args, cfg, bench: str) -> int:
     rtf = sorted(m["real_time_factor"] for m in loops)
     step, step_full, base = (statistics.median(x) for x in (t_fast, t_full, t_np))
     v = vd.Verdict("plant benchmark")
+    vd.check_faults(v, ControllerFault(loops[-1]["supervisor_first_fault"]).name, None, None)
     v.add("same_state", same, "equal" if same else "differ", "O(K) = full update",
           "the O(K) and the full KP step ended in different states",
           group="the O(K) step's state against the full update's")
-    vd.check_faults(v, ControllerFault(loops[-1]["supervisor_first_fault"]).name, None, None)
     rows = {
         "K levels": cfg.hysteresis.levels, "plant dt [s]": cfg.sim.plant_dt_s,
         "plant steps timed per form": ROUNDS * per_round,

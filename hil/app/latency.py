@@ -141,6 +141,7 @@ class Bridge:
     rt_desc: str = ""
     controller_first_fault: str = "NONE"
     rig_first_fault: str | None = None
+    died: str | None = None                  # a block's rig process died (or left no results)
     node: ControllerNode | None = None       # the last block's controller
 
     def faulted(self) -> bool:
@@ -171,9 +172,13 @@ def bridge(cfg, path: str, seconds: float, extra=(), into: Bridge | None = None)
             bus.shutdown()
             if rig is not None:
                 rig.stop()
-        if rig.died:
-            raise SmaHilError(rig.died)
-        stats, series = read_rig(work)
+        try:
+            if rig.died:
+                raise SmaHilError(rig.died)
+            stats, series = read_rig(work)
+        except SmaHilError as err:          # the verdict's, not a traceback's
+            out.died, out.node, out.rt_desc = str(err), node, rt.describe()
+            return out
     out.round_trips_ns.append(series["latency_ns"])
     out.rt_desc, out.node = rt.describe(), node
     if not out.faulted():                    # the first block's fault is the root
@@ -196,10 +201,10 @@ def run(args, cfg, bench: str) -> int:
     for _ in range(n):
         bridge(cfg, bench, bridge_s, extra, br)
         floor.append(raw_echo(cfg, table, echo_s))
-        if br.faulted():                            # NOT HELD already: no more blocks
+        if br.faulted() or br.died:                 # NOT HELD already: no more blocks
             break
     raw, raw_sent = np.concatenate([r for r, _ in floor]), sum(k for _, k in floor)
-    e2e, sched = np.concatenate(br.round_trips_ns), br.sched
+    e2e, sched = np.concatenate([np.zeros(0, np.int64), *br.round_trips_ns]), br.sched
     st = sched.stats()
     cpu = cfg.runner.cpu if cfg.runner.cpu >= 0 else None
     ct = run_cyclictest(args.seconds, interval_us=1000, priority=cfg.runner.priority or 80, cpu=cpu)
@@ -236,6 +241,9 @@ def run(args, cfg, bench: str) -> int:
                 "bridge_samples": len(br.round_trips_ns) * bridge_s * 1000.0,
                 "udp_loopback_samples": args.seconds * 1000.0}
     v = vd.Verdict("latency measurement")
+    if br.died:                              # it ended the run: the first reason
+        v.add("rig_process", False, "died", "alive until the end",
+              f"block {len(br.round_trips_ns) + 1}'s rig: {br.died}")
     # the root fault of the two sides (a rig's CMD_TIMEOUT, not the RIG_FAULT that
     # follows) first: a faulted block ends the run, and its fault is what the verdict says
     vd.check_faults(v, br.controller_first_fault, br.rig_first_fault, None)
@@ -297,7 +305,9 @@ def _lines(out, args, rt_desc, ct) -> list[str]:
         f"          the bridge in {out['blocks']} block(s), between "
         f"{len(out['raw_echo_blocks_us'])} of the raw echo" + (
             "" if out["blocks_run"] == out["blocks"] else
-            f"; {out['blocks_run']} ran: a block latched a fault, which ended the run"),
+            f"; {out['blocks_run']} ran: a block "
+            + ("lost its rig" if out["verdict"]["checks"].get("rig_process") else "latched a fault")
+            + ", which ended the run"),
         "raw echo  " + lat(out["raw_echo_round_trip_us"], "round trip") + "; "
         + _by_block(out["raw_echo_blocks_us"]),
         *(["udp       " + lat(udp, "round trip, sma_udp_loopback")
