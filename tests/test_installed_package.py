@@ -18,6 +18,7 @@ Both take minutes (a wheel build, numba compiling into a new environment, real-t
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shlex
@@ -78,9 +79,11 @@ def refusal(raw: dict, where: str) -> str | None:
     private bus) and this machine: a controller faster than the rig's reports cannot run in
     real time; a bus other than the private one must be there to be opened."""
     from hil.bench.schema import ControllerSection, RigSection
-    rates = (raw.get("controller", {}).get("rate_Hz", ControllerSection.__dataclass_fields__["rate_Hz"].default),
-             raw.get("rig", {}).get("rate_Hz", RigSection.__dataclass_fields__["rate_Hz"].default))
-    if rates[0] != rates[1]:
+
+    def rate(section, cls):
+        default = next(f.default for f in dataclasses.fields(cls) if f.name == "rate_Hz")
+        return raw.get(section, {}).get("rate_Hz", default)
+    if rate("controller", ControllerSection) != rate("rig", RigSection):
         return "rate_Hz"
     if where == "lockstep":                 # the bench's processes and bus are simulated
         return None
