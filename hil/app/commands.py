@@ -129,6 +129,8 @@ def cmd_console(args) -> int:
 def cmd_latency(args) -> int:
     _outputs(args, json="json", plot="plot")
     args.seconds = _number(args.seconds, "--seconds", 0.0, 3600.0)
+    if args.max_ratio is not None:
+        args.max_ratio = _number(args.max_ratio, "--max-ratio", 0.0, 1e3)
     from hil.app import latency
     args.blocks = latency.blocks_for(args.seconds, None if args.blocks is None else _number(
         args.blocks, "--blocks", 1, 36000, lo_open=False, integer=True))
@@ -171,8 +173,21 @@ def cmd_schema(args) -> int:
     return 0
 
 
+def cmd_path(args) -> int:
+    from hil.bench import benches
+    print(benches.where(args.kind, args.name))
+    return 0
+
+
 def cmd_benches(args) -> int:
     from hil.bench import benches
+    if args.copy:
+        name, dest = args.copy
+        for p in benches.copy(name, dest):
+            print(f"wrote {p}")
+        print(f"run it with: sma-hil run {benches.copied_bench(name, dest)}  (every key is "
+              "checked at load; sma-hil schema describes them)")
+        return 0
     rows = benches.describe()
     w = max(len(n) for n, _ in rows)
     print(f"packaged benches ({benches.packaged_dir()}); use a name or a path of your own:")

@@ -49,7 +49,8 @@ def _fraction(text: str) -> float:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("spec", metavar="SPEC.toml", help="the campaign spec (docs/campaign.md)")
+    p.add_argument("spec", metavar="SPEC", help="the campaign spec: a packaged one by name "
+                   "(sma-hil path spec lists them) or a TOML file (docs/campaign.md)")
     p.add_argument("--parquet", metavar="PATH",
                    help="the results, one row per sample (default: SPEC's name .parquet, here)")
     p.add_argument("--json", metavar="PATH", help="write the summary as JSON")
@@ -144,8 +145,9 @@ def run(args) -> int:
                           + ", ".join(missing) + "; install them with: pip install "
                           "'sma-hil[campaign]' (or: pip install " + " ".join(
                               f"'{m}'" if "[" in m else m for m in missing) + ")")
-    from hil.bench import config
+    from hil.bench import benches, config
     from hil.campaign import spec as spec_mod
+    args.spec = benches.resolve_spec(args.spec)
     spec = spec_mod.load(args.spec, args.set or (), args.samples)
     if args.parquet is None:
         args.parquet = Path(args.spec).stem + ".parquet"
@@ -162,7 +164,6 @@ def run(args) -> int:
     finally:
         close()
 
-    results.write(args.parquet, spec, out.rows)
     cols = results.columns(spec, out.rows)
     timing = {"wall_s": out.wall_s, "startup_s": startup, "workers": out.workers,
               "batch": out.batch, "tasks": out.tasks,
@@ -170,18 +171,21 @@ def run(args) -> int:
     s = summary.compute(spec, cols, acceptance,
                         lambda i: sampling.command(spec, sampling.values(spec, i)),
                         timing, args.min_pass_rate, out.signal)
-    outputs = [args.parquet] + [p for p in (args.json,) if p]
-    if args.plots:
-        from hil.campaign import plots
-        outputs += plots.write(args.plots, spec, cols)
+    outputs = [p for p in (args.parquet, args.json, args.plots) if p]
     s["outputs"] = outputs
-    if args.json:
+
+    def plots():
+        from hil.campaign import plots
+        s["plots"] = plots.write(args.plots, spec, cols)
+
+    def json():
         from hil.app.report import write_json
         write_json(args.json, s)
-    print("\n".join(summary.lines(s, outputs)))
-    print()
-    print(summary.tables(s, spec.keys))
-    from hil.app import verdict as vd
-    if out.signal is not None:
-        return vd.exit_status(out.signal, None)
-    return vd.EXIT_HELD if s["verdict"]["held"] else vd.EXIT_NOT_HELD
+    from hil.app import report, verdict as vd
+    writers = [w for w in (("--parquet", args.parquet, lambda: results.write(args.parquet, spec, out.rows)),
+                           ("--plots", args.plots, plots), ("--json", args.json, json)) if w[1]]
+    status = vd.exit_status(out.signal, None) if out.signal is not None else \
+        vd.EXIT_HELD if s["verdict"]["held"] else vd.EXIT_NOT_HELD
+    # the verdict first, then the files (hil/app/report.py, deliver)
+    return report.deliver([*summary.lines(s, outputs), "", summary.tables(s, spec.keys)],
+                          writers, status)
