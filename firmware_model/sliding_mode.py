@@ -10,6 +10,10 @@ Per step, with x1 = theta, x2 = theta':
 theta'' is not measured: it is the filtered numerical derivative of the measured
 rate, D(s) = s/(tau s + 1) discretised by backward Euler (tau = 1/(2 pi f_c)).
 
+At the rest reference (theta_d = 0 with theta_d' = theta_d'' = 0: the both-cold
+equilibrium) C2's output is 0: no wire is heated, whatever the error (docs/model.md,
+"At rest").
+
 Output stage (the sign convention of docs/model.md): w > 0 asks the flap to turn
 towards negative angles, so it heats the *negative* wire with duty min(w/P_max, 1);
 w < 0 heats the positive wire with duty min(-w/P_max, 1).  Exactly one wire, or none,
@@ -84,8 +88,15 @@ def law_step(s, theta, omega, theta_d, theta_d_dot, theta_d_ddot):
     u = s[UB1] * th
     z_dot = (s[ACCEL_F] - theta_d_ddot) + lam * e2
     u_dot = s[UB1] * s[INV_EPS] * (1.0 - th * th) * z_dot   # sech^2 = 1 - tanh^2
-    w_p = s[KP] * u
-    w_d = s[KD] * u_dot
+    if theta_d == 0.0 and theta_d_dot == 0.0 and theta_d_ddot == 0.0:
+        # the rest reference: theta = 0 is the both-cold equilibrium of (2), which u = 0
+        # holds with no heat; near it both wires are below their transformation band,
+        # where (31) does not hold, and heating one wire then the other is a limit
+        # cycle, not a correction: the spring returns the flap (docs/model.md, "At rest")
+        w_p = w_d = 0.0
+    else:
+        w_p = s[KP] * u
+        w_d = s[KD] * u_dot
     w = w_p + w_d
     s[Z], s[Z_DOT], s[U], s[U_DOT] = z, z_dot, u, u_dot
     s[W_P], s[W_D], s[W] = w_p, w_d, w

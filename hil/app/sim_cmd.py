@@ -40,6 +40,16 @@ def sim_verdict(cfg, m: dict, expect, what: str = "offline simulation") -> vd.Ve
     return v
 
 
+def hold_line(cfg, m: dict) -> str | None:
+    """How the flap held over the record's last second (a set-point run of >= 1 s)."""
+    pp = m.get("hold_peak_to_peak_deg")
+    if pp is None:
+        return None
+    counts = pp / (360.0 / cfg.sensor.counts_per_rev)
+    return (f"hold      last 1 s: angle peak-to-peak {pp:.3g} deg ({counts:.3g} encoder counts); "
+            f"heaters {m['energy_J']:.3g} J over the run, max wire {m['max_wire_temp_K']:.1f} K")
+
+
 def cmd_sim(args, cfg, bench: str) -> int:
     from hil.runtime import offline as sim
     expect = vd.expected_fault(args.expect_fault)
@@ -56,6 +66,8 @@ def cmd_sim(args, cfg, bench: str) -> int:
                      f"{d.ultimate_bound:.4g}" + (f"; {len(d.violations) + len(d.notes)} notes "
                                                   "(--verbose)" if d.violations or d.notes else ""))
     lines.append(summary.tracking_line(m))
+    if (line := hold_line(cfg, m)) is not None:
+        lines.append(line)
     lines.append(f"firmware  {cfg.controller.law} law, supervisor {S(m['supervisor_state']).name}, "
                  f"first fault {F(m['supervisor_first_fault']).name}; {m['sim_time_s']:.4g} s simulated "
                  f"at {m['real_time_factor']:.3g}x real time ({m['cpu_time_factor']:.3g}x per CPU "

@@ -23,6 +23,11 @@ step size is |r - theta_0|, the target is the reference, not the last sample):
   is not a disturbance-rejection figure).  ``disturbance_peak_deg`` is the largest of
   those measured from a settled flap, None if no window started from one.
 
+Holding (set-point scenarios): ``hold_peak_to_peak_deg``, max - min of theta over the
+record's last ``HOLD_WINDOW_S`` (1 s): a limit cycle that outlives the transient shows
+here (a few encoder counts at most for a flap that holds).  None for a record shorter
+than that.
+
 Sine (reference offset + A sin(2 pi f t)): after a transient of max(1/f, 50 ms),
 ``tracking_error_max_pct`` and ``tracking_error_rms_pct`` of |theta - theta_d| in % of A;
 ``amplitude_ratio`` and ``phase_lag_deg`` of theta's component at f (least-squares fit of
@@ -39,11 +44,13 @@ RISE_LIMITS = (0.1, 0.9)
 SSE_TAIL = 0.2                # last fraction of the record
 PRE_WINDOW_S = 0.005          # the settled value before a disturbance window
 SINE_TRANSIENT_MIN_S = 0.05
+HOLD_WINDOW_S = 1.0           # the last second: what a flap that holds does
 
 #: the figures an ``[acceptance]`` table may bound (``<name>_max`` / ``<name>_min``)
 SCALARS = ("rise_time_s", "settling_time_s", "overshoot_pct", "steady_state_error_deg",
            "disturbance_peak_deg", "tracking_error_max_pct", "tracking_error_rms_pct",
-           "amplitude_ratio", "phase_lag_deg", "max_wire_temp_K", "energy_J")
+           "amplitude_ratio", "phase_lag_deg", "max_wire_temp_K", "energy_J",
+           "hold_peak_to_peak_deg")
 
 
 def _first(mask: np.ndarray):
@@ -95,6 +102,14 @@ def disturbance_figures(t, theta, target_rad: float, step_rad: float, windows) -
     return out
 
 
+def hold_peak_to_peak_deg(t, theta) -> float | None:
+    """max - min of theta over the last HOLD_WINDOW_S of the record, deg (None: shorter)."""
+    if len(t) < 2 or t[-1] - t[0] < HOLD_WINDOW_S:
+        return None
+    tail = theta[t >= t[-1] - HOLD_WINDOW_S]
+    return float(np.degrees(tail.max() - tail.min()))
+
+
 def sine_figures(t, theta, theta_d, amplitude_rad: float, freq_Hz: float) -> dict:
     out = {"tracking_error_max_pct": None, "tracking_error_rms_pct": None,
            "amplitude_ratio": None, "phase_lag_deg": None}
@@ -131,12 +146,13 @@ def tracking_metrics(t, theta, theta_d, *, kind: str, step_rad: float = 0.0,
     """Every tracking figure of one run (the names of :data:`SCALARS` and lists)."""
     t, theta, theta_d = (np.asarray(x, dtype=float) for x in (t, theta, theta_d))
     out = {"scenario": kind, **step_figures(t[:0], theta[:0], 0.0),
-           "disturbance_peak_deg": None, "disturbance_peaks": None,
+           "disturbance_peak_deg": None, "disturbance_peaks": None, "hold_peak_to_peak_deg": None,
            **sine_figures(t[:0], theta[:0], theta_d[:0], 0.0, 0.0)}
     if len(t) == 0:                 # the loop never ran (stopped before the first step)
         return out
     if kind == "setpoint":
         out.update(step_figures(t, theta, step_rad))
+        out["hold_peak_to_peak_deg"] = hold_peak_to_peak_deg(t, theta)
         if disturbance:
             rows = disturbance_figures(t, theta, step_rad, step_rad - theta[0], disturbance)
             out["disturbance_peaks"] = rows
