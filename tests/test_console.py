@@ -81,7 +81,8 @@ async def until(pilot, cond, timeout_s, what):
         await pilot.pause(0.1)
 
 
-def test_arm_set_10_reach_it_estop_cuts_the_heaters_quit_leaves_no_process(tmp_path):
+def test_arm_set_10_reach_it_estop_cuts_the_heaters_rearm_quit_leaves_no_process(tmp_path):
+    """a, s 10, space, a (refused: said), c, a, q."""
     bench = benches.resolve("virtual_rig")
     args = argparse.Namespace(set=SETS, external_rig=False, record_dir=str(tmp_path))
     session, app = command.build(args, config.load(bench, SETS), bench)
@@ -129,6 +130,28 @@ def test_arm_set_10_reach_it_estop_cuts_the_heaters_quit_leaves_no_process(tmp_p
             await pilot.pause(0.3)
             seen["after_stop"] = sniff.frames[n:]
             seen["stop"] = app.snap["stop"]
+            # a while latched: the controller refuses it, and the log says so, and what to do
+            await pilot.press("a")
+            await until(pilot, lambda: any("arm refused" in e for e in app.events), 5,
+                        "the refusal said")
+            seen["refusal"] = [e for e in app.events if "arm refused" in e]
+            # c, a: the loop runs again on the set-point still sent, and heats: not the stop's
+            await pilot.press("c")
+            await until(pilot, lambda: app.snap["controller"]["state"] == "IDLE", 5, "cleared")
+            for attempt in range(3):
+                m = len(sniff.frames)
+                await pilot.press("a")
+                await until(pilot, lambda: app.snap["controller"]["state"] in ("RUNNING", "FAULT")
+                            and any(nm == "HeaterCommand" and max(v[3], v[4]) > 0
+                                    for _, nm, v in sniff.frames[m:]), 10, "re-armed, heating")
+                if app.snap["controller"]["state"] == "RUNNING":
+                    break
+                await pilot.press("c")                          # a load-made timeout
+                await pilot.pause(0.5)
+            await pilot.pause(1.0)                              # a second of heating commands
+            seen["rearmed"] = app.snap["controller"]["state"]
+            seen["stop_after_rearm"] = app.snap["stop"]
+            seen["panel"] = str(app.query_one("#status").render())
             await pilot.press("q")
         seen["result"] = app.return_value
 
@@ -147,6 +170,13 @@ def test_arm_set_10_reach_it_estop_cuts_the_heaters_quit_leaves_no_process(tmp_p
     assert duties and all(d == (0.0, 0.0) for d in duties), duties[:5]
     assert frames[first][2][3] == 11, frames[first]           # fault_code OPERATOR_STOP
     assert seen["stop"]["next_command"] == [0.0, 0.0] and seen["stop"]["heating_after"] == 0
+    # the refusal, said once with what to do; after c and a no HEATING count anywhere
+    assert len(seen["refusal"]) == 1 and "c (clear) first" in seen["refusal"][0], seen["refusal"]
+    assert seen["rearmed"] == "RUNNING"
+    assert seen["stop_after_rearm"]["heating_after"] == 0, seen["stop_after_rearm"]
+    assert seen["stop_after_rearm"]["cleared_ms"] is not None
+    assert "HEATING" not in seen["panel"] and "cleared" in seen["panel"], seen["panel"]
+    assert any(ln.startswith("e-stop") and ln.endswith("heating while latched: 0") for ln in lines), lines
     # quit: held, exit 0, heaters off last, no process left
     assert seen["result"] == "quit"
     assert status == 0, lines

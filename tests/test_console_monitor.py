@@ -5,7 +5,7 @@ import math
 import can
 
 from drivers.protocol import load_protocol
-from firmware_model.dbc_facts import ControllerFault, ControllerState, RigFault, RigState
+from firmware_model.dbc_facts import ControllerFault, ControllerState, OperatorAction, RigFault, RigState
 from hil.console import view
 from hil.console.monitor import ANSWER_WITHIN, BusMonitor
 
@@ -109,3 +109,65 @@ def test_the_panel_says_states_first_and_fits_its_width():
     assert all(len(x) <= 50 for x in lines), [x for x in lines if len(x) > 50]
     assert len(lines) <= 20 and lines[6].startswith("e-stop      then 0.000 / 0.000")
     assert view.status_lines(None, None, None, {})[-1].startswith("waiting")
+
+
+def test_a_cleared_stop_stops_counting_and_a_rearmed_loop_heats_without_blame():
+    """After c and a the loop heats again: that is the operator's doing, not the stop's
+    (the panel once counted it, "8998 HEATING", and the summary "heating after")."""
+    m, f = BusMonitor(P, 1), Frames()
+    m.stopping(0)
+    m.frame(f("ControllerStatus", ControllerState.FAULT, ControllerFault.OPERATOR_STOP), 1 * MS)
+    m.frame(f("HeaterCommand", 0, 0.0, 0.0), 2 * MS)
+    m.frame(f("ControllerStatus", ControllerState.IDLE, ControllerFault.NONE), 500 * MS)
+    m.frame(f("ControllerStatus", ControllerState.RUNNING, ControllerFault.NONE), 900 * MS)
+    for k in range(50):
+        m.frame(f("HeaterCommand", k, 0.0, 0.8), (901 + k) * MS)
+    s = m.snapshot()["stop"]
+    assert s["heating_after"] == 0 and s["cleared_ms"] == 500.0
+    text = view.estop_text(s)
+    assert text == "then 0.000 / 0.000, +2.00 ms; cleared" and "HEATING" not in text
+    # heating while latched stays a defect, said, and its count never widens the panel
+    assert len(view.estop_text(dict(s, heating_after=123456, cleared_ms=None))) <= 38
+
+
+def status(m, f, state, fault, t_ms):
+    m.frame(f("ControllerStatus", state, fault), t_ms * MS)
+
+
+def test_arm_while_latched_is_said_refused_with_clear_first_once_the_statuses_show_it():
+    m, f = BusMonitor(P, 1), Frames()
+    status(m, f, ControllerState.FAULT, ControllerFault.OPERATOR_STOP, 0)
+    m.take("events")
+    m.asked(OperatorAction.ARM, 5 * MS)
+    for t in range(10, 100, 10):                 # not yet: a status in flight says nothing
+        status(m, f, ControllerState.FAULT, ControllerFault.OPERATOR_STOP, t)
+    assert m.take("events") == []
+    status(m, f, ControllerState.FAULT, ControllerFault.OPERATOR_STOP, 110)
+    ev = m.take("events")
+    assert len(ev) == 1 and ev[0].startswith("arm refused: the controller is latched "
+                                             "(OPERATOR_STOP); c (clear) first"), ev
+    status(m, f, ControllerState.FAULT, ControllerFault.OPERATOR_STOP, 300)
+    assert m.take("events") == []                # said once
+
+
+def test_clear_then_arm_are_taken_and_a_rig_that_does_not_arm_is_said():
+    m, f = BusMonitor(P, 1), Frames()
+    status(m, f, ControllerState.FAULT, ControllerFault.OPERATOR_STOP, 0)
+    m.asked(OperatorAction.CLEAR, 1 * MS)
+    status(m, f, ControllerState.IDLE, ControllerFault.NONE, 10)
+    m.asked(OperatorAction.ARM, 20 * MS)
+    status(m, f, ControllerState.ARMED, ControllerFault.NONE, 30)
+    rig = ("RigStatus", 0, 0, RigState.LATCHED_OFF, 1, 1, 0.0, 0.0, RigFault.OVERTEMP, 0)
+    for t in range(40, 560, 10):
+        m.frame(f(*rig), t * MS)
+    ev = m.take("events")
+    assert [e for e in ev if "refused" in e or "not taken" in e] == [], ev
+    assert sum("the rig has not armed (LATCHED_OFF, OVERTEMP)" in e for e in ev) == 1, ev
+    # a clear with nothing latched, and a clear that a cause still blocks
+    m.asked(OperatorAction.CLEAR, 600 * MS)
+    assert m.take("events") == ["clear: nothing is latched (controller ARMED)"]
+    status(m, f, ControllerState.FAULT, ControllerFault.OVERTEMP, 610)
+    m.take("events")
+    m.asked(OperatorAction.CLEAR, 620 * MS)
+    status(m, f, ControllerState.FAULT, ControllerFault.OVERTEMP, 730)
+    assert [e.split(":")[0] for e in m.take("events")] == ["clear refused"]

@@ -137,8 +137,11 @@ class Agent:
         return True
 
     def operator(self, action: int, now_ns: int, asked_ns: int | None = None) -> None:
-        self._send(self.op_id, self.op_tx.encode((action,)))
-        if action == OperatorAction.STOP:
+        sent = self._send(self.op_id, self.op_tx.encode((action,)))
+        if action != OperatorAction.STOP:
+            if sent:                               # its answer (or refusal): an event
+                self.monitor.asked(action, now_ns)
+        else:                                      # sent or not: re-sent until acknowledged
             self.monitor.stopping(time.monotonic_ns(), asked_ns)
             self.stop_resend_ns = now_ns + STOP_RESEND_NS
             self.stop_give_up_ns = now_ns + STOP_GIVE_UP_NS

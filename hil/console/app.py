@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from pathlib import Path
 
 from textual.app import App, ComposeResult
@@ -58,6 +59,7 @@ class ConsoleApp(App):
         self._died_seen = 0
         self.entry: str | None = None       # the set-point being typed
         self._status_text = "starting ..."
+        self.events: deque[str] = deque(maxlen=200)   # the log's lines, as text (tests read it)
         self._panel = ""
 
     def compose(self) -> ComposeResult:
@@ -94,6 +96,7 @@ class ConsoleApp(App):
         self.exit("start_failed")
 
     def log_event(self, text: str) -> None:
+        self.events.append(text)
         self.query_one("#events", RichLog).write(f"{time.strftime('%H:%M:%S')}  {text}")
 
     # -- keys --------------------------------------------------------------------------

@@ -3,8 +3,8 @@ way out (q, Ctrl-C, SIGTERM, the terminal closing, an exception) stop the sessio
 the heaters off last; then the verdict, first.
 
 Held when the session ended as asked: every child alive until the end, the controller's
-shutdown ran (it exited, not killed), the last HeaterCommand on the bus was 0/0, and no
-child process is left.  Faults latched during the session (an emergency stop, a
+shutdown ran (it exited, not killed), the last HeaterCommand on the bus was 0/0, no
+heating command while an emergency stop was latched, and no child process is left.  Faults latched during the session (an emergency stop, a
 timeout) are the operator's to see, in the summary, not a failure of the console.
 Exit status: 0 held, 1 not held, 2 bad input (before any process starts), 129/130/143
 interrupted (SIGHUP, Ctrl-C or SIGINT, SIGTERM).
@@ -93,6 +93,11 @@ def finish(session, app, end: dict, result, signum, seconds: float):
     if session.controller is not None:
         v.add("heaters_off_last", duties is not None and tuple(duties) == (0.0, 0.0), duties,
               "0/0", f"the last HeaterCommand on the bus was {duties}, not 0/0")
+    stops = final.get("stops") or []
+    heating = sum(s["heating_after"] for s in stops)
+    if stops:
+        v.add("no_heating_while_latched", heating == 0, heating, 0,
+              f"{heating} heating commands on the bus while an emergency stop was latched")
     left = end.get("left", [])
     v.add("no_child_left", not left, left, "none", f"child processes left: {left}")
     lines = summary.verdict_lines(v.as_dict())
@@ -119,5 +124,5 @@ def stops_line(stops) -> str:
         return "-" if not v else f"{v[len(v) // 2]:.2f} / {v[-1]:.2f} ms"
     bad = sum(1 for s in stops if s["next_command"] not in ([0.0, 0.0], (0.0, 0.0)))
     return (f"e-stop    {len(stops)}: key -> STOP frame {leg('key_ms')}, STOP frame -> next "
-            f"command 0/0 {leg('off_ms')} (median / max); not 0/0: {bad}, heating after: "
-            f"{sum(s['heating_after'] for s in stops)}")
+            f"command 0/0 {leg('off_ms')} (median / max); not 0/0: {bad}, heating while "
+            f"latched: {sum(s['heating_after'] for s in stops)}")

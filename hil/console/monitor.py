@@ -15,8 +15,12 @@ receive times in, no clock, no I/O (``hil.console.agent`` feeds it from the bus)
   reads several links in turn, so its differences are not the bus's; the rig measures
   the round trip (``sma-hil rig --live``), the controller its own response;
 - the emergency stop, from the moment it was sent: when the controller's status first
-  said FAULT (OPERATOR_STOP, or a fault latched before: the first reason is kept), the duties of the first command after that, and every
-  heating command after it (must stay none while latched);
+  said FAULT (OPERATOR_STOP, or a fault latched before: the first reason is kept), the
+  duties of the first command after that, every heating command while it stays latched
+  (must stay none), and when the controller left FAULT (cleared): the stop ends there, and
+  the heating of a re-armed loop is not counted against it;
+- the operator's ARM, DISARM and CLEAR (``asked``): taken or refused, as the statuses
+  show it (``hil.console.answers``), said as events;
 - plot samples every ``SAMPLE_NS``: angle, reference, both temperatures.
 """
 from __future__ import annotations
@@ -26,6 +30,7 @@ import math
 from drivers.errors import ProtocolError, UnknownIdError
 from firmware_model.dbc_facts import (ControllerFault, ControllerState, OperatorAction, RigFault,
                                       RigState)
+from hil.console.answers import Answers
 
 # reports: beyond, an unanswered one is missed.  Half the 8-bit seq space: a monitor that
 # is behind reads one peer's backlog before the other's (measured: 3 reports in a row
@@ -50,13 +55,19 @@ class Stop:
         self.ack_ns = None            # ControllerStatus FAULT OPERATOR_STOP first seen
         self.next_command = None      # (duty_pos, duty_neg) of the first command after it
         self.off_ns = None            # ... when it was seen
-        self.heating_after = 0        # heating commands seen after the acknowledgement
+        self.heating_after = 0        # heating commands seen while it stayed latched
+        self.cleared_ns = None        # the controller's first status out of FAULT after it
+
+    @property
+    def latched(self) -> bool:
+        return self.ack_ns is not None and self.cleared_ns is None
 
     def as_dict(self) -> dict:
         ms = (lambda t: None if t is None else (t - self.sent_ns) / 1e6)
         return {"key_ms": None if self.asked_ns is None else (self.sent_ns - self.asked_ns) / 1e6,
                 "ack_ms": ms(self.ack_ns), "off_ms": ms(self.off_ns),
-                "next_command": self.next_command, "heating_after": self.heating_after}
+                "next_command": self.next_command, "heating_after": self.heating_after,
+                "cleared_ms": ms(self.cleared_ns)}
 
 
 class BusMonitor:
@@ -81,6 +92,7 @@ class BusMonitor:
         self._waiting: dict[int, int] = {}        # seq -> report number, not answered yet
         self._early: dict[int, int] = {}          # echo -> report number, report not read yet
         self.stops: list[Stop] = []
+        self.answers = Answers()                  # operator commands waiting for an answer
         self.samples: list[tuple] = []            # taken by the caller (``take_samples``)
         self._next_sample_ns = None
         self.events: list[str] = []               # taken by the caller
@@ -113,6 +125,10 @@ class BusMonitor:
         """The console sent an emergency stop now (the key was taken at ``asked_ns``)."""
         if not self.stops or self.stops[-1].ack_ns is not None:
             self.stops.append(Stop(now_ns, asked_ns))
+
+    def asked(self, action: int, now_ns: int) -> None:
+        """The console sent ARM, DISARM or CLEAR now (the answer is the controller's status)."""
+        self.events.extend(self.answers.asked(action, now_ns, self.ctl["state"]))
 
     def _name_of(self, frame_id: int) -> str | None:
         for n, rx in self.rx.receivers.items():
@@ -148,7 +164,7 @@ class BusMonitor:
             self._early[echo] = self._reports
         self.duties, self.last_command_ns = (dp, dn), now_ns
         s = self.stops[-1] if self.stops else None
-        if s is not None and s.ack_ns is not None:
+        if s is not None and s.latched:
             if s.next_command is None:
                 s.next_command, s.off_ns = (dp, dn), now_ns
             elif dp > 0.0 or dn > 0.0:
@@ -161,6 +177,7 @@ class BusMonitor:
         self._status(self.rig, "rig", _name(RigState, state), _name(RigFault, fault),
                      latched=int(state) == RigState.LATCHED_OFF)
         self.rig["rejected_cmds"] = int(rejected)
+        self.events.extend(self.answers.judge(now_ns, self.ctl, self.rig))
 
     def _on_ControllerStatus(self, v, now_ns):
         _crc, _ctr, state, fault = v
@@ -169,6 +186,9 @@ class BusMonitor:
         s = self.stops[-1] if self.stops else None
         if s is not None and s.ack_ns is None and int(state) == ControllerState.FAULT:
             s.ack_ns = now_ns           # latched: OPERATOR_STOP, or an earlier fault kept
+        elif s is not None and s.latched and int(state) != ControllerState.FAULT:
+            s.cleared_ns = now_ns       # cleared: what the loop does next is not the stop's
+        self.events.extend(self.answers.judge(now_ns, self.ctl, self.rig))
 
     def _status(self, d, who, state, fault, latched):
         if d["state"] != state:

@@ -57,10 +57,7 @@ def status_lines(snap: dict | None, live: dict | None, rig: dict | None, info: d
     ]
     stop = snap.get("stop")
     if stop is not None:
-        nc = stop["next_command"]
-        lines.append("e-stop      " + ("sent, not acknowledged yet" if stop["ack_ms"] is None else
-                     f"then {'-' if nc is None else _duties(nc)}, +{stop['off_ms'] or 0:.2f} ms"
-                     + (f", {stop['heating_after']} HEATING" if stop["heating_after"] else "")))
+        lines.append("e-stop      " + estop_text(stop))
     lines += [
         "",
         f"angle       {_f(snap['angle_deg'], '7.2f', ' deg')}",
@@ -80,6 +77,20 @@ def status_lines(snap: dict | None, live: dict | None, rig: dict | None, info: d
         "lateness    " + ("-" if live is None else f"{_lat(_us(live['lateness']))} loop"),
     ]
     return lines
+
+
+def estop_text(stop: dict) -> str:
+    """The last emergency stop in at most 38 characters: the command that followed it,
+    how soon, heating commands while it stayed latched (a defect: must stay none), and
+    whether it was cleared since (then the loop's heating is its own, not counted)."""
+    if stop["ack_ms"] is None:
+        return "sent, not acknowledged yet"
+    n = stop["heating_after"]
+    if n:                                      # what matters then, and only that
+        return f"{min(n, 999)}{'+' if n > 999 else ''} HEATING commands while latched"
+    nc = stop["next_command"]
+    text = f"then {'-' if nc is None else _duties(nc)}, +{min(stop['off_ms'] or 0, 999):.2f} ms"
+    return text + ("; cleared" if stop.get("cleared_ms") is not None else "")
 
 
 def _sending(snap) -> str:
