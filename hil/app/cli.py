@@ -182,7 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(the bus's floor), the bridge's end-to-end latency measured by the rig and its "
                     "own cost, and cyclictest at the same period when rt-tests is installed "
                     "(the machine's floor). Prints figures and ratios, the round-trip ratio with "
-                    "its 95 %% interval from the blocks. A 5 s run takes about a minute.")
+                    "its 95 % interval from the blocks. A 5 s run takes about a minute.")
     lt.add_argument("--seconds", default="5", help="each measurement's length (default %(default)s)")
     lt.add_argument("--blocks", default=None,
                     help="interleave the bridge and the raw echo in this many blocks of the "

@@ -250,7 +250,8 @@ def run(args, cfg, bench: str) -> int:
     if args.json:          # the files first: a reader gone (| head) must not cost them
         report.write_json(args.json, out)
     if args.plot:
-        _plot(args.plot, raw, e2e, sched.lateness.values_ns(), ct)
+        _plot(args.plot, raw, e2e, sched.lateness.values_ns(), ct,
+              f"sma-hil latency: {os.path.basename(bench)} on {out['bus']}, {args.seconds:g} s of each")
     _print(out, args, br.rt_desc, ct)
     return vd.exit_status(None, v)
 
@@ -306,24 +307,29 @@ def _print(out, args, rt_desc, ct) -> None:
                            "latency and jitter"))
 
 
-def _plot(path, raw, e2e, lateness, ct) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(2, 1, figsize=(9, 6), constrained_layout=True)
-    hi = np.percentile(np.concatenate([raw, e2e]) / 1e3, 99.5) if raw.size and e2e.size else 1000
-    bins = np.linspace(0, hi, 80)
-    ax[0].hist(raw / 1e3, bins=bins, alpha=0.6, label="raw python-can echo (bus floor)")
-    ax[0].hist(e2e / 1e3, bins=bins, alpha=0.6, label="bridge: report sent → command received")
-    ax[0].set_xlabel("round trip [µs]")
-    ax[0].legend()
-    hi = np.percentile(lateness / 1e3, 99.5) if lateness.size else 100
-    ax[1].hist(lateness / 1e3, bins=np.linspace(0, hi, 80), alpha=0.7, label="bridge loop lateness")
+def latency_figure(raw_ns, e2e_ns, lateness_ns, ct, title: str):
+    """The round trips (raw echo, bridge) and the loop's lateness (with cyclictest's p99):
+    log axes reaching each largest sample, p50 / p99 / max marked (``hil.app.plot``)."""
+    from hil.app import plot
+    fig = plot.new_figure(10.5, 6.5)
+    ax = fig.subplots(2, 1, squeeze=False)[:, 0]
+    us = (lambda a: np.asarray(a, dtype=float) / 1e3)
+    plot.latency_hist(ax[0], [(us(raw_ns), "raw python-can echo (bus floor)", "C0"),
+                              (us(e2e_ns), "bridge: report sent → command received", "C3")], bins=80)
+    ax[0].set_xlabel("round trip [µs, log scale]")
+    plot.latency_hist(ax[1], [(us(lateness_ns), "bridge loop lateness", "C2")], bins=80)
     if ct:
-        ax[1].axvline(ct["p99_us"], color="k", ls="--", label="cyclictest p99 (machine floor)")
-    ax[1].set_xlabel("lateness [µs]")
-    ax[1].legend()
+        ax[1].axvline(ct["p99_us"], color="k", ls="--", label=f"cyclictest p99 {ct['p99_us']:.0f} µs "
+                      "(machine floor)")
+    ax[1].set_xlabel("lateness, tick start after its due time [µs, log scale]")
     for a in ax:
         a.set_ylabel("count")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        a.grid(alpha=0.3, which="both")
+        plot.legend_outside(a)
+    ax[0].set_title(title)
+    return fig
+
+
+def _plot(path, raw, e2e, lateness, ct, title: str) -> None:
+    from hil.app import plot
+    plot.save(latency_figure(raw, e2e, lateness, ct, title), path)

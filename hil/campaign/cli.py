@@ -173,7 +173,7 @@ def run(args) -> int:
     outputs = [args.parquet] + [p for p in (args.json,) if p]
     if args.plots:
         from hil.campaign import plots
-        outputs += plots.write(args.plots, spec, cols)
+        outputs += plots.write(args.plots, spec, cols, acceptance)
     s["outputs"] = outputs
     if args.json:
         from hil.app.report import write_json

@@ -83,6 +83,7 @@ class Bench:
         self.trace_path, self.plot_path = spec.trace_path, spec.plot_path
         self.plot_made: str | None = None        # the plot of a failure report
         self.plot_error: str | None = None
+        self.last_metrics: tuple[float, dict] | None = None   # (bench time, metrics())
         self.trace: TraceFile | None = None
         self.faults: list[InjectedFault] = []
         self.problems: list[str] = []            # found at teardown
@@ -271,9 +272,15 @@ class Bench:
 
     # -- figures ----------------------------------------------------------------------
     def metrics(self) -> dict:
-        """The run's figures from what the monitor observed (hil.testing.figures)."""
-        from hil.testing.figures import observed_metrics
-        return observed_metrics(self.store, self.config, self.mode, self._rig_latency())
+        """The run's figures from what the monitor observed (hil.testing.figures).  The
+        signals they come from count as used, and the figures are kept (``last_metrics``):
+        a failure report shows both."""
+        from hil.testing.figures import FROM_SIGNALS, observed_metrics
+        for name in FROM_SIGNALS:
+            self.store.use(name)
+        m = observed_metrics(self.store, self.config, self.mode, self._rig_latency())
+        self.last_metrics = (self.time(), m)
+        return m
 
     def _rig_latency(self) -> dict | None:
         """The virtual rig's own report -> command latency summary (None: unknown)."""

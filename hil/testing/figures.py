@@ -24,6 +24,9 @@ import numpy as np
 
 from hil.measure.metrics import tracking_metrics
 
+#: the signals ``metrics()`` reads (the angle series and the temperatures)
+FROM_SIGNALS = ("EncoderReport.angle", "RigStatus.temp_pos", "RigStatus.temp_neg")
+
 
 def reference_rad(cfg, t_s: np.ndarray) -> np.ndarray:
     sc = cfg.scenario
