@@ -46,7 +46,7 @@ def test_a_users_test_file_passes_and_a_wrong_expectation_shows_the_history(pyte
     # the wait: its own message shows the signal's history
     r.stdout.fnmatch_lines(["*AssertionError: sma_bench: RigStatus.temp_pos never satisfied "
                             "*lambda k: k > 200.0* within 0.3 s*",
-                            "*RigStatus.temp_pos [[]K[]]: * values held*max *; last 10: *"])
+                            "*RigStatus.temp_pos [[]K above ambient[]]: * values held*max *; last 10: *"])
     assert "Traceback" not in out
     cases = {c.get("name"): c for c in ET.parse(pytester.path / "junit.xml").iter("testcase")}
     assert cases["test_reaches_the_setpoint"].find("properties") is None

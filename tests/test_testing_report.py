@@ -27,7 +27,7 @@ def test_a_failed_assert_on_metrics_shows_the_loops_signals_and_the_figures(pyte
         "*signals the test used:*",
         "*ControllerStatus.state: * changes: *RUNNING*",
         "*EncoderReport.angle [[]rad[]]: * values held*",
-        "*RigStatus.temp_pos [[]K*]: * values held*",
+        "*RigStatus.temp_pos [[]K above ambient[]]: * values held*",
         "*the loop's signals:*",
         "*HeaterCommand.duty_pos: * values held*",
         "*HeaterCommand.duty_neg: * values held*",

@@ -81,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
 
     s = _command(sub, "sim", cmd_sim, ("json", "plot", "duration", "expect-fault", "verbose",
-                                       "set"), bench="paper_setpoint",
+                                       "quiet", "set"), bench="paper_setpoint",
                  help="run the closed loop offline, as fast as it goes",
                  description="Run the firmware controller against the plant offline; print "
                              "the verdict, the design and the figures.")

@@ -176,9 +176,10 @@ def cmd_compare(args, laws: list[str], case_list: list[Case], extra: list[str]) 
     rows = run_all(case_list, laws, extra)
     failed = [r for r in rows if not r["held"]]
     n = len(rows)
-    head = (f"HELD: compare: {n} runs ({len(laws)} laws x {len(case_list)} scenarios), no fault, "
-            "every acceptance bound met" if not failed else
-            f"NOT HELD: compare: {len(failed)} of {n} runs did not hold; first: "
+    head = (f"HELD: compare: {report.plural(n, 'run')} ({report.plural(len(laws), 'law')} x "
+            f"{report.plural(len(case_list), 'scenario')}), no fault, every acceptance bound met"
+            if not failed else
+            f"NOT HELD: compare: {len(failed)} of {report.plural(n, 'run')} did not hold; first: "
             f"{failed[0]['law']} on {failed[0]['scenario']}: {failed[0]['reasons'][0]}")
     lines = [head] + table(rows)
     outputs = []

@@ -29,6 +29,7 @@ from drivers.errors import SmaHilError
 from drivers.protocol import load_protocol
 from firmware_model import supervisor as sv
 from hil.app import verdict as vd
+from hil.app.report import plural
 from hil.app.fault_matrix import Row
 from hil.nodes.faults import Fault
 from hil.nodes.rig import ARMED as RIG_ARMED
@@ -228,7 +229,7 @@ def _drift_row(d, base) -> Row:
     observed = (f"{why}; latency p50 {lat.get('p50_us') or 0:.0f} / p99 {p99 or 0:.0f} us"
                 + ("" if ratio is None else f" ({ratio:.2f}x the no-skew row)")
                 + f", missed {c['missed_reports']} (at most {burst} in a row), "
-                f"{d['loop']['ticks']} ticks"
+                f"{plural(d['loop']['ticks'] or 0, 'tick')}"
                 + ("" if not earlier else f" (attempt {len(earlier) + 1} of {PROCESS_ATTEMPTS}: "
                    f"the earlier latched {'; '.join(earlier)} on their own)"))
     return Row(f"clock_skew {d['ppm']:+g} ppm", "-", "no fault; latency p99 within "

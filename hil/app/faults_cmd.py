@@ -24,16 +24,27 @@ def run(args, base, bench: str) -> int:
     return vd.exit_status(None, v)
 
 
-def _print(rows) -> None:
+COLUMNS = (("fault", "<"), ("dir", "<"), ("must latch", "<"), ("det ms", ">"), ("off ms", ">"),
+           ("peak K", ">"), ("recov", "<"), ("frames", ">"), ("ok", "<"), ("observed", "<"))
+
+
+def table_lines(rows) -> list[str]:
+    """The matrix as aligned text: each column as wide as its widest cell (a clock_skew
+    row's "clock_skew +50 ppm" is wider than the kinds of the lock-step rows)."""
     def ms(v):
         return "-" if v is None else f"{v * 1e3:.1f}"
-    print(f"{'fault':<17} {'dir':<13} {'must latch':<27} {'det ms':>7} {'off ms':>7} "
-          f"{'peak K':>7} {'recov':<5} {'frames':>11} {'ok':<4} observed")
-    for r in rows:
-        rec = "-" if r.recovered is None else ("yes" if r.recovered else "no")
-        fr = f"{'-' if r.frames_recorded is None else r.frames_recorded}/{r.frames_counted}"
-        print(f"{r.fault:<17} {r.direction:<13} {r.expect or 'no fault':<27} "
-              f"{ms(r.detection_latency_s):>7} {ms(r.heaters_off_after_s):>7} "
-              f"{r.peak_wire_temp_K:7.1f} {rec:<5} {fr:>11} {'PASS' if r.passed else 'FAIL':<4} "
-              f"{r.observed}")
-    print(f"{sum(r.passed for r in rows)} of {len(rows)} rows as expected")
+    cells = [[r.fault, r.direction, r.expect or "no fault", ms(r.detection_latency_s),
+              ms(r.heaters_off_after_s), f"{r.peak_wire_temp_K:.1f}",
+              "-" if r.recovered is None else ("yes" if r.recovered else "no"),
+              f"{'-' if r.frames_recorded is None else r.frames_recorded}/{r.frames_counted}",
+              "PASS" if r.passed else "FAIL", r.observed] for r in rows]
+    heads = [h for h, _ in COLUMNS]
+    widths = [max(len(x) for x in col) for col in zip(heads, *cells)]
+    widths[-1] = 0                                   # the last column is not padded
+    return [" ".join(f"{x:{al}{w}}" for x, (_, al), w in zip(line, COLUMNS, widths)).rstrip()
+            for line in (heads, *cells)]
+
+
+def _print(rows) -> None:
+    print("\n".join(table_lines(rows)))
+    print(f"{sum(r.passed for r in rows)} of {report.plural(len(rows), 'row')} as expected")

@@ -6,6 +6,11 @@ import json
 import math
 
 
+def plural(n: int, noun: str, nouns: str | None = None) -> str:
+    """``1 run``, ``2 runs``, ``0 runs`` (``nouns``: an irregular plural)."""
+    return f"{n} {noun if n == 1 else (nouns or noun + 's')}"
+
+
 def fmt(v) -> str:
     if v is None:
         return "-"

@@ -22,7 +22,7 @@ from drivers.bus import claim, open_bus
 from drivers.errors import ConfigError, SmaHilError
 from drivers.protocol import load_protocol
 from hil.app import summary, verdict as vd
-from hil.app.report import write_json
+from hil.app.report import plural, write_json
 from hil.measure import endurance
 from hil.measure.metrics import tracking_metrics
 from hil.runtime.clock import MonotonicClock
@@ -145,7 +145,7 @@ def run_verdict(cfg, out, node, sched, expect, args, died, signum) -> vd.Verdict
         frac = c["firmware_steps"] / ticks if ticks else 0.0
         v.add("stepped", frac >= vd.MIN_STEPPED_FRACTION, round(100 * frac, 2),
               f">= {100 * vd.MIN_STEPPED_FRACTION:g} %", f"the controller stepped on "
-              f"{100 * frac:.1f} % of {ticks} ticks (at least {100 * vd.MIN_STEPPED_FRACTION:g} % needed)")
+              f"{100 * frac:.1f} % of {plural(ticks, 'tick')} (at least {100 * vd.MIN_STEPPED_FRACTION:g} % needed)")
         vd.check_acceptance(v, cfg.acceptance, out["tracking"])
     if "trace" in out:
         t = out["trace"]

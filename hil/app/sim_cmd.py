@@ -93,7 +93,8 @@ def cmd_sim(args, cfg, bench: str) -> int:
         from hil.app import plot
         plot.plot_run(res.series, args.plot, title=cfg.description or bench)
     # printed last: a reader that goes away (| head) must not cost the files
-    print("\n".join(lines))
+    if not getattr(args, "quiet", False) or not v.held:
+        print("\n".join(lines))
     return vd.exit_status(None, v)
 
 

@@ -32,8 +32,17 @@ def tracking_line(m: dict) -> str:
     return (f"tracking  rise {_ms(m.get('rise_time_s'))}, settling {_ms(m.get('settling_time_s'))}"
             f", overshoot {_f(m.get('overshoot_pct'), '.3g', ' %')}, sse "
             f"{_f(m.get('steady_state_error_deg'), '.3g', ' deg')}, disturbance peak "
-            f"{_f(m.get('disturbance_peak_deg'), '.3g', ' deg')}, max wire "
+            f"{_f(m.get('disturbance_peak_deg'), '.3g', ' deg')}{_no_peak(m)}, max wire "
             f"{_f(m.get('max_wire_temp_K'), '.1f', ' K')}")
+
+
+def _no_peak(m: dict) -> str:
+    """Why there is no disturbance peak (hil/measure/metrics.py: it is measured from a
+    settled flap only)."""
+    if m.get("disturbance_peak_deg") is not None:
+        return ""
+    return (" (no disturbance)" if not m.get("disturbance_peaks") else
+            " (no window began on a settled flap)")
 
 
 def _lat(d: dict | None, name: str) -> str:
@@ -59,7 +68,8 @@ def run_lines(out: dict) -> list[str]:
     lines.append(tracking_line(out["tracking"]))
     ticks = lp["ticks"] or 0
     pct = 100.0 * lp["overruns"] / ticks if ticks else 0.0
-    lines.append(f"loop      {ticks} ticks, stepped {_f(out.get('stepped_pct'), '.1f', ' %')}, "
+    lines.append(f"loop      {report.plural(ticks, 'tick')}, stepped "
+                 f"{_f(out.get('stepped_pct'), '.1f', ' %')}, "
                  f"overruns {lp['overruns']} ({pct:.2g} %), without a report {lp['skipped']}; "
                  + _lat(lp.get("response_us"), "report -> command sent"))
     lines.append("latency   " + _lat(out.get("latency_us"), "round trip, report sent -> command "

@@ -55,7 +55,8 @@ def figures_of(cols) -> list[str]:
 
 def _count_line(cols) -> str:
     n, ok = len(cols["status"]), len(_ran(cols))
-    return f"{n} samples, {ok} ran" + (f", {n - ok} refused (invalid or raised)" if n > ok else "")
+    from hil.app.report import plural
+    return f"{plural(n, 'sample')}, {ok} ran" + (f", {n - ok} refused (invalid or raised)" if n > ok else "")
 
 
 def histograms_figure(cols, acceptance: dict | None = None):

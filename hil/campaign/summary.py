@@ -167,14 +167,16 @@ def lines(s: dict, outputs: list[str]) -> list[str]:
     from hil.app.summary import verdict_lines
     out = verdict_lines(s["verdict"])
     t = s["timing"]
-    out.append(f"campaign  {s['spec']}: bench {s['bench']}, {s['rows']} samples, seed {s['seed']}")
+    out.append(f"campaign  {s['spec']}: bench {s['bench']}, {report.plural(s['rows'], 'sample')}, "
+               f"seed {s['seed']}")
     out.append(f"samples   {s['finished']} finished: {s['ran']} ran, {s['invalid']} invalid "
                f"(refused by the bench), {s['raised']} raised; {s['held']} held the acceptance: "
                f"pass rate {_f(None if s['pass_rate'] is None else 100 * s['pass_rate'], '.4g')} %")
     if s["failures"]:
         out.append("failed    " + ", ".join(f"{k} {v}" for k, v in list(s["failures"].items())[:6]))
     ps = t["per_sample_ms"] or {}
-    out.append(f"timing    {t['wall_s']:.3g} s on {t['workers']} workers ({t['tasks']} tasks of "
+    out.append(f"timing    {t['wall_s']:.3g} s on {report.plural(t['workers'], 'worker')} "
+               f"({report.plural(t['tasks'], 'task')} of "
                f"<= {t['batch']}; cluster start {_f(t.get('startup_s'), '.2g')} s); per sample "
                f"{_f(ps.get('total_in_worker'), '.3g')} ms in a worker: load "
                f"{_f(ps.get('load'), '.2g')}, design+setup {_f(ps.get('design_and_setup'), '.2g')}"
