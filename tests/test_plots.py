@@ -134,8 +134,8 @@ def test_campaign_histograms_show_the_bounds_and_the_samples_without_a_value():
 def test_refused_grid_cells_are_drawn_alike_in_every_panel():
     fig = cplots.heatmap_figure(Spec([("a", [1.0, 2.0]), ("b", [10.0, 20.0])]), grid_cols())
     panels = [a for a in fig.axes if a.get_title()]          # colorbars have none
-    assert [a.get_title() for a in panels] == ["pass rate", "mean settling_time_s", "mean overshoot_pct"] \
-        or [a.get_title() for a in panels] == ["pass rate", "mean overshoot_pct", "mean settling_time_s"]
+    assert [a.get_title() for a in panels] == \
+        ["pass rate", "mean settling_time_s", "mean overshoot_pct"]    # SCALARS' order
     for a in panels:
         z = a.get_images()[0].get_array()
         assert np.ma.getmaskarray(z)[1, 0] or math.isnan(z[1, 0]), a.get_title()  # no colour
@@ -144,3 +144,14 @@ def test_refused_grid_cells_are_drawn_alike_in_every_panel():
         assert [t.get_text() for t in a.texts] == ["refused"]
     rate = panels[0].get_images()[0].get_array()
     assert rate[0, 0] == 0.5 and rate[0, 1] == 1.0 and rate[1, 1] == 0.5
+
+
+def test_compare_overlays_shade_the_windows_and_keep_the_legend_outside():
+    from hil.app import compare
+    s = offline.simulate(config.load(benches.resolve("paper_setpoint"))).series
+    rows = [{"law": law, "_series": s} for law in ("paper", "pid")]
+    fig = compare.overlay_figure("paper_setpoint", rows)
+    assert [ln.get_label() for ln in fig.axes[0].get_lines()] == ["reference", "paper", "pid"]
+    assert len(spans(fig.axes[0])) == 2 and assert_legends_outside(fig) == 1
+    empty = {k: s[k][:0] for k in ("t_s", "theta_rad", "theta_d_rad", "force_a_N")}
+    drawn(compare.overlay_figure("none", [{"law": "paper", "_series": empty}]))

@@ -22,7 +22,8 @@ def test_compare_of_one_says_one_run(capsys):
 
 @pytest.mark.parametrize("peaks, says", [
     (None, "disturbance peak - (no disturbance),"),
-    ([{"peak_deg": 13.7, "settled_before": False}], "disturbance peak - (no window began on a settled flap),")])
+    ([{"peak_deg": 13.7, "settled_before": False}],
+     "disturbance peak - (no window began on a settled flap),")])
 def test_a_missing_disturbance_peak_says_why(peaks, says):
     line = summary.tracking_line({"scenario": "setpoint", "disturbance_peak_deg": None,
                                   "disturbance_peaks": peaks})
@@ -32,8 +33,8 @@ def test_a_missing_disturbance_peak_says_why(peaks, says):
 
 
 def test_the_fault_table_is_aligned_on_its_clock_skew_rows():
-    rows = [Row("sensor_dropout", "to_controller", "", "ENCODER_TIMEOUT", "ENCODER_TIMEOUT", "CTRL_FAULT",
-                "latched in 10 ms", 0.0101, 0.0102, 70.0, True, 10, 10, True),
+    rows = [Row("sensor_dropout", "to_controller", "", "ENCODER_TIMEOUT", "ENCODER_TIMEOUT",
+                "CTRL_FAULT", "latched in 10 ms", 0.0101, 0.0102, 70.0, True, 10, 10, True),
             Row("clock_skew +50 ppm", "-", "", "", "NONE", "NONE", "no fault", None, None,
                 float("nan"), None, None, 3000, True)]
     lines = table_lines(rows)

@@ -37,6 +37,8 @@ COLUMNS = (  # (figure, heading, scale, format)
     ("phase_lag_deg", "lag deg", 1, ".3g"), ("max_wire_temp_K", "Tmax K", 1, ".1f"),
     ("energy_J", "J", 1, ".3g"))
 
+SERIES = ("t_s", "theta_rad", "theta_d_rad", "force_a_N")   # what --plots draws
+
 
 @dataclass(frozen=True)
 class Case:
@@ -122,7 +124,7 @@ def run_all(case_list: list[Case], laws: list[str], extra: list[str]) -> list[di
                      "fault": F(m["supervisor_first_fault"]).name,
                      "command": shlex.join(["sma-hil", "sim", c.bench,
                                             *(a for s in sets for a in ("--set", s))]),
-                     "_series": {k: res.series[k] for k in ("t_s", "theta_rad", "theta_d_rad")}})
+                     "_series": {k: res.series[k] for k in SERIES}})
     return rows
 
 
@@ -144,31 +146,39 @@ def table(rows: list[dict]) -> list[str]:
     return [fmt(head)] + [fmt(b) for b in body]
 
 
-def plot(rows: list[dict], directory: str) -> list[str]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def overlay_figure(scenario: str, rows: list[dict]):
+    """One scenario's runs, a line per law over the reference, the disturbance windows
+    shaded, the legend outside the data (``hil.app.plot``'s style); any series length."""
     import numpy as np
+    from hil.app import plot as style
+    fig = style.new_figure(9.5, 3.4)
+    ax = fig.subplots()
+    s0 = rows[0]["_series"]
+    ax.plot(s0["t_s"], np.degrees(s0["theta_d_rad"]), "k--", lw=1, label="reference")
+    for i, r in enumerate(rows):
+        s = r["_series"]
+        ax.plot(s["t_s"], np.degrees(s["theta_rad"]), f"C{i}", lw=1.1, label=r["law"],
+                marker="o" if len(s["t_s"]) == 1 else None)
+    if "force_a_N" in s0:
+        style.shade(ax, style.windows_of(s0["t_s"], s0["force_a_N"]), legend=True)
+    if not len(s0["t_s"]):
+        style.no_data(ax)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("flap angle [deg]")
+    ax.set_title(scenario)
+    ax.grid(alpha=0.3)
+    style.legend_outside(ax)
+    return fig
+
+
+def plot(rows: list[dict], directory: str) -> list[str]:
+    from hil.app import plot as style
     os.makedirs(directory, exist_ok=True)
     out = []
     for scen in dict.fromkeys(r["scenario"] for r in rows):
-        mine = [r for r in rows if r["scenario"] == scen]
-        fig, ax = plt.subplots(figsize=(8, 3.2), constrained_layout=True)
-        s0 = mine[0]["_series"]
-        ax.plot(s0["t_s"], np.degrees(s0["theta_d_rad"]), "k--", lw=1, label="reference")
-        for i, r in enumerate(mine):
-            s = r["_series"]
-            ax.plot(s["t_s"], np.degrees(s["theta_rad"]), f"C{i}", lw=1.1, label=r["law"])
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel("flap angle [deg]")
-        ax.set_title(scen)
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
+        fig = overlay_figure(scen, [r for r in rows if r["scenario"] == scen])
         name = re.sub(r"[^A-Za-z0-9.+-]+", "_", scen).strip("_") or "scenario"
-        path = str(Path(directory) / f"{name}.png")
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        out.append(path)
+        out.append(style.save(fig, str(Path(directory) / f"{name}.png"), dpi=100))
     return out
 
 

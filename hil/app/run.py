@@ -145,7 +145,8 @@ def run_verdict(cfg, out, node, sched, expect, args, died, signum) -> vd.Verdict
         frac = c["firmware_steps"] / ticks if ticks else 0.0
         v.add("stepped", frac >= vd.MIN_STEPPED_FRACTION, round(100 * frac, 2),
               f">= {100 * vd.MIN_STEPPED_FRACTION:g} %", f"the controller stepped on "
-              f"{100 * frac:.1f} % of {plural(ticks, 'tick')} (at least {100 * vd.MIN_STEPPED_FRACTION:g} % needed)")
+              f"{100 * frac:.1f} % of {plural(ticks, 'tick')} (at least "
+              f"{100 * vd.MIN_STEPPED_FRACTION:g} % needed)")
         vd.check_acceptance(v, cfg.acceptance, out["tracking"])
     if "trace" in out:
         t = out["trace"]

@@ -56,7 +56,8 @@ def figures_of(cols) -> list[str]:
 def _count_line(cols) -> str:
     n, ok = len(cols["status"]), len(_ran(cols))
     from hil.app.report import plural
-    return f"{plural(n, 'sample')}, {ok} ran" + (f", {n - ok} refused (invalid or raised)" if n > ok else "")
+    return (f"{plural(n, 'sample')}, {ok} ran"
+            + (f", {n - ok} refused (invalid or raised)" if n > ok else ""))
 
 
 def histograms_figure(cols, acceptance: dict | None = None):

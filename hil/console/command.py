@@ -4,8 +4,9 @@ the heaters off last; then the verdict, first.
 
 Held when the session ended as asked: every child alive until the end, the controller's
 shutdown ran (it exited, not killed), the last HeaterCommand on the bus was 0/0, no
-heating command while an emergency stop was latched, and no child process is left.  Faults latched during the session (an emergency stop, a
-timeout) are the operator's to see, in the summary, not a failure of the console.
+heating command while an emergency stop was latched, and no child process is left.
+Faults latched during the session (an emergency stop, a timeout) are the operator's to
+see, in the summary, not a failure of the console.
 Exit status: 0 held, 1 not held, 2 bad input (before any process starts), 129/130/143
 interrupted (SIGHUP, Ctrl-C or SIGINT, SIGTERM).
 """
