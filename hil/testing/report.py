@@ -6,10 +6,10 @@ paths also as ``user_properties`` (``sma_bench_plot``, ``sma_bench_trace``), whi
 pytest's JUnit XML writes as ``<property>`` elements.
 
 The plot is titled with the test's own name (its node id) and draws those signals over
-bench time, injected faults shaded; matplotlib's object API on an Agg canvas
-(``hil.app.plot``): no pyplot, so a test's own backend choice is left alone.  A plot that
-cannot be drawn is said in the report, never raised (the test's own failure is what
-matters).
+bench time, the scenario's disturbance windows and the injected faults shaded;
+matplotlib's object API on an Agg canvas (``hil.app.plot``): no pyplot, so a test's own
+backend choice is left alone.  A plot that cannot be drawn is said in the report, never
+raised (the test's own failure is what matters).
 """
 from __future__ import annotations
 
@@ -118,14 +118,14 @@ def failure_figure(bench, title: str):
                label="reference (the bench file's scenario)")
     if st.rings["Reference"].count:
         trace(a, "Reference.angle", "Reference frames", "C1", math.degrees(1.0), steps=True)
-    a.set_ylabel("angle [deg]")
+    a.set_ylabel("angle [deg]", fontsize=8)
     if not seen:
         plot.no_data(a, "no EncoderReport seen")
     d = axes["duties"]
     if not (trace(d, DUTIES[0], "duty_pos", "C3", steps=True)
             + trace(d, DUTIES[1], "duty_neg", "C2", steps=True)):
         plot.no_data(d, "no HeaterCommand seen")
-    d.set_ylabel("HeaterCommand\nduty [0..1]")
+    d.set_ylabel("HeaterCommand\nduty [0..1]", fontsize=8)
     h = axes["temps"]
     if not (trace(h, TEMPS[0], "temp_pos", "C3") + trace(h, TEMPS[1], "temp_neg", "C2")):
         plot.no_data(h, "no RigStatus seen")
@@ -140,7 +140,10 @@ def failure_figure(bench, title: str):
                       fontsize=7)
         if lay.choices:
             ax.set_yticks(list(lay.choices), list(lay.choices.values()), fontsize=6)
+    windows = [] if t0 is None else [(t0 + a, t0 + b, f) for a, b, f in
+                                     bench.config.scenario.disturbance]
     for k, ax in enumerate(axes.values()):
+        plot.shade(ax, windows, legend=k == 0)      # the rig's disturbance, from its start
         for f in bench.faults:
             if f.start_s is not None:
                 stop = f.start_s + f.fault.duration_s
@@ -149,7 +152,8 @@ def failure_figure(bench, title: str):
         ax.grid(alpha=0.3)
         ax.set_xlim(0.0, end)
         plot.legend_outside(ax)
-    list(axes.values())[-1].set_xlabel(f"bench time [s] ({bench.mode}); shaded: injected faults")
+    list(axes.values())[-1].set_xlabel(f"bench time [s] ({bench.mode}); shaded: the scenario's "
+                                       "disturbance windows, injected faults (red)")
     fig.suptitle(f"{title}\n{bench.bench_path}", fontsize=9)
     return fig
 
