@@ -30,7 +30,7 @@ from tests.helpers.procs import children               # noqa: E402
 PROTO = load_protocol()
 ENC = PROTO.codec("EncoderReport")
 SETS = ["runner.cpu=-1", "runner.rig_cpu=-1"]
-FAULT = 4                                            # ControllerStatus.state FAULT
+RUNNING, FAULT = 3, 4                                # ControllerStatus.state
 
 
 class Sniffer:
@@ -102,7 +102,8 @@ def test_arm_set_10_reach_it_estop_cuts_the_heaters_rearm_quit_leaves_no_process
                 attempts += 1
                 await pilot.press("a")
                 if attempts == 1:
-                    await pilot.pause(0.3)
+                    await pilot.pause(0.6)             # at rest: the rig's kick, 0.05-0.15 s
+                    seen["before_setpoint"] = list(sniff.frames)
                     await pilot.press("s", "1", "0", "enter")
                 t_set = time.monotonic()
                 end = t_set + 20
@@ -164,6 +165,18 @@ def test_arm_set_10_reach_it_estop_cuts_the_heaters_rearm_quit_leaves_no_process
     status, lines = command.conclude(session, app, end, seen.get("result"), None, 0.0)
     # the e-stop: the first command after the controller's FAULT status is 0/0, and so is
     # every later one (the bus order, seen by the sniffer)
+    # armed with no set-point: at rest, the loop RUNNING, the rig's +-3 N kick played, and
+    # no heat (docs/model.md, "At rest"): every command 0/0 until the set-point is typed
+    rest = seen["before_setpoint"]
+    assert not any(nm == "Reference" for _, nm, _v in rest)
+    assert any(nm == "ControllerStatus" and v[2] == RUNNING for _, nm, v in rest), rest[-5:]
+    rest_duties = [(v[3], v[4]) for _, nm, v in rest if nm == "HeaterCommand"]
+    assert len(rest_duties) > 100 and set(rest_duties) == {(0.0, 0.0)}, set(rest_duties)
+    i = ENC.signals.index("angle")
+    kick = [(t, math.degrees(v[i])) for t, nm, v in rest if nm == "EncoderReport"]
+    count = 360 / 65536
+    assert max(abs(a) for _, a in kick) > 1.0                  # the kick was played ...
+    assert all(abs(a) <= 3 * count for t, a in kick if t > kick[-1][0] - 0.1)   # ... and undone
     frames = seen["after_stop"]
     first = next(i for i, (_, nm, v) in enumerate(frames) if nm == "ControllerStatus" and v[2] == FAULT)
     duties = [(v[3], v[4]) for _, nm, v in frames[first:] if nm == "HeaterCommand"]
