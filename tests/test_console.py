@@ -30,7 +30,7 @@ from tests.helpers.procs import children               # noqa: E402
 PROTO = load_protocol()
 ENC = PROTO.codec("EncoderReport")
 SETS = ["runner.cpu=-1", "runner.rig_cpu=-1"]
-FAULT = 4                                            # ControllerStatus.state FAULT
+RUNNING, FAULT = 3, 4                                # ControllerStatus.state
 
 
 class Sniffer:
@@ -81,7 +81,8 @@ async def until(pilot, cond, timeout_s, what):
         await pilot.pause(0.1)
 
 
-def test_arm_set_10_reach_it_estop_cuts_the_heaters_quit_leaves_no_process(tmp_path):
+def test_arm_set_10_reach_it_estop_cuts_the_heaters_rearm_quit_leaves_no_process(tmp_path):
+    """a, s 10, space, a (refused: said), c, a, q."""
     bench = benches.resolve("virtual_rig")
     args = argparse.Namespace(set=SETS, external_rig=False, record_dir=str(tmp_path))
     session, app = command.build(args, config.load(bench, SETS), bench)
@@ -101,7 +102,8 @@ def test_arm_set_10_reach_it_estop_cuts_the_heaters_quit_leaves_no_process(tmp_p
                 attempts += 1
                 await pilot.press("a")
                 if attempts == 1:
-                    await pilot.pause(0.3)
+                    await pilot.pause(0.6)             # at rest: the rig's kick, 0.05-0.15 s
+                    seen["before_setpoint"] = list(sniff.frames)
                     await pilot.press("s", "1", "0", "enter")
                 t_set = time.monotonic()
                 end = t_set + 20
@@ -129,6 +131,28 @@ def test_arm_set_10_reach_it_estop_cuts_the_heaters_quit_leaves_no_process(tmp_p
             await pilot.pause(0.3)
             seen["after_stop"] = sniff.frames[n:]
             seen["stop"] = app.snap["stop"]
+            # a while latched: the controller refuses it, and the log says so, and what to do
+            await pilot.press("a")
+            await until(pilot, lambda: any("arm refused" in e for e in app.events), 5,
+                        "the refusal said")
+            seen["refusal"] = [e for e in app.events if "arm refused" in e]
+            # c, a: the loop runs again on the set-point still sent, and heats: not the stop's
+            await pilot.press("c")
+            await until(pilot, lambda: app.snap["controller"]["state"] == "IDLE", 5, "cleared")
+            for attempt in range(3):
+                m = len(sniff.frames)
+                await pilot.press("a")
+                await until(pilot, lambda: app.snap["controller"]["state"] in ("RUNNING", "FAULT")
+                            and any(nm == "HeaterCommand" and max(v[3], v[4]) > 0
+                                    for _, nm, v in sniff.frames[m:]), 10, "re-armed, heating")
+                if app.snap["controller"]["state"] == "RUNNING":
+                    break
+                await pilot.press("c")                          # a load-made timeout
+                await pilot.pause(0.5)
+            await pilot.pause(1.0)                              # a second of heating commands
+            seen["rearmed"] = app.snap["controller"]["state"]
+            seen["stop_after_rearm"] = app.snap["stop"]
+            seen["panel"] = str(app.query_one("#status").render())
             await pilot.press("q")
         seen["result"] = app.return_value
 
@@ -141,12 +165,31 @@ def test_arm_set_10_reach_it_estop_cuts_the_heaters_quit_leaves_no_process(tmp_p
     status, lines = command.conclude(session, app, end, seen.get("result"), None, 0.0)
     # the e-stop: the first command after the controller's FAULT status is 0/0, and so is
     # every later one (the bus order, seen by the sniffer)
+    # armed with no set-point: at rest, the loop RUNNING, the rig's +-3 N kick played, and
+    # no heat (docs/model.md, "At rest"): every command 0/0 until the set-point is typed
+    rest = seen["before_setpoint"]
+    assert not any(nm == "Reference" for _, nm, _v in rest)
+    assert any(nm == "ControllerStatus" and v[2] == RUNNING for _, nm, v in rest), rest[-5:]
+    rest_duties = [(v[3], v[4]) for _, nm, v in rest if nm == "HeaterCommand"]
+    assert len(rest_duties) > 100 and set(rest_duties) == {(0.0, 0.0)}, set(rest_duties)
+    i = ENC.signals.index("angle")
+    kick = [(t, math.degrees(v[i])) for t, nm, v in rest if nm == "EncoderReport"]
+    count = 360 / 65536
+    assert max(abs(a) for _, a in kick) > 1.0                  # the kick was played ...
+    assert all(abs(a) <= 3 * count for t, a in kick if t > kick[-1][0] - 0.1)   # ... and undone
     frames = seen["after_stop"]
     first = next(i for i, (_, nm, v) in enumerate(frames) if nm == "ControllerStatus" and v[2] == FAULT)
     duties = [(v[3], v[4]) for _, nm, v in frames[first:] if nm == "HeaterCommand"]
     assert duties and all(d == (0.0, 0.0) for d in duties), duties[:5]
     assert frames[first][2][3] == 11, frames[first]           # fault_code OPERATOR_STOP
     assert seen["stop"]["next_command"] == [0.0, 0.0] and seen["stop"]["heating_after"] == 0
+    # the refusal, said once with what to do; after c and a no HEATING count anywhere
+    assert len(seen["refusal"]) == 1 and "c (clear) first" in seen["refusal"][0], seen["refusal"]
+    assert seen["rearmed"] == "RUNNING"
+    assert seen["stop_after_rearm"]["heating_after"] == 0, seen["stop_after_rearm"]
+    assert seen["stop_after_rearm"]["cleared_ms"] is not None
+    assert "HEATING" not in seen["panel"] and "cleared" in seen["panel"], seen["panel"]
+    assert any(ln.startswith("e-stop") and ln.endswith("heating while latched: 0") for ln in lines), lines
     # quit: held, exit 0, heaters off last, no process left
     assert seen["result"] == "quit"
     assert status == 0, lines

@@ -81,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
 
     s = _command(sub, "sim", cmd_sim, ("json", "plot", "duration", "expect-fault", "verbose",
-                                       "set"), bench="paper_setpoint",
+                                       "quiet", "set"), bench="paper_setpoint",
                  help="run the closed loop offline, as fast as it goes",
                  description="Run the firmware controller against the plant offline; print "
                              "the verdict, the design and the figures.")
@@ -182,7 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(the bus's floor), the bridge's end-to-end latency measured by the rig and its "
                     "own cost, and cyclictest at the same period when rt-tests is installed "
                     "(the machine's floor). Prints figures and ratios, the round-trip ratio with "
-                    "its 95 %% interval from the blocks. A 5 s run takes about a minute.")
+                    "its 95 % interval from the blocks. A 5 s run takes about a minute.")
     lt.add_argument("--seconds", default="5", help="each measurement's length (default %(default)s)")
     lt.add_argument("--max-ratio", metavar="R", help="judge the round trip: exit 1 unless the "
                     "bridge's p50 is at most R times the raw echo's (the goal is 1.3; without "

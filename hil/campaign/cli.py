@@ -176,7 +176,7 @@ def run(args) -> int:
 
     def plots():
         from hil.campaign import plots
-        s["plots"] = plots.write(args.plots, spec, cols)
+        s["plots"] = plots.write(args.plots, spec, cols, acceptance)
 
     def json():
         from hil.app.report import write_json

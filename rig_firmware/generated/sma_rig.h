@@ -303,18 +303,18 @@ struct sma_rig_rig_status_t {
     uint8_t temp_neg_valid;
 
     /**
-     * pos wire temperature above ambient.
+     * pos wire temperature above ambient, in kelvin (0 at ambient; not an absolute temperature).
      *
-     * Range: 0..2500 (0..250 K)
+     * Range: 0..2500 (0..250 K above ambient)
      * Scale: 0.1
      * Offset: 0
      */
     uint16_t temp_pos;
 
     /**
-     * neg wire temperature above ambient.
+     * neg wire temperature above ambient, in kelvin (0 at ambient; not an absolute temperature).
      *
-     * Range: 0..2500 (0..250 K)
+     * Range: 0..2500 (0..250 K above ambient)
      * Scale: 0.1
      * Offset: 0
      */
