@@ -17,7 +17,7 @@ def test_compare_of_one_says_one_run(capsys):
     assert cli.main(["compare", "paper_setpoint", "--laws", "paper",
                      "--set", "scenario.duration_s=0.05"]) == 0
     assert capsys.readouterr().out.splitlines()[0].startswith(
-        "HELD: compare: 1 run (1 law x 1 scenario), no fault")
+        "HELD: compare: 1 run (1 law x 1 scenario; faults only")
 
 
 @pytest.mark.parametrize("peaks, says", [
