@@ -87,6 +87,11 @@ def _problem(st: os.stat_result) -> str | None:
     return None
 
 
+def private_dir_problem(st: os.stat_result) -> str | None:
+    """Why ``st`` is not a private directory of this user's (None: it is one)."""
+    return _problem(st)
+
+
 def open_private_dir(name: str, shown: str, parent_fd: int | None = None) -> int:
     """Create ``name`` (mode 0700) if missing, check it, return an open descriptor.
 

@@ -104,7 +104,12 @@ def cmd_run(args, cfg, bench: str) -> int:
             if rig is not None:
                 rig.stop()
         died = rig.died if rig is not None else None
-        rig_stats, rig_series = read_rig(work) if rig is not None and not died else ({}, None)
+        rig_stats, rig_series = {}, None
+        if rig is not None and not died:
+            try:
+                rig_stats, rig_series = read_rig(work)
+            except SmaHilError as err:      # the verdict says so; --json is written
+                died = str(err)
     out = merge(cfg, node, sched, rt.describe(), rig_stats, rig_series, trace)
     out["bench"], out["ended"], out["memory"] = bench, sched.ended, mem.summary()
     v = run_verdict(cfg, out, node, sched, expect, args, died, stop.signal)
