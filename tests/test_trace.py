@@ -46,9 +46,9 @@ def test_every_frame_handed_is_in_the_file(tmp_path, suffix, channel):
 
 
 def test_a_path_it_cannot_write_is_an_error_at_once(tmp_path):
-    with pytest.raises(OSError, match="No such file or directory"):
+    with pytest.raises(OSError, match="directory 'missing' on the way does not exist"):
         Trace(str(tmp_path / "missing" / "t.log"))
-    with pytest.raises(OSError, match="unknown log format"):
+    with pytest.raises(OSError, match="no write support"):
         Trace(str(tmp_path / "t.xyz"))
 
 
@@ -111,4 +111,4 @@ def test_not_waiting_for_the_writer_loses_nothing_and_still_says_a_bad_path(tmp_
     assert (t.recorded, t.error) == (50, None) and len(list(can.LogReader(str(tmp_path / "t.log")))) == 50
     bad = Trace(str(tmp_path / "missing" / "t.log"), wait=False)
     bad.close()
-    assert bad.error is not None and "No such file" in bad.error and bad.recorded == 0
+    assert bad.error is not None and "does not exist" in bad.error and bad.recorded == 0

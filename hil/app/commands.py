@@ -115,9 +115,8 @@ def cmd_send_reference(args) -> int:
 
 
 def cmd_console(args) -> int:
-    import os
-    if not (os.path.isdir(args.record_dir) and os.access(args.record_dir, os.W_OK | os.X_OK)):
-        raise ConfigError("--record-dir", args.record_dir, "must be a writable directory")
+    from hil.app.outputs import check_dir
+    check_dir("--record-dir", args.record_dir, create=False)
     args.set = [*(args.set or ()), 'reference.source="bus"']   # the console's controller
     bench, cfg = _load(args, realtime=True)
     from hil.bench import build

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 import shlex
 from dataclasses import dataclass
@@ -59,16 +58,8 @@ def parse_laws(text: str) -> list[str]:
 
 
 def check_plot_dir(path: str | None) -> None:
-    if path is None:
-        return
-    p = Path(path).expanduser()
-    if p.exists() and not p.is_dir():
-        raise ConfigError("--plots", path, "exists and is not a directory")
-    parent = p if p.is_dir() else p.parent
-    if not parent.is_dir():
-        raise ConfigError("--plots", path, f"directory {str(parent)!r} does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ConfigError("--plots", path, "not writable")
+    from hil.app.outputs import check_dir
+    check_dir("--plots", path)
 
 
 def cases(targets: list[str]) -> list[Case]:
@@ -149,7 +140,8 @@ def plot(rows: list[dict], directory: str) -> list[str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
-    os.makedirs(directory, exist_ok=True)
+    from hil.app.outputs import make_dir, savefig
+    make_dir(directory)
     out = []
     for scen in dict.fromkeys(r["scenario"] for r in rows):
         mine = [r for r in rows if r["scenario"] == scen]
@@ -166,8 +158,10 @@ def plot(rows: list[dict], directory: str) -> list[str]:
         ax.legend(loc="best", fontsize=8)
         name = re.sub(r"[^A-Za-z0-9.+-]+", "_", scen).strip("_") or "scenario"
         path = str(Path(directory) / f"{name}.png")
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
+        try:
+            savefig(fig, path, dpi=100)
+        finally:
+            plt.close(fig)
         out.append(path)
     return out
 

@@ -325,5 +325,8 @@ def _plot(path, raw, e2e, lateness, ct) -> None:
     ax[1].legend()
     for a in ax:
         a.set_ylabel("count")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    from hil.app.outputs import savefig
+    try:
+        savefig(fig, path, dpi=110)
+    finally:
+        plt.close(fig)

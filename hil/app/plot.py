@@ -38,5 +38,8 @@ def plot_run(series: dict, path: str, title: str = "", latency_us=None) -> None:
         ax[4].hist(latency_us, bins=60, color="C4")
         ax[4].set_xlabel("end-to-end latency, encoder report sent → heater command received [µs]")
         ax[4].set_ylabel("count")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    from hil.app.outputs import savefig
+    try:
+        savefig(fig, path, dpi=110)
+    finally:
+        plt.close(fig)

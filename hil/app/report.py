@@ -37,14 +37,16 @@ def _clean(obj):
 
 
 def write_json(path: str, obj: dict) -> None:
-    with open(path, "w") as f:
+    from hil.app.outputs import replacing
+    with replacing(path) as f:
         json.dump(_clean(obj), f, indent=2, allow_nan=False)
         f.write("\n")
 
 
 def write_csv(path: str, series: dict) -> None:
+    from hil.app.outputs import replacing
     cols = list(series)
-    with open(path, "w", newline="") as f:
+    with replacing(path) as f:
         w = csv.writer(f)
         w.writerow(cols)
         for row in zip(*(series[c] for c in cols)):

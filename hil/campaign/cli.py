@@ -94,18 +94,10 @@ def missing_modules() -> list[str]:
 
 
 def _check_outputs(args) -> None:
-    from hil.app.outputs import check
+    from hil.app.outputs import check, check_dir
     check("--parquet", args.parquet, "parquet")
     check("--json", args.json, "json")
-    if args.plots is not None:
-        d = Path(args.plots).expanduser()
-        if d.exists() and not d.is_dir():
-            raise ConfigError("--plots", args.plots, "exists and is not a directory")
-        parent = d if d.exists() else d.parent
-        if not parent.is_dir():
-            raise ConfigError("--plots", args.plots, f"directory {str(parent)!r} does not exist")
-        if not os.access(parent, os.W_OK | os.X_OK):
-            raise ConfigError("--plots", args.plots, "not writable")
+    check_dir("--plots", args.plots)
 
 
 def _cluster(args):

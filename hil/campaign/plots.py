@@ -28,9 +28,12 @@ def _panels(n: int):
 
 def _save(fig, path: Path) -> str:
     import matplotlib.pyplot as plt
+    from hil.app.outputs import savefig
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    try:
+        savefig(fig, str(path), dpi=100)
+    finally:
+        plt.close(fig)
     return str(path)
 
 
@@ -41,8 +44,8 @@ def _safe(key: str) -> str:
 def write(directory: str, spec, cols: dict) -> list[str]:
     import matplotlib
     matplotlib.use("Agg")
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
+    from hil.app.outputs import make_dir
+    d = Path(make_dir(directory))
     ok = [i for i, s in enumerate(cols["status"]) if s == "ok"]
     figs = [m for m in SCALARS if any(cols[m][i] is not None for i in ok)]
     written = []

@@ -143,6 +143,15 @@ def _outputs(args) -> tuple[Path, Path]:
     return w, s
 
 
+def _check_outputs(args, files=()) -> None:
+    """Every output path, before any work (hil.app.outputs: exit status 2)."""
+    from hil.app.outputs import check
+    check("--json", args.json, "json")
+    check("--plot", args.plot, "plot")
+    for option, path, kind in files:
+        check(option, str(path), kind)
+
+
 def _command(args, grid, smooth, inverted) -> str:
     """The command that reproduces this fit (written into the snippet)."""
     parts = ["sma-hil identify", args.data]
@@ -168,6 +177,8 @@ def run_identify(args) -> int:
     from hil.identify import data, kp
 
     _check_bound(args.data, "--max-rms-pct", args.max_rms_pct)
+    w_path, s_path = _outputs(args)
+    _check_outputs(args, (("--weights", w_path, "csv"), ("--snippet", s_path, "toml")))
     smooth = _options(args)
     wanted = {"--temp-col": args.temp_col, "--output-col": args.output_col}
     if args.time_col:
@@ -190,11 +201,12 @@ def run_identify(args) -> int:
                           f"the fitted m = {f.m:.3g} 1/K is not < {kp.M_MAX:g} (the bench "
                           "file's limit): the output keeps rising outside the loop; fix m "
                           "with --linear-per-K")
-    w_path, s_path = _outputs(args)
+    from hil.app.outputs import replacing
     kp.write_weights(w_path, f.weights)
     rel = os.path.relpath(w_path, s_path.parent)
     source = _command(args, grid, smooth, inverted)
-    s_path.write_text(kp.bench_snippet(f, rel, source))
+    with replacing(str(s_path)) as out:
+        out.write(kp.bench_snippet(f, rel, source))
     n_rev = kp.significant_reversals(temps)
     rows = {
         "points": len(temps),
@@ -242,6 +254,7 @@ def run_thermal(args) -> int:
     from hil.identify import data, thermal
 
     _check_bound(args.data, "--max-rel-se-pct", args.max_rel_se_pct)
+    _check_outputs(args)
     cols = data.read_columns(args.data, {"--time-col": args.time_col,
                                          "--power-col": args.power_col,
                                          "--temp-col": args.temp_col})

@@ -105,9 +105,38 @@ class Trace:
                           + (f": {lines[-1]}" if lines else ""))
 
 
+def _open_logger(path: str, out):
+    """python-can's writer for ``path``'s suffix (as ``can.Logger`` picks it, .gz on top),
+    writing into ``out`` (an ``hil.app.outputs.AtomicFile``): the trace appears under its
+    name only when it is complete."""
+    import gzip
+    import io
+    import locale
+    from can.io.generic import BinaryIOMessageWriter, TextIOMessageWriter
+    from can.io.logger import MESSAGE_WRITERS, _update_writer_plugins
+    _update_writer_plugins()
+    parts = [s.lower() for s in os.path.basename(path).split(".")[1:]]
+    gz = parts[-1:] == ["gz"]
+    suffix = "." + (parts[-2] if gz and len(parts) > 1 else parts[-1] if parts else "")
+    cls = MESSAGE_WRITERS.get(suffix)
+    if cls is None or (gz and suffix in (".blf", ".db")):
+        raise ValueError(f"no write support for {path!r}")
+    raw = gzip.GzipFile(fileobj=out.file, mode="wb") if gz else out.file
+    if issubclass(cls, BinaryIOMessageWriter):
+        return cls(file=raw)
+    if issubclass(cls, TextIOMessageWriter):
+        return cls(file=io.TextIOWrapper(raw, encoding=locale.getpreferredencoding(False)))
+    return cls(file=out.temp_path)          # a writer that takes only a path (sqlite)
+
+
 def _writer(path: str, channel: str) -> int:
     """The writer process: records from stdin until EOF (the loop closed the pipe, or its
-    process died), then the file closed and the count printed."""
+    process died), then the file completed, renamed into place, and the count printed.
+    Signals to its process group (Ctrl-C, a terminal hanging up) are for the loop, which
+    then closes the pipe: the writer finishes what it was given.  SIGTERM ends it early,
+    with what it has written renamed into place all the same."""
+    import signal
+    from hil.app.outputs import AtomicFile, OutputError
     # started by a real-time process (the console's agent records on demand), it would
     # inherit SCHED_FIFO: formatting is ordinary work, below every loop and beside the rest
     if os.sched_getscheduler(0) != os.SCHED_OTHER:
@@ -115,7 +144,23 @@ def _writer(path: str, channel: str) -> int:
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         except OSError:
             pass
-    logger = can.Logger(path)
+    for sig in (signal.SIGINT, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _terminated)
+    try:
+        out = AtomicFile(path)
+    except OutputError as err:             # one line for the parent to pass on
+        print(err, file=sys.stderr, flush=True)
+        return 1
+    try:
+        logger = _open_logger(path, out)
+    except ValueError as err:
+        out.abort()
+        print(err, file=sys.stderr, flush=True)
+        return 1
+    except BaseException:
+        out.abort()
+        raise
     # BLF stores a channel as a 16-bit number, which python-can reads from the name's
     # trailing digits: a channel named "bench-30064-12345678" broke the writer (struct
     # error), so a .blf trace leaves it to the writer's default channel
@@ -137,10 +182,22 @@ def _writer(path: str, channel: str) -> int:
                                    check=False))
                 n += 1
             buf = buf[whole:]
+    except _Terminated:
+        pass
     finally:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)   # the file is finished first
         logger.stop()
+        out.commit()
         print(n, flush=True)
     return 0
+
+
+class _Terminated(Exception):
+    pass
+
+
+def _terminated(_signum, _frame):
+    raise _Terminated
 
 
 if __name__ == "__main__":
