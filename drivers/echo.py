@@ -70,10 +70,16 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--bus", required=True, help="the [bus] table as JSON")
     parser.add_argument("--seconds", type=float, default=30.0, help="lifetime (default 30)")
+    parser.add_argument("--peer", action="store_true", help=argparse.SUPPRESS)  # a benchmark's child
     args = parser.parse_args(argv)
     cfg = BusConfig.from_table(json.loads(args.bus), "--bus")
     # terminate() from a parent: leave the bus cleanly (sma_local unlinks its file)
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(0))
+    if args.peer:
+        # Ctrl-C or a terminal hanging up reaches the whole process group: the parent's
+        # to handle, which then terminates this peer (no traceback of its own on the way)
+        for sig in (signal.SIGINT, signal.SIGHUP):
+            signal.signal(sig, signal.SIG_IGN)
     with open_bus(cfg) as bus:
         print("ready", flush=True)
         stats = serve(bus, args.seconds)

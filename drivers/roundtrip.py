@@ -40,7 +40,8 @@ def udp_loopback_table() -> dict:
 def start_peer(table: dict, seconds: float) -> subprocess.Popen:
     """``drivers.echo`` on ``table`` for ``seconds``; returns once its bus is open."""
     child = subprocess.Popen([sys.executable, "-m", "drivers.echo", "--bus", json.dumps(table),
-                              "--seconds", str(seconds)], stdout=subprocess.PIPE, text=True)
+                              "--seconds", str(seconds), "--peer"], stdout=subprocess.PIPE,
+                             text=True)
     ready, _, _ = select.select([child.stdout], [], [], 20.0)
     if not ready or child.stdout.readline().strip() != "ready":
         child.kill()
@@ -84,12 +85,13 @@ def wait_answered(bus: can.BusABC, what: str, timeout_s: float = 10.0) -> None:
     raise TransportError(f"no echo from the {what} peer within {timeout_s:g} s")
 
 
-def paced(seconds: float, rate_hz: float, fn) -> int:
-    """Call ``fn(k)`` on an absolute grid at ``rate_hz`` for ``seconds``; ticks already
-    late are skipped (no catch-up burst).  Returns how many ticks ran."""
+def paced(seconds: float, rate_hz: float, fn, stop=None) -> int:
+    """Call ``fn(k)`` on an absolute grid at ``rate_hz`` for ``seconds`` (or until
+    ``stop()`` is true); ticks already late are skipped (no catch-up burst).  Returns how
+    many ticks ran."""
     period, n = 1.0 / rate_hz, int(seconds * rate_hz)
     t0, k, ran = time.perf_counter(), 0, 0
-    while k < n:
+    while k < n and not (stop is not None and stop()):
         wait = t0 + k * period - time.perf_counter()
         if wait > 0:
             time.sleep(wait)
@@ -100,15 +102,16 @@ def paced(seconds: float, rate_hz: float, fn) -> int:
 
 
 def round_trips(bus: can.BusABC, seconds: float, rate_hz: float = 1000.0,
-                timeout_s: float = 0.005) -> tuple[np.ndarray, int]:
-    """Raw round trips (ns) at ``rate_hz``, and how many were sent."""
+                timeout_s: float = 0.005, stop=None) -> tuple[np.ndarray, int]:
+    """Raw round trips (ns) at ``rate_hz``, and how many were sent (``stop``: a callable,
+    true to end early)."""
     out: list[int] = []
 
     def one(k):
         r = ping(bus, k & 0xFF, timeout_s)
         if r is not None:
             out.append(r)
-    sent = paced(seconds, rate_hz, one)
+    sent = paced(seconds, rate_hz, one, stop)
     return np.asarray(out, dtype=np.int64), sent
 
 

@@ -59,7 +59,8 @@ def cmd_controller(args, cfg, bench: str) -> int:
     bus_cfg, _ = claim(cfg.bus, join=args.join)
     cfg = dataclasses.replace(cfg, bus=bus_cfg)
     bus = open_bus(cfg.bus)
-    stop = StopFlag().install(*(() if args.parent_pid is None else (PARENT_DIED,)))
+    stop = StopFlag().install(*(() if args.parent_pid is None else (PARENT_DIED,)),
+                              child=args.parent_pid is not None)
     try:
         node = ControllerNode(cfg, proto, bus)
         sched = ReportPaced(node.period_ns)

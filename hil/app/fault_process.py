@@ -66,8 +66,15 @@ def shared_channel(cfg) -> tuple[list[str], object]:
     return [a for o in child_sets for a in ("--set", o)], bus.replaced(exclusive=False)
 
 
-def process_rows(bench: str, cfg, extra=()) -> list[Row]:
-    rows = [killed_row(bench, cfg, f, e, x, extra) for f, e, x in KILLED]
+def process_rows(bench: str, cfg, extra=(), stop=None) -> list[Row]:
+    """The rows with real processes; ``stop`` (a StopFlag): no further row once it is set."""
+    rows = []
+    for f, e, x in KILLED:
+        if stop is not None and stop.set:
+            return rows
+        rows.append(killed_row(bench, cfg, f, e, x, extra))
+    if stop is not None and stop.set:
+        return rows
     return rows + drift_rows(bench, extra)
 
 

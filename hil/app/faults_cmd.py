@@ -1,18 +1,26 @@
 """``sma-hil faults``: the fault matrix, its table and its verdict (rows: lock-step in
-``hil.app.fault_matrix``, real processes in ``hil.app.fault_process``)."""
+``hil.app.fault_matrix``, real processes in ``hil.app.fault_process``).  SIGINT, SIGTERM
+or SIGHUP end it after the row under way: the rows run so far are printed and written,
+``INTERRUPTED: ...`` first, exit status 130/143/129."""
 from __future__ import annotations
 
 import dataclasses
 
 from hil.app import fault_matrix as fm, fault_process as fp, report, verdict as vd
+from hil.runtime.loops import StopFlag
 
 
 def run(args, base, bench: str) -> int:
-    rows = [fm.run_lockstep_fault(base, f, e, x) for f, e, x in fm.ROWS]
-    if not args.no_processes:
+    stop = StopFlag().install()
+    rows = []
+    for f, e, x in fm.ROWS:
+        if stop.set:
+            break
+        rows.append(fm.run_lockstep_fault(base, f, e, x))
+    if not args.no_processes and not stop.set:
         extra = [a for o in args.set or () for a in ("--set", o)]
-        rows += fp.process_rows(bench, base, extra)
-    v = vd.Verdict("fault matrix")
+        rows += fp.process_rows(bench, base, extra, stop)
+    v = vd.Verdict("fault matrix", interrupted=vd.signal_name(stop.signal))
     for r in rows:
         v.add(f"{r.fault}/{r.direction}", r.passed, r.observed, r.expect or "no fault",
               f"{r.fault} ({r.direction}): {'; '.join(r.problems)}")
@@ -21,7 +29,7 @@ def run(args, base, bench: str) -> int:
                                       "rows": [dataclasses.asdict(r) for r in rows]})
     print(v.headline())            # the verdict first, as every command says it
     _print(rows)
-    return vd.exit_status(None, v)
+    return vd.exit_status(stop.signal, v)
 
 
 def _print(rows) -> None:

@@ -22,7 +22,10 @@ Measured in one run, each for ``--seconds`` in all:
 Ratios (bridge / floor) are what to read: absolute figures move with the machine's load.
 Verdict: held when every measurement is valid (at least 90 % of the expected samples)
 and neither the controller nor the rig latched a fault in any block; the goals are
-figures, printed with their bounds.
+figures, printed with their bounds.  A block whose rig died is a failed check, not an
+exception.  SIGINT, SIGTERM or SIGHUP end the measurement in order: what was measured is
+printed and written (``INTERRUPTED: ...`` first, exit status 130/143/129) and the
+block's run directory removed.
 """
 from __future__ import annotations
 
@@ -76,8 +79,9 @@ def _table(bc: BusConfig) -> dict:
     return t
 
 
-def raw_echo(cfg, table: dict, seconds: float) -> tuple[np.ndarray, int]:
-    """Raw round trips (ns) through an echo peer on ``table``, and how many were sent."""
+def raw_echo(cfg, table: dict, seconds: float, stop=None) -> tuple[np.ndarray, int]:
+    """Raw round trips (ns) through an echo peer on ``table``, and how many were sent
+    (ended early when ``stop``, a StopFlag, is set)."""
     child = start_peer(table, seconds + 20)
     rt = None
     try:
@@ -87,7 +91,8 @@ def raw_echo(cfg, table: dict, seconds: float) -> tuple[np.ndarray, int]:
                                      **({"exclusive": False} if table["interface"] == "sma_local" else {})})
         with open_bus(BusConfig.from_table(joined, "latency")) as bus:
             wait_answered(bus, table["interface"])
-            return round_trips(bus, seconds)
+            return round_trips(bus, seconds,
+                               stop=None if stop is None else (lambda: stop.set))
     finally:
         if rt is not None:
             restore(rt)
@@ -146,7 +151,8 @@ class Bridge:
         return self.controller_first_fault != "NONE" or self.rig_first_fault not in (None, "NONE")
 
 
-def bridge(cfg, path: str, seconds: float, extra=(), into: Bridge | None = None) -> Bridge:
+def bridge(cfg, path: str, seconds: float, extra=(), into: Bridge | None = None,
+           stop: StopFlag | None = None) -> Bridge:
     """One block of the closed loop, ``seconds`` long, added to ``into`` (a new Bridge if
     None): a rig process and a controller of its own, the loop's figures pooled."""
     out = Bridge() if into is None else into
@@ -162,7 +168,7 @@ def bridge(cfg, path: str, seconds: float, extra=(), into: Bridge | None = None)
             rig = RigProcess(path, work, seconds + 5.0, extra)
             rt = rt_settings(cfg, cfg.runner.cpu)
             try:
-                out.sched = run_controller(node, bus, clock, StopFlag(), seconds,
+                out.sched = run_controller(node, bus, clock, stop or StopFlag(), seconds,
                                            watch=rig.exit_reason, sched=out.sched)
             finally:
                 restore(rt)
@@ -182,26 +188,37 @@ def bridge(cfg, path: str, seconds: float, extra=(), into: Bridge | None = None)
 
 
 def run(args, cfg, bench: str) -> int:
+    stop = StopFlag().install()                     # an orderly stop from here on
     bus_cfg, child_sets = claim(cfg.bus)            # a channel of this benchmark's own
     cfg = dataclasses.replace(cfg, bus=bus_cfg)
     n = args.blocks                                 # blocks_for's, checked by the CLI
     table, echo_s, bridge_s = _table(cfg.bus), args.seconds / (n + 1), args.seconds / n
     extra = [a for o in (*(args.set or ()), *child_sets) for a in ("--set", o)]
-    floor = [raw_echo(cfg, table, echo_s)]
+    floor = [raw_echo(cfg, table, echo_s, stop)]
     udp = udp_sent = None
-    if cfg.bus.interface == "sma_local":            # beside the bus it replaced
-        udp, udp_sent = raw_echo(cfg, udp_loopback_table(), args.seconds)
-    br = Bridge()
+    if cfg.bus.interface == "sma_local" and not stop.set:     # beside the bus it replaced
+        udp, udp_sent = raw_echo(cfg, udp_loopback_table(), args.seconds, stop)
+    br, lost = Bridge(), None
     for _ in range(n):
-        bridge(cfg, bench, bridge_s, extra, br)
-        floor.append(raw_echo(cfg, table, echo_s))
+        if stop.set:
+            break
+        try:
+            bridge(cfg, bench, bridge_s, extra, br, stop)
+        except SmaHilError as err:                  # a rig that died: said, not raised
+            lost = str(err)
+            break
+        if stop.set:
+            break
+        floor.append(raw_echo(cfg, table, echo_s, stop))
         if br.faulted():                            # NOT HELD already: no more blocks
             break
     raw, raw_sent = np.concatenate([r for r, _ in floor]), sum(k for _, k in floor)
-    e2e, sched = np.concatenate(br.round_trips_ns), br.sched
+    e2e = np.concatenate(br.round_trips_ns) if br.round_trips_ns else np.zeros(0, np.int64)
+    sched = br.sched or ReportPaced(int(round(1e9 / cfg.controller.rate_Hz)))
     st = sched.stats()
     cpu = cfg.runner.cpu if cfg.runner.cpu >= 0 else None
-    ct = run_cyclictest(args.seconds, interval_us=1000, priority=cfg.runner.priority or 80, cpu=cpu)
+    ct = None if stop.set else run_cyclictest(args.seconds, interval_us=1000,
+                                              priority=cfg.runner.priority or 80, cpu=cpu)
     raw_s, e2e_s = summary_us(raw, raw_sent), summary_us(e2e)
     udp_s = None if udp is None else summary_us(udp, udp_sent)
     late_s, resp_s = st["lateness"], st["response"]
@@ -217,7 +234,8 @@ def run(args, cfg, bench: str) -> int:
         "bridge_command_send_us": br.send.summary(),
         "loop_lateness_us": late_s, "loop_overruns": st["overruns"], "loop_skipped": st["skipped"],
         "cyclictest_us": ct if ct else None,
-        "cyclictest_note": None if ct else (unavailable_reason() or "cyclictest failed"),
+        "cyclictest_note": None if ct else ("not run: interrupted" if stop.set else
+                                            unavailable_reason() or "cyclictest failed"),
         "round_trip_ratio_p50": safe_ratio(e2e_s["p50_us"], raw_s["p50_us"]),
         "round_trip_ratio_p50_interval95": pooled_ratio_interval(br.round_trips_ns,
                                                                  [r for r, _ in floor]),
@@ -234,7 +252,9 @@ def run(args, cfg, bench: str) -> int:
     expected = {"raw_echo_samples": len(floor) * echo_s * 1000.0,
                 "bridge_samples": len(br.round_trips_ns) * bridge_s * 1000.0,
                 "udp_loopback_samples": args.seconds * 1000.0}
-    v = vd.Verdict("latency measurement")
+    v = vd.Verdict("latency measurement", interrupted=vd.signal_name(stop.signal))
+    if lost:
+        v.add("bridge_blocks", False, lost, "every block ran", lost)
     # the root fault of the two sides (a rig's CMD_TIMEOUT, not the RIG_FAULT that
     # follows) first: a faulted block ends the run, and its fault is what the verdict says
     vd.check_faults(v, br.controller_first_fault, br.rig_first_fault, None)
@@ -252,7 +272,7 @@ def run(args, cfg, bench: str) -> int:
     if args.plot:
         _plot(args.plot, raw, e2e, sched.lateness.values_ns(), ct)
     _print(out, args, br.rt_desc, ct)
-    return vd.exit_status(None, v)
+    return vd.exit_status(stop.signal, v)
 
 
 def _against_goal(iv) -> str:

@@ -8,7 +8,6 @@ The controller's orderly disarm (ControllerStatus IDLE) is not a fault.
 from __future__ import annotations
 
 import dataclasses
-import shutil
 import sys
 
 import numpy as np
@@ -18,8 +17,9 @@ from drivers.protocol import load_protocol
 from firmware_model.dbc_facts import RigFault, RigState
 from hil.app import summary, verdict as vd
 from hil.runtime.loops import Memory, StopFlag, run_rig
+from hil.app.outputs import replacing
 from hil.app.report import write_json
-from hil.runtime.rigproc import PARENT_DIED, die_with_parent, orphaned
+from hil.runtime.rigproc import PARENT_DIED, die_with_parent, orphaned, remove_run_dir
 from hil.runtime.rtsetup import restore
 from hil.app.run import loop_clock, rt_settings
 
@@ -39,7 +39,8 @@ def cmd_rig(args, cfg, bench: str) -> int:
     if args.control_stdin or any(f.kind in BUS_KINDS for f in faults):
         fault_clock = FaultClock()
         bus = FaultyBus(bus, faults, fault_clock, proto)        # the rig's side of the wire
-    stop = StopFlag().install(*(() if args.parent_pid is None else (PARENT_DIED,)))
+    stop = StopFlag().install(*(() if args.parent_pid is None else (PARENT_DIED,)),
+                              child=args.parent_pid is not None)
     node = RigNode(cfg, proto, bus, faults=faults, fault_clock=fault_clock)
     control = None
     if args.control_stdin:
@@ -97,7 +98,8 @@ def cmd_rig(args, cfg, bench: str) -> int:
     if args.json:
         write_json(args.json, out)
     if args.series:
-        np.savez(args.series, latency_ns=node.latency.values_ns(), **node.series_dict())
+        with replacing(args.series, binary=True) as f:
+            np.savez(f, latency_ns=node.latency.values_ns(), **node.series_dict())
     if not args.quiet:
         print("\n".join(summary.verdict_lines(out["verdict"]) + [
             f"rig       {bench} on {cfg.bus.describe()}; ended: {sched.ended}",
@@ -113,7 +115,7 @@ def cmd_rig(args, cfg, bench: str) -> int:
 
 def _orphan_cleanup(args) -> None:
     if args.workdir:
-        shutil.rmtree(args.workdir, ignore_errors=True)
+        remove_run_dir(args.workdir)
     try:
         print("sma-hil rig: the parent process died; exiting", file=sys.stderr, flush=True)
     except OSError:

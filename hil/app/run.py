@@ -59,6 +59,9 @@ def cmd_run(args, cfg, bench: str) -> int:
     parent = getattr(args, "parent_pid", None)      # a child of the pytest plugin's bench
     if parent is not None and not die_with_parent(parent):
         return vd.EXIT_NOT_HELD
+    # from here on a signal is an orderly stop: the loop ends at once, the outputs are written
+    stop = StopFlag().install(*(() if parent is None else (PARENT_DIED,)),
+                              child=parent is not None)
     proto = load_protocol()
     duration = cfg.scenario.duration_s
     trace = rig = None
@@ -78,7 +81,6 @@ def cmd_run(args, cfg, bench: str) -> int:
             # the controller is built (the slow part: design, numba load) before the rig
             # starts, so the rig's run covers the whole loop
             node = ControllerNode(cfg, proto, bus, trace=trace)
-            stop = StopFlag().install(*(() if parent is None else (PARENT_DIED,)))
             settle_memory()                # before the rig runs: it is slow (docs/realtime.md)
             if not args.external_rig:
                 rig = RigProcess(bench, work, duration + RIG_BACKSTOP_S, extra)

@@ -148,14 +148,15 @@ def lost_row(msg: str) -> dict:
 
 # -- on the client ----------------------------------------------------------------------
 class _Stop:
-    """SIGINT/SIGTERM set a flag the client's loop polls; the handlers are restored after."""
+    """SIGINT/SIGTERM/SIGHUP set a flag the client's loop polls; the handlers are
+    restored after."""
 
     def __init__(self):
         self.signal = None
         self._old = {}
 
     def __enter__(self):
-        for s in (signal.SIGINT, signal.SIGTERM):
+        for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             self._old[s] = signal.signal(s, self._set)
         return self
 

@@ -277,7 +277,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.parent_pid is not None and not die_with_parent(a.parent_pid):
         return 1
-    stop = StopFlag().install(*(() if a.parent_pid is None else (PARENT_DIED,)))
+    stop = StopFlag().install(*(() if a.parent_pid is None else (PARENT_DIED,)),
+                              child=a.parent_pid is not None)
     try:
         cfg = config.load(benches.resolve(a.bench), a.set)
         bus = open_bus(cfg.bus)

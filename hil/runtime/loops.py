@@ -25,7 +25,8 @@ CONTROL_PERIOD_S = 0.01      # a rig's control channel is read at most this ofte
 
 
 class StopFlag:
-    """Set by SIGINT/SIGTERM (or by code); the loops check it every period."""
+    """Set by SIGINT, SIGTERM or SIGHUP (a terminal hanging up: the same orderly stop,
+    exit status 129), or by code; the loops check it every period."""
 
     def __init__(self):
         self.set = False
@@ -34,8 +35,14 @@ class StopFlag:
     def __call__(self, signum, _frame):
         self.set, self.signal = True, signum
 
-    def install(self, *extra):
-        for sig in (signal.SIGINT, signal.SIGTERM, *extra):
+    def install(self, *extra, child: bool = False):
+        """Catch SIGINT, SIGTERM, SIGHUP and ``extra``.  ``child``: a process another
+        sma-hil process started (``--parent-pid``): the signals a terminal sends to the
+        whole process group (SIGINT, SIGHUP) are its parent's, which stops it with SIGTERM
+        once it has stopped itself (and reads its results then), so they are ignored."""
+        for sig in (signal.SIGINT, signal.SIGHUP):
+            signal.signal(sig, signal.SIG_IGN if child else self)
+        for sig in (signal.SIGTERM, *extra):
             signal.signal(sig, self)
         return self
 
