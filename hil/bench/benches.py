@@ -7,10 +7,10 @@ file.  A name that is neither is a ConfigError listing the packaged benches.
 from __future__ import annotations
 
 import importlib.resources
-import tomllib
 from pathlib import Path
 
 from drivers.errors import ConfigError
+from hil.bench import toml_bounds
 
 DEFAULT = "virtual_rig"          # the bench of ``sma-hil run`` with no argument
 
@@ -45,8 +45,8 @@ def describe() -> list[tuple[str, str]]:
     out = []
     for n in names():
         try:
-            d = tomllib.loads((packaged_dir() / f"{n}.toml").read_text()).get("description", "")
-        except (OSError, tomllib.TOMLDecodeError) as err:
-            d = f"(unreadable: {err})"
+            d = toml_bounds.load_file(packaged_dir() / f"{n}.toml").get("description", "")
+        except ConfigError as err:
+            d = f"(unreadable: {err.problem})"
         out.append((n, str(d)))
     return out

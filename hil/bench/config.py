@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
+import os
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,7 +18,7 @@ from typing import Any
 
 from drivers.errors import ConfigError
 from firmware_model.dbc_facts import RANGE
-from hil.bench import schema
+from hil.bench import schema, toml_bounds
 from hil.bench.schema import (ControllerSection, HeaterSection, HysteresisSection,  # noqa: F401
                               PlantSection, ReferenceSection, RigSection, RunnerSection,
                               SafetySection, ScenarioSection, SensorSection, SimSection,
@@ -201,19 +201,28 @@ def check_realtime(cfg: BenchConfig) -> None:
         raise ConfigError(cfg.path, "rig.rate_Hz", f"{cfg.rig.rate_Hz:g} Hz: must equal "
                           f"controller.rate_Hz ({cfg.controller.rate_Hz:g} Hz) in real time: "
                           "the controller answers every encoder report")
+    _check_cpus(cfg)
+
+
+def _check_cpus(cfg: BenchConfig) -> None:
+    """``runner.cpu`` and ``runner.rig_cpu``: -1 (not pinned), or a CPU this process may
+    run on (its affinity mask: the machine's CPUs, less what a cgroup or taskset took)."""
+    try:
+        usable = sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return                              # no affinity on this system: nothing pinned
+    for key in ("cpu", "rig_cpu"):
+        v = getattr(cfg.runner, key)
+        if v >= 0 and v not in usable:
+            raise ConfigError(cfg.path, f"runner.{key}", f"CPU {v} is not one this process "
+                              f"may run on ({', '.join(map(str, usable))}); -1 pins nothing")
 
 
 def read_toml(path: str | Path) -> dict:
-    """A TOML file's tables; a missing, unreadable or invalid file is a ConfigError."""
-    p = Path(path)
-    try:
-        return tomllib.loads(p.read_text())
-    except FileNotFoundError as err:
-        raise ConfigError(str(p), "(file)", "no such file") from err
-    except (OSError, UnicodeDecodeError) as err:
-        raise ConfigError(str(p), "(file)", f"cannot read: {err}") from err
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(str(p), "(syntax)", f"not valid TOML: {err}") from err
+    """A TOML file's tables; a missing, unreadable or invalid file, one that is not a
+    regular file, too large or nested too deep (``hil.bench.toml_bounds``) is a
+    ConfigError."""
+    return toml_bounds.load_file(Path(path))
 
 
 def load(path: str | Path, overrides: Iterable[str] = ()) -> BenchConfig:
@@ -228,15 +237,24 @@ def load(path: str | Path, overrides: Iterable[str] = ()) -> BenchConfig:
 
 
 def _override(raw: dict, path: str, text: str) -> None:
+    limit = toml_bounds.MAX_VALUE_BYTES
+    if len(text) > limit:
+        raise ConfigError(path, f"--set {text[:40]}...", f"{len(text)} characters; at most "
+                          f"{limit} allowed")
     key, eq, value = text.partition("=")
     names = key.strip().split(".")
     if not eq or not all(names):
         raise ConfigError(path, f"--set {text}", "expected SECTION.KEY=VALUE, e.g. "
                           "rig.command_timeout_s=0.1 (VALUE in TOML: 0.1, true, \"text\")")
     try:
-        v = tomllib.loads(f"v = {value.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
+        v = toml_bounds.loads(f"v = {value.strip()}", path, f"--set {key.strip()}")["v"]
+    except toml_bounds.TooDeep:
+        raise
+    except ConfigError:
         v = value.strip()                  # a bare word: a string (bus.interface=socketcan)
+    if len(names) + toml_bounds.depth_of(v) > toml_bounds.MAX_DEPTH:
+        raise ConfigError(path, f"--set {key.strip()[:60]}", "keys and values nested more "
+                          f"than {toml_bounds.MAX_DEPTH} deep")
     table = raw
     for name in names[:-1]:
         table = table.setdefault(name, {})

@@ -27,12 +27,11 @@ from __future__ import annotations
 
 import json
 import os
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from drivers.errors import ConfigError
-from hil.bench import benches, config
+from hil.bench import benches, config, toml_bounds
 
 TOP_KEYS = ("description", "bench", "set", "scenario", "scenarios_from")
 
@@ -86,8 +85,8 @@ def is_family(path: str) -> bool:
     if p.suffix != ".toml" or not p.is_file():
         return False
     try:
-        raw = tomllib.loads(p.read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        raw = toml_bounds.load_file(p)
+    except ConfigError:
         return False
     return isinstance(raw.get("scenario"), list) or "scenarios_from" in raw
 
@@ -126,9 +125,9 @@ def load(path: str | Path) -> Family:
                               "instead of [[scenario]] tables")
         other = p.parent / raw["scenarios_from"]
         try:
-            rows = tomllib.loads(other.read_text()).get("scenario")
-        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
-            raise ConfigError(where, "scenarios_from", f"{other}: {err}") from err
+            rows = toml_bounds.load_file(other).get("scenario")
+        except ConfigError as err:
+            raise ConfigError(where, "scenarios_from", f"{other}: {err.problem}") from None
     if not isinstance(rows, list) or not rows or not all(isinstance(r, dict) for r in rows):
         raise ConfigError(where, "scenario", "must be a non-empty array of tables ([[scenario]])")
     members, seen = [], set()

@@ -24,7 +24,6 @@ import hashlib
 import math
 import signal
 import time
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,13 +45,9 @@ def batch_size(rows: int, workers: int) -> int:
 def parse_bench(bench: str) -> tuple[str, dict]:
     """(the bench file on this worker, its parsed TOML)."""
     from hil.bench import benches
+    from hil.bench import config
     path = benches.resolve(bench)
-    try:
-        return path, tomllib.loads(Path(path).read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
-        from hil.bench import config
-        config.load(path)                       # raises the ConfigError naming the problem
-        raise
+    return path, config.read_toml(path)         # a ConfigError names any problem
 
 
 def load_sample(bench_file: str, raw: dict, overrides):

@@ -28,7 +28,6 @@ is allowed: those samples are recorded as invalid with the bench's error, not re
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -222,16 +221,10 @@ def _trial(spec_path: str, bench_file: str, sets: list[str], where: str) -> None
 def load(path: str, cli_sets=(), samples: int | None = None) -> Spec:
     """The spec at ``path``; ``cli_sets`` (--set) are applied to every sample after the
     spec's own ``set``; ``samples`` (--samples) replaces the spec's count."""
+    from hil.bench import toml_bounds
     p = Path(path)
-    try:
-        text = p.read_text()
-        raw = tomllib.loads(text)
-    except FileNotFoundError:
-        raise _err(path, "(file)", "no such file") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise _err(path, "(file)", f"cannot read: {err}") from None
-    except tomllib.TOMLDecodeError as err:
-        raise _err(path, "(syntax)", f"not valid TOML: {err}") from None
+    text = toml_bounds.read_text(path)          # a regular file, bounded: else ConfigError
+    raw = toml_bounds.loads(text, path)
     for key in raw:
         if key not in TOP_KEYS:
             raise _err(path, key, f"unknown key; allowed: {', '.join(TOP_KEYS)}")

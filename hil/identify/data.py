@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import csv
 import math
+import os
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +27,13 @@ def read_columns(path: str | Path, wanted: dict[str, str]) -> dict[str, np.ndarr
     option name mapped to that column as floats."""
     p = str(path)
     try:
-        with open(path, newline="") as f:
+        # a regular file only: a FIFO would block the reading, a device never end it
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            os.close(fd)
+            raise ConfigError(p, "data", "is not a regular file")
+        os.set_blocking(fd, True)
+        with open(fd, newline="") as f:
             lines = [ln for ln in f if ln.strip() and not ln.lstrip().startswith("#")]
     except FileNotFoundError as err:
         raise ConfigError(p, "data", "no such file") from err

@@ -8,9 +8,15 @@ scenario's start (the rig's first applied command).  From a bench file::
     start_s = 0.15
     duration_s = 0.03
     direction = "to_controller"   # bus faults: frames the rig sends ("to_controller")
-    magnitude = 0.0               #   or receives ("to_rig"); meaning per kind below
+                                  #   or receives ("to_rig")
+    # magnitude = ...             # only the kinds of MAGNITUDE take one, in its range
 
 or on the command line: ``--fault burst_drop@0.15+0.03`` (``kind@start+duration[:dir][=mag]``).
+
+Every value is checked when the fault is made (file, command line, a rig's control
+channel alike): times finite, 0 <= start_s <= TIME_MAX_S, 0 < duration_s <= TIME_MAX_S;
+a magnitude finite and in its kind's range (MAGNITUDE), and only for those kinds.  So no
+accepted spec can make a rig divide, overflow or sleep on a value it cannot use.
 
 Bus faults wrap the rig's python-can bus in :class:`FaultyBus` (itself a ``BusABC``, so
 neither node can tell); rig faults are applied by :class:`RigFaults` inside the rig node.
@@ -54,6 +60,15 @@ KINDS = {**BUS_KINDS, **RIG_KINDS, **PROCESS_KINDS}
 DIRECTIONS = ("to_controller", "to_rig")
 DEFAULT_MAGNITUDE = {"delay": 0.005, "jitter": 0.002, "encoder_glitch": 30.0, "noise_burst": 2.0,
                      "over_temperature": 150.0}
+# (lo, hi, unit): the kinds that take a magnitude and its allowed range (docs/safety.md)
+MAGNITUDE = {"delay": (0.0, 10.0, "s"), "jitter": (0.0, 10.0, "s"),
+             "encoder_glitch": (-360.0, 360.0, "deg"), "noise_burst": (0.0, 90.0, "deg rms"),
+             "over_temperature": (0.0, 1000.0, "K")}
+TIME_MAX_S = 1e7             # a start or duration beyond this is no run's (rig --duration's bound)
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 @dataclass(frozen=True)
@@ -65,12 +80,24 @@ class Fault:
     magnitude: float | None = None
 
     def __post_init__(self):
-        if self.kind not in KINDS:
+        if not isinstance(self.kind, str) or self.kind not in KINDS:
             raise ValueError(f"fault kind {self.kind!r} unknown; allowed: {', '.join(KINDS)}")
-        if self.direction not in DIRECTIONS:
+        if not isinstance(self.direction, str) or self.direction not in DIRECTIONS:
             raise ValueError(f"fault direction {self.direction!r}; allowed: {', '.join(DIRECTIONS)}")
-        if not (self.start_s >= 0 and self.duration_s > 0):
-            raise ValueError("fault start_s must be >= 0 and duration_s > 0")
+        if not (_finite(self.start_s) and 0 <= self.start_s <= TIME_MAX_S):
+            raise ValueError(f"fault start_s {self.start_s!r}: allowed a finite number in "
+                             f"[0, {TIME_MAX_S:g}] s")
+        if not (_finite(self.duration_s) and 0 < self.duration_s <= TIME_MAX_S):
+            raise ValueError(f"fault duration_s {self.duration_s!r}: allowed a finite number "
+                             f"in (0, {TIME_MAX_S:g}] s")
+        if self.magnitude is not None:
+            if self.kind not in MAGNITUDE:
+                raise ValueError(f"fault kind {self.kind!r} takes no magnitude (allowed for: "
+                                 f"{', '.join(MAGNITUDE)})")
+            lo, hi, unit = MAGNITUDE[self.kind]
+            if not (_finite(self.magnitude) and lo <= self.magnitude <= hi):
+                raise ValueError(f"{self.kind} magnitude {self.magnitude!r}: allowed a finite "
+                                 f"number in [{lo:g}, {hi:g}] {unit}")
 
     @property
     def mag(self) -> float:
@@ -118,10 +145,10 @@ def from_tables(rows, path: str) -> tuple[Fault, ...]:
         if extra:
             raise ConfigError(path, f"faults[{i}].{sorted(extra)[0]}",
                               "unknown key; allowed: kind, start_s, duration_s, direction, magnitude")
-        try:
-            out.append(Fault(row.get("kind", ""), float(row.get("start_s", -1)),
-                             float(row.get("duration_s", 0)), row.get("direction", "to_controller"),
-                             None if row.get("magnitude") is None else float(row["magnitude"])))
+        try:             # numbers as written: a string or a boolean is not one
+            out.append(Fault(row.get("kind", ""), row.get("start_s", -1.0),
+                             row.get("duration_s", 0.0), row.get("direction", "to_controller"),
+                             row.get("magnitude")))
         except (TypeError, ValueError) as err:
             raise ConfigError(path, f"faults[{i}]", str(err)) from err
     return tuple(out)

@@ -37,6 +37,7 @@ order bound holds only from a state that satisfies it: a memory not reached by c
 from __future__ import annotations
 
 import math
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,7 +45,7 @@ import numpy as np
 
 from hil.physics.jit import njit, py
 
-
+WEIGHTS_MAX_BYTES = 1 << 24     # 200 x 200 weights as text: ~5 MB
 WEIGHT_SUM_MAX = 2.0
 # the incremental state beside each wire's kernels: the weighted sum, the kernel changes
 # since it was last recomputed exactly, whether the memory satisfies the order bound
@@ -261,8 +262,13 @@ class KPHysteresis:
 
     @staticmethod
     def load_weights(path: Path, levels: int) -> np.ndarray:
-        """A KxK matrix (rows s_lo, columns s_hi) in .npy or comma-separated text."""
+        """A KxK matrix (rows s_lo, columns s_hi) in .npy or comma-separated text; a
+        regular file of at most WEIGHTS_MAX_BYTES (a FIFO would block the reading)."""
         try:
+            st = path.stat()
+            if not stat.S_ISREG(st.st_mode) or st.st_size > WEIGHTS_MAX_BYTES:
+                raise ValueError(f"{path}: must be a regular file of at most "
+                                 f"{WEIGHTS_MAX_BYTES} bytes")
             w = np.load(path) if path.suffix == ".npy" else np.loadtxt(path, delimiter=",", ndmin=2)
         except (OSError, ValueError) as err:
             raise ValueError(f"cannot read weights from {path}: {err}") from err
