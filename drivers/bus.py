@@ -30,6 +30,7 @@ import can
 import serial
 
 from .errors import ConfigError, TransportError, TransportTimeout
+from .local_dir import RefusedDirectory
 
 TOP_KEYS = ("interface", "channel", "bitrate", "kwargs")
 # Backends whose **kwargs only reach BusABC (which ignores them): validate strictly.
@@ -152,6 +153,9 @@ def open_bus(cfg: BusConfig) -> can.BusABC:
     try:
         return can.Bus(interface=cfg.interface, channel=cfg.channel, ignore_config=True,
                        **cfg.bus_kwargs())
+    except RefusedDirectory as err:     # the environment, not the bus (exit status 2)
+        raise ConfigError(cfg.describe(), "runtime directory",
+                          str(err).removeprefix("sma_local: ")) from err
     # OverflowError: udp_multicast binds a port > 65535; struct.error and TypeError: a
     # backend packing an option of the wrong type.  All of them mean "cannot open".
     except (can.CanError, OSError, serial.SerialException, ValueError, ImportError,

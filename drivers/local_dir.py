@@ -73,6 +73,12 @@ def runtime_dir() -> tuple[str, str]:
     return f"/tmp/sma-hil-bus-{os.geteuid()}", "default"
 
 
+class RefusedDirectory(can.CanInitializationError):
+    """A runtime or channel directory refused by the checks above: the environment is
+    wrong (another user's, a link, open to others), not the bus; ``drivers.bus`` makes it
+    a ConfigError (exit status 2)."""
+
+
 def _problem(st: os.stat_result) -> str | None:
     if stat.S_ISLNK(st.st_mode):
         return "is a symbolic link, not a directory"
@@ -107,29 +113,28 @@ def open_private_dir(name: str, shown: str, parent_fd: int | None = None) -> int
     except FileNotFoundError as err:
         if parent_fd is not None:
             raise
-        raise can.CanInitializationError(
+        raise RefusedDirectory(
             f"sma_local: cannot create {shown}: its parent directory does not exist") from err
     except OSError as err:
-        raise can.CanInitializationError(
+        raise RefusedDirectory(
             f"sma_local: cannot create {shown}: {err.strerror}") from err
     try:
         st = os.stat(name, dir_fd=parent_fd, follow_symlinks=False)
     except FileNotFoundError:
         raise
     except OSError as err:
-        raise can.CanInitializationError(f"sma_local: cannot inspect {shown}: "
-                                         f"{err.strerror}") from err
+        raise RefusedDirectory(f"sma_local: cannot inspect {shown}: {err.strerror}") from err
     problem = _problem(st)
     if problem:
-        raise can.CanInitializationError(f"sma_local: refusing {shown}: it {problem}; "
-                                         f"remove it or set ${ENV_DIR} to a private directory")
+        raise RefusedDirectory(f"sma_local: refusing {shown}: it {problem}; "
+                               f"remove it or set ${ENV_DIR} to a private directory")
     try:
         fd = os.open(name, _OPEN_FLAGS, dir_fd=parent_fd)
     except FileNotFoundError:
         raise
     except OSError as err:
         what = "was replaced by a symbolic link" if err.errno == errno.ELOOP else err.strerror
-        raise can.CanInitializationError(f"sma_local: cannot open {shown}: {what}") from err
+        raise RefusedDirectory(f"sma_local: cannot open {shown}: {what}") from err
     fst = os.fstat(fd)
     if created:
         os.fchmod(fd, 0o700)  # our own new directory: undo what a strict umask took away
@@ -139,8 +144,16 @@ def open_private_dir(name: str, shown: str, parent_fd: int | None = None) -> int
         problem = "was replaced while being opened"
     if problem:
         os.close(fd)
-        raise can.CanInitializationError(f"sma_local: refusing {shown}: it {problem}")
+        raise RefusedDirectory(f"sma_local: refusing {shown}: it {problem}")
     return fd
+
+
+def check_runtime_dir() -> str:
+    """Create (0700) and check the runtime directory, as a bus opening would: a launcher
+    calls it before any work, so that a refused directory is bad input, said first."""
+    root, why = runtime_dir()
+    os.close(open_private_dir(root, f"runtime directory {root} (from {why})"))
+    return root
 
 
 class ChannelDir:

@@ -146,7 +146,7 @@ def test_another_uid_can_neither_see_reach_nor_join_a_channel(public_parent):
     assert int(results.pop("member sockets in /proc/net/unix")) >= 0
     assert results.pop("open the same name in its own runtime dir") == "ok"
     opened = results.pop("open the channel in its runtime dir")
-    assert opened == "CanInitializationError"
+    assert opened == "RefusedDirectory"      # a can.CanInitializationError
     assert results, "no attempt was made"
     for what, result in results.items():
         if what.startswith("reach listed "):

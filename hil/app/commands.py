@@ -40,7 +40,20 @@ def _load(args, realtime: bool = False):
     cfg = config.load(bench, _overrides(args))
     if realtime:
         config.check_realtime(cfg)
+        _check_bus_dir(cfg)
     return bench, cfg
+
+
+def _check_bus_dir(cfg) -> None:
+    """sma_local's runtime directory, before any work: refused is bad input (exit 2)."""
+    if cfg.bus.interface != "sma_local":
+        return
+    from drivers.local_dir import RefusedDirectory, check_runtime_dir
+    try:
+        check_runtime_dir()
+    except RefusedDirectory as err:
+        raise ConfigError("sma_local", "runtime directory",
+                          str(err).removeprefix("sma_local: ")) from None
 
 
 def _outputs(args, **kinds) -> None:
