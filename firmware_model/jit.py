@@ -17,6 +17,16 @@ compiled caller would keep running an old copy of a callee edited in another fil
 ``njit`` therefore keeps, beside each function's cache index, a stamp of the files of
 every compiled function it calls (found by name in its globals, recursively) and
 flushes its cache when that stamp changed.
+
+Where the cache lives: numba's own choice (``__pycache__`` beside the source, else the
+user's ``~/.cache/numba``).  When neither is writable (an installed tree and no writable
+home: numba then refuses to cache at all, with a RuntimeError at import), a directory
+of this user's own is used instead: ``$XDG_RUNTIME_DIR/sma-hil-numba`` or
+``<$TMPDIR or /tmp>/sma-hil-numba-<uid>``, created 0700, used only if it is a real
+directory owned by the user with no group or other permission bits, in a parent no
+other user can change.  A cache is code that is loaded and run, so a directory another
+user could write into is never used; if none can be had, the functions are compiled
+without a cache (a slower start) after a one-line notice on stderr.
 """
 from __future__ import annotations
 
@@ -46,6 +56,78 @@ def _load_numba_without_scipy_blas() -> None:
         importlib.import_module("numba.np.arraymath")
     finally:
         del sys.modules["scipy.linalg.cython_blas"]
+
+
+_FALLBACK = {"tried": False, "notice": False}
+
+
+def _safe_parent(path: str) -> bool:
+    """Only this user (or root) can add, remove or rename entries of ``path``."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return False
+    mode = st.st_mode & 0o7777
+    return st.st_uid in (os.geteuid(), 0) and (not mode & 0o022 or bool(mode & 0o1000))
+
+
+def private_cache_dir() -> str | None:
+    """A directory for numba's cache that only this user can write (created 0700), or
+    None.  No ``stat`` module here: O_DIRECTORY | O_NOFOLLOW makes the open itself the
+    "a real directory, not a link" check."""
+    uid = os.geteuid()
+    xdg = os.environ.get("XDG_RUNTIME_DIR")
+    places = [(xdg, "sma-hil-numba")] if xdg and os.path.isabs(xdg) else []
+    places.append((os.environ.get("TMPDIR") or "/tmp", f"sma-hil-numba-{uid}"))
+    for base, name in places:
+        if not _safe_parent(base):
+            continue
+        path = os.path.join(base, name)
+        try:
+            os.mkdir(path, 0o700)
+        except FileExistsError:
+            pass
+        except OSError:
+            continue
+        try:
+            fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
+        except OSError:
+            continue
+        try:
+            st = os.fstat(fd)
+            if st.st_uid == uid and not st.st_mode & 0o077:
+                return path
+        finally:
+            os.close(fd)
+    return None
+
+
+def _cached(fn):
+    """``numba.njit(cache=True, ...)(fn)``; when numba finds no place for the cache, in
+    :func:`private_cache_dir`, else uncached (once said on stderr)."""
+    options = dict(nogil=True, _nrt=False)
+    try:
+        return numba.njit(cache=True, **options)(fn)
+    except RuntimeError as err:
+        if "no locator available" not in str(err):
+            raise
+    if not _FALLBACK["tried"]:
+        _FALLBACK["tried"] = True
+        place = private_cache_dir()
+        if place is not None:
+            numba.config.CACHE_DIR = place
+    if numba.config.CACHE_DIR:
+        try:
+            return numba.njit(cache=True, **options)(fn)
+        except RuntimeError as err:
+            if "no locator available" not in str(err):
+                raise
+    if not _FALLBACK["notice"]:
+        _FALLBACK["notice"] = True
+        print("sma-hil: numba has nowhere to cache compiled code (the source tree, your home "
+              "and a private temporary directory are not writable): compiling without a "
+              "cache, a slower start", file=sys.stderr)
+    return numba.njit(cache=False, **options)(fn)
 
 
 def _enabled() -> bool:
@@ -117,7 +199,7 @@ def njit(fn):
         return fn
     _load_numba_without_scipy_blas()
     deps = _deps(fn)
-    dispatcher = numba.njit(cache=True, nogil=True, _nrt=False)(fn)
+    dispatcher = _cached(fn)
     dispatcher._jit_deps = deps
     _flush_if_stale(dispatcher, deps)
     return dispatcher
