@@ -1,9 +1,10 @@
 """``sma-hil``: the command line.  Thin: parse, validate, call, print.
 
 Exit status, for every command: 0 the run held, 1 it ran and did not hold (the reason
-is the first line printed), 2 bad input (one line on stderr, before any work, never a
-traceback), 130/143 interrupted by SIGINT/SIGTERM (outputs still written), 141 the
-reader of the output went away (``| head``), as after SIGPIPE.
+is the first line printed), 2 bad input or a refused environment (one line on stderr,
+before any work, never a traceback), 129/130/143 interrupted by SIGHUP/SIGINT/SIGTERM
+(outputs still written), 141 the reader of the output went away (``| head``), as after
+SIGPIPE.
 
 Building the parser imports nothing heavy (no numpy, numba, matplotlib): a subcommand's
 module is imported only when it runs, so ``sma-hil --help`` is instant.
@@ -77,7 +78,7 @@ def _command(sub, name, fn, options=(), bench="virtual_rig", **kw):
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog="sma-hil", description="HIL controller bridge and virtual rig for an "
                "antagonistic SMA-wire flap.  Exit status: 0 held, 1 did not hold, 2 bad "
-               "input, 130/143 interrupted.")
+               "input, 129/130/143 interrupted.")
     sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
 
     s = _command(sub, "sim", cmd_sim, ("json", "plot", "duration", "expect-fault", "verbose",
