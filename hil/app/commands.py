@@ -40,7 +40,20 @@ def _load(args, realtime: bool = False):
     cfg = config.load(bench, _overrides(args))
     if realtime:
         config.check_realtime(cfg)
+        _check_bus_dir(cfg)
     return bench, cfg
+
+
+def _check_bus_dir(cfg) -> None:
+    """sma_local's runtime directory, before any work: refused is bad input (exit 2)."""
+    if cfg.bus.interface != "sma_local":
+        return
+    from drivers.local_dir import RefusedDirectory, check_runtime_dir
+    try:
+        check_runtime_dir()
+    except RefusedDirectory as err:
+        raise ConfigError("sma_local", "runtime directory",
+                          str(err).removeprefix("sma_local: ")) from None
 
 
 def _outputs(args, **kinds) -> None:
@@ -115,9 +128,8 @@ def cmd_send_reference(args) -> int:
 
 
 def cmd_console(args) -> int:
-    import os
-    if not (os.path.isdir(args.record_dir) and os.access(args.record_dir, os.W_OK | os.X_OK)):
-        raise ConfigError("--record-dir", args.record_dir, "must be a writable directory")
+    from hil.app.outputs import check_dir
+    check_dir("--record-dir", args.record_dir, create=False)
     args.set = [*(args.set or ()), 'reference.source="bus"']   # the console's controller
     bench, cfg = _load(args, realtime=True)
     from hil.bench import build

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 import shlex
 from dataclasses import dataclass
@@ -61,16 +60,8 @@ def parse_laws(text: str) -> list[str]:
 
 
 def check_plot_dir(path: str | None) -> None:
-    if path is None:
-        return
-    p = Path(path).expanduser()
-    if p.exists() and not p.is_dir():
-        raise ConfigError("--plots", path, "exists and is not a directory")
-    parent = p if p.is_dir() else p.parent
-    if not parent.is_dir():
-        raise ConfigError("--plots", path, f"directory {str(parent)!r} does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ConfigError("--plots", path, "not writable")
+    from hil.app.outputs import check_dir
+    check_dir("--plots", path)
 
 
 def cases(targets: list[str]) -> list[Case]:
@@ -174,7 +165,8 @@ def overlay_figure(scenario: str, rows: list[dict]):
 
 def plot(rows: list[dict], directory: str) -> list[str]:
     from hil.app import plot as style
-    os.makedirs(directory, exist_ok=True)
+    from hil.app.outputs import make_dir
+    make_dir(directory)
     out = []
     for scen in dict.fromkeys(r["scenario"] for r in rows):
         fig = overlay_figure(scen, [r for r in rows if r["scenario"] == scen])

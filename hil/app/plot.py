@@ -34,7 +34,9 @@ def new_figure(width_in: float, height_in: float):
 
 
 def save(fig, path: str, dpi: int = 110) -> str:
-    fig.savefig(path, dpi=dpi)
+    """``fig`` written to ``path`` atomically, through the checked writer (hil/app/outputs.py)."""
+    from hil.app.outputs import savefig
+    savefig(fig, path, dpi=dpi)
     return path
 
 

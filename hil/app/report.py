@@ -47,13 +47,15 @@ def _clean(obj):
 
 def write_json(path: str, obj: dict) -> None:
     text = json.dumps(_clean(obj), indent=2, allow_nan=False)   # all of it, or no file
-    with open(path, "w") as f:
+    from hil.app.outputs import replacing
+    with replacing(path) as f:
         f.write(text + "\n")
 
 
 def write_csv(path: str, series: dict) -> None:
+    from hil.app.outputs import replacing
     cols = list(series)
-    with open(path, "w", newline="") as f:
+    with replacing(path) as f:
         w = csv.writer(f)
         w.writerow(cols)
         for row in zip(*(series[c] for c in cols)):

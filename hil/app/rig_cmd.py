@@ -8,7 +8,6 @@ The controller's orderly disarm (ControllerStatus IDLE) is not a fault.
 from __future__ import annotations
 
 import dataclasses
-import shutil
 import sys
 
 import numpy as np
@@ -18,8 +17,9 @@ from drivers.protocol import load_protocol
 from firmware_model.dbc_facts import RigFault, RigState
 from hil.app import summary, verdict as vd
 from hil.runtime.loops import Memory, StopFlag, run_rig
+from hil.app.outputs import replacing
 from hil.app.report import deliver, write_json
-from hil.runtime.rigproc import PARENT_DIED, die_with_parent, orphaned
+from hil.runtime.rigproc import PARENT_DIED, die_with_parent, orphaned, remove_run_dir
 from hil.runtime.rtsetup import restore
 from hil.app.run import loop_clock, rt_settings
 
@@ -39,7 +39,8 @@ def cmd_rig(args, cfg, bench: str) -> int:
     if args.control_stdin or any(f.kind in BUS_KINDS for f in faults):
         fault_clock = FaultClock()
         bus = FaultyBus(bus, faults, fault_clock, proto)        # the rig's side of the wire
-    stop = StopFlag().install(*(() if args.parent_pid is None else (PARENT_DIED,)))
+    stop = StopFlag().install(*(() if args.parent_pid is None else (PARENT_DIED,)),
+                              child=args.parent_pid is not None)
     node = RigNode(cfg, proto, bus, faults=faults, fault_clock=fault_clock)
     control = None
     if args.control_stdin:
@@ -105,15 +106,19 @@ def cmd_rig(args, cfg, bench: str) -> int:
         lines.append(summary.verbose(out, "virtual rig"))
     writers = [w for w in (
         ("--json", args.json, lambda: write_json(args.json, out)),
-        ("--series", args.series, lambda: np.savez(args.series, latency_ns=node.latency.values_ns(),
-                                                   **node.series_dict()))) if w[1]]
+        ("--series", args.series, lambda: _write_series(args.series, node))) if w[1]]
     # the verdict first, then the files (hil/app/report.py, deliver)
     return deliver(lines, writers, vd.exit_status(stop.signal, v))
 
 
+def _write_series(path: str, node) -> None:
+    with replacing(path, binary=True) as f:
+        np.savez(f, latency_ns=node.latency.values_ns(), **node.series_dict())
+
+
 def _orphan_cleanup(args) -> None:
     if args.workdir:
-        shutil.rmtree(args.workdir, ignore_errors=True)
+        remove_run_dir(args.workdir)
     try:
         print("sma-hil rig: the parent process died; exiting", file=sys.stderr, flush=True)
     except OSError:

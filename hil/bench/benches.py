@@ -16,6 +16,7 @@ import tomllib
 from pathlib import Path
 
 from drivers.errors import ConfigError
+from hil.bench import toml_bounds
 
 DEFAULT = "virtual_rig"          # the bench of ``sma-hil run`` with no argument
 # keys whose value is a file relative to the bench file (hil/bench/schema.py), and the
@@ -109,9 +110,9 @@ def describe() -> list[tuple[str, str]]:
     out = []
     for n in names():
         try:
-            d = tomllib.loads((packaged_dir() / f"{n}.toml").read_text()).get("description", "")
-        except (OSError, tomllib.TOMLDecodeError) as err:
-            d = f"(unreadable: {err})"
+            d = toml_bounds.load_file(packaged_dir() / f"{n}.toml").get("description", "")
+        except ConfigError as err:
+            d = f"(unreadable: {err.problem})"
         out.append((n, str(d)))
     return out
 

@@ -155,8 +155,8 @@ def _cell_patch(x: int, y: int):
 
 
 def write(directory: str, spec, cols: dict, acceptance: dict | None = None) -> list[str]:
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
+    from hil.app.outputs import make_dir
+    d = Path(make_dir(directory))
     written = []
     fig = histograms_figure(cols, acceptance)
     if fig is None:

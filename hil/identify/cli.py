@@ -140,23 +140,26 @@ def _check_bound(path: str, option: str, b: float) -> None:
 def _outputs(args) -> tuple[Path, Path]:
     """The weights and snippet paths, checked before any work (exit 2).  By default in the
     current directory: never beside the data, which may be the installed package's."""
-    from drivers.errors import ConfigError
     from hil.app.outputs import check
     data = Path(args.data)
     w = Path(args.weights) if args.weights else Path(data.stem + "_kp_weights.csv")
     s = Path(args.snippet) if args.snippet else w.with_name(w.stem + "_hysteresis.toml")
     check("--weights", str(w), "csv")
-    if s.suffix.lower() != ".toml":
-        raise ConfigError("--snippet", str(s), f"suffix {s.suffix or '(none)'!r} not allowed; "
-                          "allowed: .toml")
-    check("--snippet", str(s.with_suffix(".json")), "json")    # the directory's checks
+    check("--snippet", str(s), "toml")
     return w, s
 
 
 def _check_outputs(args) -> None:
+    """The figure outputs, before any work (hil.app.outputs: exit status 2)."""
     from hil.app.outputs import check
     check("--json", args.json, "json")
     check("--plot", args.plot, "plot")
+
+
+def _write_text(path: Path, text: str) -> None:
+    from hil.app.outputs import replacing
+    with replacing(str(path)) as f:
+        f.write(text)
 
 
 def _command(args, grid, smooth, inverted) -> str:
@@ -184,6 +187,7 @@ def run_identify(args) -> int:
     from hil.identify import data, kp
 
     _check_bound(args.data, "--max-rms-pct", args.max_rms_pct)
+    w_path, s_path = _outputs(args)
     smooth = _options(args)
     _check_outputs(args)
     w_path, s_path = _outputs(args)
@@ -243,7 +247,7 @@ def run_identify(args) -> int:
            "output_min": o_lo, "output_max": o_hi, "weights": str(w_path),
            "snippet": str(s_path)}
     writers = [("--weights", str(w_path), lambda: kp.write_weights(w_path, f.weights)),
-               ("--snippet", str(s_path), lambda: s_path.write_text(snippet))]
+               ("--snippet", str(s_path), lambda: _write_text(s_path, snippet))]
     writers += [w for w in (
         ("--json", args.json, lambda: report.write_json(args.json, out)),
         ("--plot", args.plot, lambda: kp.plot_fit(args.plot, temps, f,
