@@ -109,6 +109,24 @@ def test_the_shortest_run_and_sim_write_every_output(tmp_path):
         assert (tmp_path / f).stat().st_size > 0, (f, r.stderr)
 
 
+# A disk that fills while the command runs: every path passed the checks made before any
+# work, and the one write to full.json fails as a full disk fails it (ENOSPC, at the
+# commit of the atomic writer: its fsync and rename), in the command's own process.
+FULL_DISK = r"""
+import errno, os, sys
+from hil.app import outputs
+commit = outputs.AtomicFile.commit
+def full(self):
+    if os.path.basename(self.path) == "full.json":
+        self.abort()
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    return commit(self)
+outputs.AtomicFile.commit = full
+from hil.app.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
 @pytest.mark.parametrize("argv", [
     ["sim", "paper_setpoint", "--duration", "0.05", "--json", "full.json"],
     ["run", "paper_setpoint", "--duration", "0.2", "--json", "full.json"],
@@ -118,19 +136,20 @@ def test_the_shortest_run_and_sim_write_every_output(tmp_path):
      "--json", "full.json"],
 ])
 def test_an_output_that_fails_after_the_verdict_costs_one_line(tmp_path, argv):
-    """The paths pass the checks made before any work; writing then fails (a full disk:
-    /dev/full): the verdict is out already, the other outputs written, one line names the
-    one that failed, exit 1."""
+    """The paths pass the checks made before any work; writing then fails (the disk
+    filled during the run): the verdict is out already, the other outputs written, one
+    line names the one that failed, exit 1, and no half file is left."""
     from hil.bench import benches
-    (tmp_path / "full.json").symlink_to("/dev/full")
     argv = [str(benches.where("data", "flexinol_50MPa_isobaric")) if a == "$DATA" else a
             for a in argv]
-    r = hil(*argv, cwd=tmp_path)
+    r = subprocess.run([sys.executable, "-c", FULL_DISK, *argv], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=180, stdin=subprocess.DEVNULL)
     first_line_is_a_verdict(r)
     failed = [ln for ln in r.stderr.splitlines() if "not written" in ln]
     assert r.returncode == 1 and failed == [
         "sma-hil: --json full.json: not written: OSError: [Errno 28] No space left on device"], \
         r.stderr
+    assert not (tmp_path / "full.json").exists() and not list(tmp_path.glob(".*full.json*"))
     if argv[0] == "identify":
         assert (tmp_path / "w.csv").stat().st_size > 0           # the others still written
     if argv[0] == "campaign":

@@ -35,6 +35,7 @@ import secrets
 import stat
 
 from drivers.errors import ConfigError, SmaHilError
+from hil.bench.toml_bounds import file_kind
 
 # matplotlib's savefig formats with the Agg backend (no screen); checked without
 # importing matplotlib (slow, and memory a real-time process does not need until the end)
@@ -48,8 +49,6 @@ PSEUDO_FS = frozenset({
     "cgroup2", "pstore", "bpf", "configfs", "fusectl", "mqueue", "hugetlbfs", "efivarfs",
     "binfmt_misc", "autofs", "rpc_pipefs", "nsfs", "selinuxfs", "nfsd"})
 _DIR = os.O_PATH | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC   # search permission only
-_KINDS = {stat.S_IFIFO: "a FIFO (named pipe)", stat.S_IFCHR: "a character device",
-          stat.S_IFBLK: "a block device", stat.S_IFSOCK: "a socket"}
 
 
 class OutputError(SmaHilError):
@@ -274,7 +273,7 @@ def _target(path: str) -> tuple[int, str, os.stat_result | None]:
             if stat.S_ISDIR(st.st_mode):
                 raise _Refused("is a directory; give a file name")
             if not stat.S_ISREG(st.st_mode):
-                raise _Refused(f"is {_KINDS.get(stat.S_IFMT(st.st_mode), 'not a regular file')}"
+                raise _Refused(f"is {file_kind(st.st_mode)}"
                                ", not a regular file")
             if not os.access(f"{proc}/{name}", os.W_OK, effective_ids=True):
                 raise _Refused("exists and is not writable")

@@ -62,7 +62,8 @@ def _resolve(text: str, directory: Path, listed: list[str], what: str, lister: s
         if q.is_file():
             return str(q)
     if p.exists():
-        raise ConfigError(text, "(file)", "is not a file")
+        what_it_is = toml_bounds.file_kind(p.stat().st_mode)
+        raise ConfigError(text, "(file)", f"is {what_it_is}, not a regular file")
     raise ConfigError(text, "(file)", f"no such file, and not a packaged {what}; packaged: "
                       + ", ".join(listed) + f" ({lister} lists them)")
 

@@ -36,6 +36,11 @@ _KINDS = {stat.S_IFIFO: "a FIFO (named pipe)", stat.S_IFCHR: "a character device
           stat.S_IFDIR: "a directory"}
 
 
+def file_kind(mode: int) -> str:
+    """What a file that is not a regular one is, for a message ("a FIFO (named pipe)")."""
+    return _KINDS.get(stat.S_IFMT(mode), "not a regular file")
+
+
 class TooDeep(ConfigError):
     """Nested deeper than MAX_DEPTH (a ConfigError: exit status 2)."""
 
@@ -51,7 +56,7 @@ def read_text(path: str, limit: int = MAX_FILE_BYTES) -> str:
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            what = _KINDS.get(stat.S_IFMT(st.st_mode), "not a regular file")
+            what = file_kind(st.st_mode)
             raise ConfigError(path, "(file)", f"is {what}; a TOML file must be a regular file")
         if st.st_size > limit:
             raise ConfigError(path, "(file)", f"is {st.st_size} bytes; at most {limit} allowed")
