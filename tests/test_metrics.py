@@ -107,10 +107,41 @@ def test_a_disturbance_peak_is_measured_from_the_value_just_before_its_window():
     assert m["disturbance_peaks"][0]["peak_deg"] == pytest.approx(math.degrees(0.01), rel=1e-4)
 
 
-def test_a_window_during_the_rise_is_not_a_disturbance_rejection_figure():
-    t = np.arange(0.0, 0.3, DT)
+def test_a_window_during_the_rise_is_measured_and_flagged_unsettled():
+    """A window that hits a flap still moving is flagged, and its peak still counts in
+    the scalar figure (the definition: every window; a window left out because it
+    started unsettled is how a searched loop passes without rejecting anything).  The
+    peak is the rise's own motion from the angle before the window, computed here
+    directly from the closed form (samples between the window's edges: no tie)."""
+    t = (np.arange(3000) + 0.5) * DT
     theta = 0.25 * (1 - np.exp(-t / 0.05))            # still rising at 0.05 s
     m = tracking_metrics(t, theta, np.full_like(t, 0.25), kind="setpoint", step_rad=0.25,
                          disturbance=[(0.05, 0.1, 3.0)])
-    assert m["disturbance_peaks"][0]["settled_before"] is False
-    assert m["disturbance_peak_deg"] is None
+    row = m["disturbance_peaks"][0]
+    assert row["settled_before"] is False and m["disturbance_unsettled_windows"] == 1.0
+    pre = (t >= 0.045) & (t < 0.05)
+    win = (t >= 0.05) & (t < 0.15)
+    want = math.degrees(np.abs(theta[win] - theta[pre].mean()).max())
+    assert row["peak_deg"] == pytest.approx(want) and m["disturbance_peak_deg"] == row["peak_deg"]
+
+
+def test_a_disturbance_figure_is_the_largest_of_every_window():
+    t = np.arange(0.0, 0.6, DT)
+    theta = np.full_like(t, 0.25)
+    for a, h in ((0.2, 0.004), (0.4, 0.009)):
+        w = (t >= a) & (t < a + 0.1)
+        theta[w] += h * np.sin(math.pi * (t[w] - a) / 0.1)
+    theta[0] = 0.0                                    # a step, so that a band exists
+    m = tracking_metrics(t, theta, np.full_like(t, 0.25), kind="setpoint", step_rad=0.25,
+                         disturbance=[(0.2, 0.25, 3.0), (0.4, 0.45, -3.0)])
+    peaks = [r["peak_deg"] for r in m["disturbance_peaks"]]
+    assert peaks == pytest.approx([math.degrees(0.004), math.degrees(0.009)], rel=1e-4)
+    assert m["disturbance_peak_deg"] == max(peaks) and m["disturbance_unsettled_windows"] == 0.0
+
+
+def test_sine_periods_counts_the_whole_periods_after_the_transient():
+    for dur, f, want in ((1.1, 10.0, 10), (0.5, 10.0, 4), (0.59, 10.0, 4), (2.0, 1.0, 1)):
+        t = np.arange(0.0, dur + DT / 2, DT)
+        ref = 0.1 * np.sin(2 * math.pi * f * t)
+        m = tracking_metrics(t, ref, ref, kind="sine", freq_Hz=f, amplitude_rad=0.1)
+        assert m["sine_periods"] == want, (dur, f)

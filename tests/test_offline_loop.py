@@ -51,21 +51,26 @@ def test_the_compiled_loop_decimates_by_the_same_rule(capacity):
 
 
 def _replay(cfg, series, n_delay: int) -> np.ndarray:
-    """The angle at each tick, from a bare plant fed each tick's commanded powers after
-    ``n_delay`` steps of the previous tick's: what the loop claims to do."""
+    """The angle at each tick, from a bare plant stepped one plant step at a time, each
+    step under the newest command whose delay has run out: tick j's commanded powers
+    apply from plant step j n_sub + n_delay on (none before tick 0's).  A schedule
+    written per step, with no queue and no split of the period: what the loop claims."""
     plant, n_sub = build.plant(cfg), build.plant_substeps(cfg)
     windows = aero.table(cfg.scenario.disturbance)
-    prev, theta = (0.0, 0.0), []
-    for t, pp, pn in zip(series["t_s"], series["power_pos_W"], series["power_neg_W"]):
+    powers = np.column_stack((series["power_pos_W"], series["power_neg_W"]))
+    theta = []
+    for k, t in enumerate(series["t_s"]):
         theta.append(plant.theta_rad)
         f_a = aero.force_N(windows, float(t))
-        plant.advance(*prev, f_a, n_delay)
-        plant.advance(pp, pn, f_a, n_sub - n_delay)
-        prev = (pp, pn)
+        for i in range(k * n_sub, (k + 1) * n_sub):
+            j = (i - n_delay) // n_sub            # the newest tick whose command has arrived
+            plant.advance(*(powers[j] if j >= 0 else (0.0, 0.0)), f_a, 1)
     return np.array(theta)
 
 
-@pytest.mark.parametrize("delay_s", [0.0, 2e-4, 1e-3])
+# within one period (what the loop always did), exactly one period, and several periods
+# with and without a remainder: 2 periods + 7 plant steps, 5 periods
+@pytest.mark.parametrize("delay_s", [0.0, 2e-4, 1e-3, 2.35e-3, 5e-3])
 def test_actuation_delay_holds_the_previous_duties_that_long(delay_s):
     cfg = config.load(BENCH, [f"sim.actuation_delay_s={delay_s!r}"])
     res = offline.simulate(cfg)
@@ -76,8 +81,30 @@ def test_actuation_delay_holds_the_previous_duties_that_long(delay_s):
         assert np.abs(undelayed - res.series["theta_rad"]).max() > 1e-4
 
 
+@pytest.mark.parametrize("bench, periods", [("paper_setpoint", (1, 3, 10)),
+                                            ("paper_sine_10hz_fast_wire", (4, 10))])
+def test_a_delay_of_whole_periods_shifts_the_wires_heat_by_that_many_ticks(bench, periods):
+    """A reference answer that needs no plant model: each wire's heat equation is linear
+    and starts at rest, so while the law asks for the same powers in both runs (the flap
+    has not yet moved by a count: the same angle, the same commands), a delay of k whole
+    periods gives the undelayed run's temperatures k ticks later, exactly (zero power
+    keeps T at 0 for the first k ticks, then the same steps with the same powers)."""
+    path = ROOT / "bench_configs" / f"{bench}.toml"
+    sets = ["scenario.duration_s=0.06"]
+    dt = build.controller_dt(config.load(path))
+    base = offline.simulate(config.load(path, sets + ["sim.actuation_delay_s=0.0"])).series
+    for k in periods:
+        d = offline.simulate(config.load(path, sets + [f"sim.actuation_delay_s={k * dt!r}"])).series
+        same = (d["power_pos_W"] == base["power_pos_W"]) & (d["power_neg_W"] == base["power_neg_W"])
+        m = min(int(np.argmin(same)) if not same.all() else len(same), len(same) - k - 1)
+        assert m >= 20, f"only {m} ticks of equal commands: the check would say little"
+        assert d["temp_pos_K"][:k + 1].max() == 0.0 and base["temp_pos_K"][1] > 0.0
+        for col in ("temp_pos_K", "temp_neg_K"):
+            assert np.array_equal(d[col][k:k + m + 1], base[col][:m + 1]), (k, col)
+
+
 @pytest.mark.parametrize("value, why", [("3e-5", "whole number of plant steps"),
-                                        ("2e-3", "whole number of plant steps"),
+                                        ("1.23e-3", "whole number of plant steps"),
                                         ("-1e-4", "sim.actuation_delay_s")])
 def test_a_bad_actuation_delay_is_one_line_and_exit_2(value, why):
     r = subprocess.run([sys.executable, "-m", "hil", "sim", str(BENCH), "--set",

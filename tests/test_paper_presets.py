@@ -26,11 +26,14 @@ def test_setpoint_acceptance(setpoint):
 
 
 def test_the_first_window_hits_a_flap_that_has_not_settled(setpoint):
-    """The +3 N window starts at 0.05 s, during the rise: it measures no disturbance
-    rejection (docs/model.md), and the scalar figure comes from the settled window only."""
+    """The +3 N window starts at 0.05 s, during the rise: it is flagged (it measures the
+    rise with the disturbance, docs/model.md), and the scalar figure is the largest of
+    both windows, this one's (the figure counts every window: hil/measure/metrics.py)."""
     first, second = setpoint.metrics["disturbance_peaks"]
     assert first["settled_before"] is False and second["settled_before"] is True
-    assert setpoint.metrics["disturbance_peak_deg"] == second["peak_deg"]
+    assert setpoint.metrics["disturbance_unsettled_windows"] == 1.0
+    assert setpoint.metrics["disturbance_peak_deg"] == max(first["peak_deg"], second["peak_deg"])
+    assert first["peak_deg"] > second["peak_deg"]
 
 
 def test_aiding_disturbance_deflects_the_flap_as_the_physics_says(setpoint):

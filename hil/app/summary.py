@@ -23,6 +23,13 @@ def _ms(v) -> str:
     return "-" if v is None else f"{v * 1e3:.1f} ms"
 
 
+def _unsettled(m: dict) -> str:
+    """How many of the disturbance windows hit a flap still moving (their peaks count in
+    the figure, hil/measure/metrics.py)."""
+    n, rows = m.get("disturbance_unsettled_windows"), m.get("disturbance_peaks") or ()
+    return f" ({n:.0f} of {len(rows)} windows unsettled)" if n else ""
+
+
 def tracking_line(m: dict) -> str:
     if m.get("scenario") == "sine":
         return (f"tracking  sine: error max {_f(m.get('tracking_error_max_pct'), '.3g', ' %')}"
@@ -32,7 +39,7 @@ def tracking_line(m: dict) -> str:
     return (f"tracking  rise {_ms(m.get('rise_time_s'))}, settling {_ms(m.get('settling_time_s'))}"
             f", overshoot {_f(m.get('overshoot_pct'), '.3g', ' %')}, sse "
             f"{_f(m.get('steady_state_error_deg'), '.3g', ' deg')}, disturbance peak "
-            f"{_f(m.get('disturbance_peak_deg'), '.3g', ' deg')}, max wire "
+            f"{_f(m.get('disturbance_peak_deg'), '.3g', ' deg')}{_unsettled(m)}, max wire "
             f"{_f(m.get('max_wire_temp_K'), '.1f', ' K')}")
 
 

@@ -123,7 +123,7 @@ class SimSection:
     actuation_delay_s: float = spec(2e-4, lo=0, hi=0.01, doc=(
         "offline: the previous duties stay on this long into each tick before the new ones "
         "apply (a rig applies a command when it arrives; default: the bridge's round trip); "
-        "a whole number of plant steps, at most one controller period; 0: at once"))
+        "a whole number of plant steps, any number of controller periods; 0: at once"))
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -5,9 +5,15 @@ where the claims hold (scripts/claims_map.py) and the docs.
 Claims (section IV of the paper, read in docs/model.md):
 
 - ``settling``: a set-point without disturbance settles (2 % band, and stays) in < 100 ms;
-- ``disturbance``: a +/-3 N window hitting a settled flap moves it by < 1 deg;
-- ``sine_10hz``: 10 Hz tracking error below 3 % of the amplitude (the maximum after the
-  transient; the rms is reported beside it).
+- ``disturbance``: every +/-3 N window moves the flap by < 1 deg from where it was
+  (``disturbance_peak_deg``: the largest over every window, settled or not, so a loop
+  cannot pass by leaving a window unsettled; the scenario places its windows after the
+  settling, and ``disturbance_unsettled_windows`` says whether they hit a settled flap);
+- ``sine_10hz``: 10 Hz tracking error below 3 % of the amplitude: the maximum after the
+  transient, over at least ``SINE_MIN_PERIODS`` whole periods (fewer: the run does not
+  test the claim; the rms is reported beside it).
+
+``figure`` is the number a claim is judged on, what a search for a claim minimises.
 
 ``ratios`` divides each applicable figure by its target (1 or less: the target is met);
 a figure that does not exist for the run (a loop that never settles, no window found the
@@ -25,27 +31,46 @@ DISTURBANCE_MAX_DEG = 1.0
 SINE_ERROR_MAX_PCT = 3.0
 OVERSHOOT_MAX_PCT = 10.0          # the acceptance of issue 13 for the 5 and 10 deg set-points
 SSE_MAX_DEG = 0.5                 # "small steady-state error": below 0.5 deg
+# the maximum over a few periods of a gain set searched on them is a lucky draw of the
+# loop's cycle-to-cycle spread: the claim is judged over 10 periods at least
+SINE_MIN_PERIODS = 10
 MISSING_RATIO = 10.0
+#: the figure each claim is judged on, and its threshold (the claim: figure < threshold)
+FIGURE = {"settling": "settling_time_s", "disturbance": "disturbance_peak_deg",
+          "sine_10hz": "tracking_error_max_pct"}
+THRESHOLD = {"settling": SETTLING_MAX_S, "disturbance": DISTURBANCE_MAX_DEG,
+             "sine_10hz": SINE_ERROR_MAX_PCT}
+
+
+def applies(claim: str, m: dict) -> bool:
+    """Whether a run's scenario tests ``claim`` (see ``holds``)."""
+    if claim == "settling":
+        return m.get("scenario") == "setpoint" and not m.get("disturbance_peaks")
+    if claim == "disturbance":
+        return bool(m.get("disturbance_peaks"))
+    if claim == "sine_10hz":
+        return (m.get("scenario") == "sine" and m.get("sine_periods") is not None
+                and m["sine_periods"] >= SINE_MIN_PERIODS)
+    raise ValueError(f"unknown claim {claim!r}; claims: {', '.join(FIGURE)}")
+
+
+def figure(claim: str, m: dict) -> float | None:
+    """The figure ``claim`` is judged on (None: the run does not test it, or has no such
+    figure: a loop that never settles, a window outside the record)."""
+    if not applies(claim, m):
+        return None
+    if claim == "disturbance" and any(r.get("peak_deg") is None for r in m["disturbance_peaks"]):
+        return None                   # a window the record does not cover: not measured
+    v = m.get(FIGURE[claim])
+    return None if v is None else float(v)
 
 
 def holds(claim: str, m: dict) -> bool | None:
     """Whether one claim holds on a run's figures (None: the run does not test it)."""
-    if claim == "settling":
-        if m.get("scenario") != "setpoint" or m.get("disturbance_peaks"):
-            return None
-        s = m.get("settling_time_s")
-        return s is not None and s < SETTLING_MAX_S
-    if claim == "disturbance":
-        if not m.get("disturbance_peaks"):
-            return None
-        p = m.get("disturbance_peak_deg")
-        return p is not None and p < DISTURBANCE_MAX_DEG
-    if claim == "sine_10hz":
-        if m.get("scenario") != "sine":
-            return None
-        e = m.get("tracking_error_max_pct")
-        return e is not None and e < SINE_ERROR_MAX_PCT
-    raise ValueError(f"unknown claim {claim!r}; claims: settling, disturbance, sine_10hz")
+    if not applies(claim, m):
+        return None
+    v = figure(claim, m)
+    return v is not None and v < THRESHOLD[claim]
 
 
 def _ratio(value, target: float) -> float:

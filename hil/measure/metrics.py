@@ -19,14 +19,22 @@ step size is |r - theta_0|, the target is the reference, not the last sample):
   window, the largest |theta - theta_before| from the window's start until one window
   length after its end (the rebound counts; never past the next window's start), where
   theta_before is the mean angle over the 5 ms before the window; ``settled_before`` says
-  whether theta was inside the 2 % band over those 5 ms (a peak measured during the rise
-  is not a disturbance-rejection figure).  ``disturbance_peak_deg`` is the largest of
-  those measured from a settled flap, None if no window started from one.
+  whether theta was inside the 2 % band over those 5 ms.  ``disturbance_peak_deg`` is the
+  largest peak of every window, settled or not (None only when no window lies in the
+  record), and ``disturbance_unsettled_windows`` counts the windows that did not start
+  from a settled flap.  A window that hits a flap still moving measures its motion with
+  the disturbance's, so its peak is no rejection figure, but it is not left out: leaving
+  out the windows that start unsettled would let a loop pass by never settling before
+  one (a gain search finds that).  Place the windows after the settling to measure
+  rejection alone, and read the count.
 
 Sine (reference offset + A sin(2 pi f t)): after a transient of max(1/f, 50 ms),
 ``tracking_error_max_pct`` and ``tracking_error_rms_pct`` of |theta - theta_d| in % of A;
-``amplitude_ratio`` and ``phase_lag_deg`` of theta's component at f (least-squares fit of
-c + a sin + b cos over the whole periods after the transient) against the reference's.
+``sine_periods``: how many whole periods that is (the maximum over few periods is a
+lucky draw more easily: the paper's claim is judged over at least 10,
+hil/measure/claims.py); ``amplitude_ratio`` and ``phase_lag_deg`` of theta's component at
+f (least-squares fit of c + a sin + b cos over the whole periods after the transient)
+against the reference's.
 """
 from __future__ import annotations
 
@@ -42,8 +50,9 @@ SINE_TRANSIENT_MIN_S = 0.05
 
 #: the figures an ``[acceptance]`` table may bound (``<name>_max`` / ``<name>_min``)
 SCALARS = ("rise_time_s", "settling_time_s", "overshoot_pct", "steady_state_error_deg",
-           "disturbance_peak_deg", "tracking_error_max_pct", "tracking_error_rms_pct",
-           "amplitude_ratio", "phase_lag_deg", "max_wire_temp_K", "energy_J")
+           "disturbance_peak_deg", "disturbance_unsettled_windows", "tracking_error_max_pct",
+           "tracking_error_rms_pct", "sine_periods", "amplitude_ratio", "phase_lag_deg",
+           "max_wire_temp_K", "energy_J")
 
 
 def _first(mask: np.ndarray):
@@ -96,7 +105,7 @@ def disturbance_figures(t, theta, target_rad: float, step_rad: float, windows) -
 
 
 def sine_figures(t, theta, theta_d, amplitude_rad: float, freq_Hz: float) -> dict:
-    out = {"tracking_error_max_pct": None, "tracking_error_rms_pct": None,
+    out = {"tracking_error_max_pct": None, "tracking_error_rms_pct": None, "sine_periods": None,
            "amplitude_ratio": None, "phase_lag_deg": None}
     if len(t) < 2 or not (amplitude_rad > 0 and freq_Hz > 0):
         return out
@@ -107,7 +116,9 @@ def sine_figures(t, theta, theta_d, amplitude_rad: float, freq_Hz: float) -> dic
     e = np.abs(theta[keep] - theta_d[keep]) / amplitude_rad * 100.0
     out["tracking_error_max_pct"] = float(e.max())
     out["tracking_error_rms_pct"] = float(np.sqrt(np.mean(e ** 2)))
-    periods = math.floor((t[-1] - t0) * freq_Hz)
+    # whole periods after the transient (a hair of float slack: 1.1 s at 10 Hz is 10)
+    periods = math.floor((t[-1] - t0) * freq_Hz + 1e-9)
+    out["sine_periods"] = float(periods)
     if periods >= 1:
         w = (t >= t0) & (t < t0 + periods / freq_Hz)
         amp_y, ph_y = _component(t[w], theta[w], freq_Hz)
@@ -131,7 +142,8 @@ def tracking_metrics(t, theta, theta_d, *, kind: str, step_rad: float = 0.0,
     """Every tracking figure of one run (the names of :data:`SCALARS` and lists)."""
     t, theta, theta_d = (np.asarray(x, dtype=float) for x in (t, theta, theta_d))
     out = {"scenario": kind, **step_figures(t[:0], theta[:0], 0.0),
-           "disturbance_peak_deg": None, "disturbance_peaks": None,
+           "disturbance_peak_deg": None, "disturbance_unsettled_windows": None,
+           "disturbance_peaks": None,
            **sine_figures(t[:0], theta[:0], theta_d[:0], 0.0, 0.0)}
     if len(t) == 0:                 # the loop never ran (stopped before the first step)
         return out
@@ -140,8 +152,9 @@ def tracking_metrics(t, theta, theta_d, *, kind: str, step_rad: float = 0.0,
         if disturbance:
             rows = disturbance_figures(t, theta, step_rad, step_rad - theta[0], disturbance)
             out["disturbance_peaks"] = rows
-            settled = [r["peak_deg"] for r in rows if r["settled_before"] and r["peak_deg"] is not None]
-            out["disturbance_peak_deg"] = max(settled) if settled else None
+            peaks = [r["peak_deg"] for r in rows if r["peak_deg"] is not None]
+            out["disturbance_peak_deg"] = max(peaks) if peaks else None
+            out["disturbance_unsettled_windows"] = float(sum(not r["settled_before"] for r in rows))
     elif kind == "sine":
         out.update(sine_figures(t, theta, theta_d, amplitude_rad, freq_Hz))
     return out

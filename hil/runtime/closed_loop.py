@@ -13,15 +13,20 @@ called from both.
 Per tick ``k`` (t = k dt): the encoder samples the plant, the firmware updates (the
 sample is always fresh, the rig's temperatures always measured), the series offers the
 row (hil.measure.series' rule), and the plant runs ``n_sub`` steps with the disturbance
-held over the tick; the duties computed at the tick apply after ``n_delay`` of them (the
-previous tick's before), as a rig applies a command when it arrives.
+held over the tick; the duties computed at the tick apply ``n_delay`` plant steps later,
+as a rig applies a command when it arrives.  ``n_delay`` may span several periods: the
+commands in flight wait in a queue (``held``, one slot per command that can be in
+flight), so a delay of q whole periods and r steps (0 < r <= n_sub) runs each period as
+r steps of the command from q + 1 ticks before, then n_sub - r of the one from q ticks
+before.  With q = 0 that is the previous tick's duties for r steps, then the new ones:
+the loop as it was when the delay could not exceed one period, step for step.
 """
 from __future__ import annotations
 
 from firmware_model import firmware as fwm, supervisor as sv
 from hil.measure.series import series_offer
 from hil.physics import aero, plant as pl, sensor
-from hil.physics.jit import njit, overload
+from hil.physics.jit import njit, overload, py
 
 # the firmware's outputs per tick, in ``out``: duties, the reference used, telemetry
 OUT_DUTY_POS, OUT_DUTY_NEG, OUT_THETA_D, OUT_TELEMETRY = range(4)
@@ -80,13 +85,32 @@ def _plant_advance_arrays(plant, p_pos, p_neg, f_a, n):
 
 
 @njit
+def delay_split(n_delay, n_sub):
+    """(q, r): a delay of ``n_delay`` plant steps is q whole periods and r steps, with
+    0 < r <= n_sub when there is a delay (r = n_sub: the previous tick's command for the
+    whole period, as the one-period delay always ran), q = r = 0 without one."""
+    if n_delay <= 0:
+        return 0, 0
+    q = (n_delay - 1) // n_sub
+    return q, n_delay - q * n_sub
+
+
+def delay_slots(n_delay: int, n_sub: int) -> int:
+    """Rows of the queue of commands in flight (``held`` of :func:`run_ticks`)."""
+    return int(py(delay_split)(n_delay, n_sub)[0]) + 1
+
+
+@njit
 def run_ticks(k0, n, dt, n_sub, n_delay, p_max, noise, windows, enc, fw, plant, out, tele,
               held, rows, meta):
     """Ticks k0 .. k0 + n - 1.  ``noise``: the encoder's draws for them; ``held``: the
-    powers applied before this block; ``rows``, ``meta``: the series (rows of ROW_FIXED
-    columns, then the telemetry)."""
+    commands in flight, ``delay_slots(n_delay, n_sub)`` rows of (p_pos, p_neg), the
+    command of tick j in row j mod that (zeros before the first tick); ``rows``,
+    ``meta``: the series (rows of ROW_FIXED columns, then the telemetry)."""
     capacity = rows.shape[0]
     n_tele = out.shape[0] - OUT_TELEMETRY
+    q, early = delay_split(n_delay, n_sub)      # early: steps of the older command
+    slots = q + 1
     for k in range(k0, k0 + n):
         t = k * dt
         th, _om, temp_pos, temp_neg, h_pos, h_neg = plant_values(plant)
@@ -107,7 +131,12 @@ def run_ticks(k0, n, dt, n_sub, n_delay, p_max, noise, windows, enc, fw, plant, 
             x[8], x[9], x[10], x[11], x[12] = temp_pos, temp_neg, h_pos, h_neg, f_a
             for c in range(n_tele):
                 x[ROW_FIXED + c] = out[OUT_TELEMETRY + c]
-        if n_delay > 0:
-            plant_advance(plant, held[0], held[1], f_a, n_delay)
-        plant_advance(plant, p_pos, p_neg, f_a, n_sub - n_delay)
-        held[0], held[1] = p_pos, p_neg
+        # the slot of tick k holds tick k - q - 1's command (the one leaving the queue,
+        # on for the first r = early steps); it takes tick k's; the next slot holds
+        # tick k - q's (tick k's own when q = 0), on for the rest of the period
+        s = k % slots
+        if early > 0:
+            plant_advance(plant, held[s, 0], held[s, 1], f_a, early)
+        held[s, 0], held[s, 1] = p_pos, p_neg
+        s = (k + 1) % slots
+        plant_advance(plant, held[s, 0], held[s, 1], f_a, n_sub - early)

@@ -3,9 +3,10 @@
 Each controller tick: the encoder samples the plant, the firmware updates (the law on
 the sample, then the supervisor that alone sets the duties), and the plant runs its fixed
 sub-steps with the duties held (a zero-order hold at the controller's rate, as on a
-bench) and the disturbance held over the tick; with ``sim.actuation_delay_s`` > 0 the
-previous tick's duties stay on that long first, as a rig applies a command when it
-arrives.  Series live in fixed memory (``hil.measure.series``: any duration; long runs
+bench) and the disturbance held over the tick; with ``sim.actuation_delay_s`` > 0 each
+tick's duties apply that long after the tick, as a rig applies a command when it
+arrives: the previous duties stay on until then, and a delay longer than the period
+keeps the commands in flight in a queue (any loop rate with any delay).  Series live in fixed memory (``hil.measure.series``: any duration; long runs
 are decimated by the stated rule); nothing is logged per tick.  The rig's temperature
 sensors are read every tick, so the supervisor always has a measurement; the sample is
 always fresh (no bus).
@@ -44,14 +45,14 @@ class SimResult:
     bench: build.Bench
 
 
-def delay_substeps(cfg: BenchConfig, n_sub: int) -> int:
-    """``sim.actuation_delay_s`` as a whole number of plant steps, at most one period."""
+def delay_substeps(cfg: BenchConfig) -> int:
+    """``sim.actuation_delay_s`` as a whole number of plant steps (any number of
+    controller periods: the loop queues the commands in flight)."""
     d = cfg.sim.actuation_delay_s / cfg.sim.plant_dt_s
-    if abs(d - round(d)) > 1e-6 * max(d, 1.0) or round(d) > n_sub:
+    if abs(d - round(d)) > 1e-6 * max(d, 1.0):
         raise ConfigError(cfg.path, "sim.actuation_delay_s",
                           f"must be a whole number of plant steps (sim.plant_dt_s = "
-                          f"{cfg.sim.plant_dt_s:g} s) from 0 to the controller period "
-                          f"{build.controller_dt(cfg):g} s (got {d:.4g} steps)")
+                          f"{cfg.sim.plant_dt_s:g} s; got {d:.4g} steps)")
     return int(round(d))
 
 
@@ -64,7 +65,7 @@ def simulate(cfg: BenchConfig, duration_s: float | None = None,
     dt = build.controller_dt(cfg)
     enc = build.encoder(cfg, dt)
     n_sub = build.plant_substeps(cfg)
-    n_delay = delay_substeps(cfg, n_sub)
+    n_delay = delay_substeps(cfg)
     duration = cfg.scenario.duration_s if duration_s is None else duration_s
     n = int(round(duration / dt)) + 1
     # no more rows than the run has ticks (even, as the buffer needs): the same series,
@@ -76,7 +77,8 @@ def simulate(cfg: BenchConfig, duration_s: float | None = None,
     run, fw_arg, plant_arg = ((cl.run_ticks, fw.arrays(), plant.arrays()) if compiled
                               else (py(cl.run_ticks), fw, plant))
     out = np.zeros(cl.OUT_TELEMETRY + len(fw.telemetry_columns()))
-    held, meta, windows = np.zeros(2), buf.counters(), aero.table(cfg.scenario.disturbance)
+    held = np.zeros((cl.delay_slots(n_delay, n_sub), 2))     # the commands in flight
+    meta, windows = buf.counters(), aero.table(cfg.scenario.disturbance)
     args = (dt, n_sub, n_delay, cfg.heater.max_power_W)
     tail = (enc.e, fw_arg, plant_arg, out, tele, held, buf.rows, meta)
     plant.advance(0.0, 0.0, 0.0, 0)      # compiled code loads before the timed loop
