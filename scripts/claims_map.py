@@ -1,311 +1,265 @@
 #!/usr/bin/env python3
-"""Where do the paper's claims hold?  A sweep of the rig's physics with heatmaps, run
-with the campaign engine (``sma-hil campaign``, docs/campaign.md).
+"""Where do the paper's claims hold?  Gains tuned per cell and per claim, over the axes
+that decide the claims, on the campaign engine (``hil.campaign.engine`` on Dask).
 
-    .venv/bin/python scripts/claims_map.py --gains docs/data/tune_paper.json \
-        --work claims_work --parquet docs/data/claims_map.parquet --plots docs/img
+    nice -n 10 .venv/bin/python scripts/claims_map.py --work claims_work \\
+        --parquet docs/data/claims_map.parquet --tables docs/data/claims_tables.md \\
+        --plots docs/img
 
-Axes: the hysteresis gap (the KP weights' heating and cooling centres apart, heating
-centre fixed at 73 K; the gap measured on the operator's major loop is recorded too),
-the cooling rate a, the heater power P_max, and optionally the stiffness k_s
-(``--stiffness``).  Everything else is the paper-scale rig (paper_setpoint.toml) with a
-finer KP grid (``--levels``, 2 K between levels by default, so that a 2 K gap is
-resolved).  At each point the paper's law runs the three claim scenarios
-(hil/measure/claims.py) with each of ``--candidates`` gain sets: the best of the family
-tuning (``--gains``, a scripts/tune_family.py JSON) and seeded log-normal perturbations
-of the best (the band rule sizes eps at each point).  A claim holds at a point when one of the gain sets meets it; ``joint`` when one
-gain set meets all three.  So the map is a lower bound on where a claim can hold.
+Two grids of cells (a cell: a rig and a timing; scripts/claims_search.py):
 
-Every point runs at each of ``--controller-rates`` (default 1 kHz, the bridge's, and 10
-kHz, offline only), with the duty slew limit at one full scale per tick, a plant step
-of at most a tenth of the period, and the command applied the bridge's 0.2 ms late
-(sim.actuation_delay_s's default) or one period late when the period is shorter.
+- the timing grid: loop rate (``--rates``) x actuation delay (``--delays-us``) x the
+  encoder's rate-filter corner (``--filters``) x the transformation band sigma
+  (``--sigmas``), on one rig (``--timing-rig GAP:A:P_MAX``);
+- the rig grid: hysteresis gap (``--gaps``) x cooling rate a (``--coolings``) x heater
+  power (``--powers``) x spring (``--stiffness``), at a few timings
+  (``--rig-timings RATE:DELAY_US:FILTER:SIGMA,...``).
 
-One campaign spec per (controller rate, gain set, scenario) is written into ``--work``
-(a grid over the four axes, ``samples = 0``), each runnable alone with
-``sma-hil campaign``, its Parquet beside it; all of them run on one local Dask cluster.
-The combined ``--parquet`` has one row per (point, gain set, scenario, rate) with the
-figure, whether the claim holds, and the spec that ran it (``sma-hil campaign`` prints
-any sample's command); then heatmaps per claim.  Prints the verdict first: HELD when every
-run ran (a claim failing is a finding, not a failure of the command; a run the bench
-refused or that raised leaves a hole in the map); exit 1 otherwise, 2 on bad input.  Needs the campaign extra
-(pip install -e '.[campaign]').
+In every cell and for every claim (``--claims``) a seeded search tunes the gains on the
+claim's own figure, nominally and as the worst over rigs a few % off, and checks the best
+on the halved plant step and a longer record (scripts/claims_search.py says how).  The
+searches of one chain (the delays of one rate, filter and sigma, ascending; the gaps of
+one rig-grid column) start from the best of the cell before them.
+
+Resumable: each finished search is written to ``--work``/cells/ at once, and a run with
+the same settings reads those back instead of running them again (a run with other
+settings in the same directory is refused).  Outputs: ``--parquet`` one row per (cell,
+claim, nominal / robust) with the figure, the checked figure, whether the claim holds,
+the gains, the runs by cause, and the ``sma-hil sim`` command of the best; ``--tables``
+the markdown tables of docs/model.md; ``--plots`` the heatmaps and delay budgets
+(scripts/claims_report.py).  Prints the verdict first: HELD when every run ran (a claim
+failing is a finding; runs the bench refused or that latched a fault are counted by
+cause); NOT HELD (exit 1) when a run raised or was lost; exit 2 on bad input.  Needs the
+campaign extra (pip install -e '.[campaign]').
 """
 from __future__ import annotations
 
 import argparse
 import itertools
 import json
-import math
+import os
 import sys
+import time
 from pathlib import Path
-
-import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from drivers.errors import ConfigError  # noqa: E402
-from hil.bench import benches, config, schema  # noqa: E402
-from hil.measure import claims  # noqa: E402
+import claims_search as cs  # noqa: E402
 
-HEAT_CENTER_K = 73.0
-# sourced hysteresis gaps (docs/model.md, "Where the paper's claims hold")
-ALLOYS = {"Flexinol LT": 26.0, "NiTiCu": 10.0, "R-phase": 3.0}
-SCENARIOS = {
-    "settling": ['scenario.kind="setpoint"', "scenario.setpoint_deg=14.3",
-                 "scenario.disturbance=[]", "scenario.duration_s=0.3"],
-    "disturbance": ['scenario.kind="setpoint"', "scenario.setpoint_deg=14.3",
-                    "scenario.disturbance=[[0.2, 0.25, 3.0], [0.35, 0.4, -3.0]]",
-                    "scenario.duration_s=0.5"],
-    "sine_10hz": ['scenario.kind="sine"', "scenario.offset_deg=0.0", "scenario.amplitude_deg=7.0",
-                  "scenario.freq_Hz=10.0", "scenario.disturbance=[]", "scenario.duration_s=0.5"],
-}
-FIGURE = {"settling": "settling_time_s", "disturbance": "disturbance_peak_deg",
-          "sine_10hz": "tracking_error_max_pct"}
-TARGET = {"settling": claims.SETTLING_MAX_S, "disturbance": claims.DISTURBANCE_MAX_DEG,
-          "sine_10hz": claims.SINE_ERROR_MAX_PCT}
-GAIN_KEYS = ("controller.lambda_per_s", "controller.proportional_band_deg", "controller.kp_W",
-             "controller.kd_W_s", "controller.deriv_cutoff_Hz")
+FORMAT = 1                         # of the cache files: a change of layout refuses old ones
 
 
 def floats(text: str) -> list[float]:
     return [float(x) for x in text.split(",") if x.strip()]
 
 
-def candidates(path: str, n: int, seed: int) -> list[dict]:
-    """The family tuning's best distinct gain sets, then perturbations of the best.
-    The gains are not rescaled with P_max: the band rule (docs/model.md) makes the
-    law's duty a function of z / z_band whatever P_max is."""
-    data = json.loads(Path(path).read_text())
-    if data.get("law") != "paper":
-        raise ValueError(f"{path}: a tuning of the paper law is needed, got {data.get('law')!r}")
-    ranked = sorted(data["candidates"], key=lambda r: (len(r["violations"]), r["badness"]))
-    out, seen = [], set()
-    for r in ranked:
-        key = tuple(round(r["params"][k], 6) for k in GAIN_KEYS)
-        if key not in seen:
-            seen.add(key)
-            out.append({k: r["params"][k] for k in GAIN_KEYS})
-        if len(out) >= max(1, n // 2):
-            break
-    rng = np.random.default_rng([seed, 7])
-    while len(out) < n:
-        out.append({k: out[0][k] * math.exp(0.7 * rng.standard_normal()) for k in GAIN_KEYS})
-    return out
-
-
-def fixed_sets(rate, levels, cand, scenario) -> list[str]:
-    """Everything but the grid's axes: the finer KP grid, the gains, the scenario, the
-    controller rate with its slew limit and plant step."""
-    s = [f"hysteresis.levels={levels}", f"hysteresis.heat_center_K={HEAT_CENTER_K!r}",
-         "controller.allow_condition_31_violation=true"]
-    s += [f"{k}={v!r}" for k, v in cand.items()]
-    s += SCENARIOS[scenario]
-    # the duty may move full scale in one tick at any rate (the slew limit is a limiter);
-    # the command arrives the bridge's 0.2 ms late (the default), or one period late when
-    # the period is shorter: the most the offline loop holds
-    delay = min(schema.SimSection.__dataclass_fields__["actuation_delay_s"].default, 1.0 / rate)
-    s += [f"controller.rate_Hz={rate!r}", f"rig.rate_Hz={rate!r}",
-          f"safety.max_duty_slew_per_s={rate!r}", f"sim.plant_dt_s={min(5e-5, 0.1 / rate)!r}",
-          f"sim.actuation_delay_s={delay!r}"]
-    return s
-
-
-def grid(gaps, rates, powers, stiff) -> dict:
-    return {"hysteresis.cool_center_K": [HEAT_CENTER_K - g for g in gaps],
-            "thermal.cooling_rate_per_s": rates, "heater.max_power_W": powers,
-            "plant.stiffness_N_per_m": stiff}
-
-
-def combined(rows, key, levels) -> list[dict]:
-    """The campaign's rows as the map's: one per point, with the claim's verdict."""
+def rig_timings(text: str) -> list[tuple]:
     out = []
-    scen = key["scenario"]
-    for r in rows:
-        gap = HEAT_CENTER_K - r["hysteresis.cool_center_K"]
-        fig = r.get(FIGURE[scen]) if r["status"] == "ok" else None
-        out.append(dict(key, gap_K=round(gap, 9), a_per_s=r["thermal.cooling_rate_per_s"],
-                        P_W=r["heater.max_power_W"], k_s=r["plant.stiffness_N_per_m"],
-                        gap_measured_K=gap_of(levels, gap), status=r["status"],
-                        error=r["error"] or "", figure=fig,
-                        holds=fig is not None and fig < TARGET[scen],
-                        fault=r["supervisor_first_fault"], max_wire_temp_K=r["max_wire_temp_K"],
-                        tracking_error_rms_pct=r["tracking_error_rms_pct"],
-                        overshoot_pct=r["overshoot_pct"],
-                        steady_state_error_deg=r["steady_state_error_deg"]))
+    for part in text.split(","):
+        f = [float(x) for x in part.split(":")]
+        if len(f) != 4:
+            raise ValueError(f"--rig-timings: {part!r} is not RATE:DELAY_US:FILTER:SIGMA")
+        out.append((f[0], f[1] / 1e6, f[2], f[3]))
     return out
 
 
-_GAPS: dict = {}
-
-
-def gap_of(levels: int, gap: float) -> float:
-    """The major loop's gap on the operator the bench builds: T at half transformation
-    heating minus cooling (the Gaussian is cut at the diagonal s_lo <= s_hi, so a small
-    nominal gap comes out wider)."""
-    key = (levels, gap)
-    if key not in _GAPS:
-        from hil.physics.hysteresis import KPHysteresis
-        base = config.load(benches.resolve("paper_setpoint")).hysteresis
-        hy = KPHysteresis.gaussian(levels, base.t_min_K, base.t_max_K, HEAT_CENTER_K,
-                                   HEAT_CENTER_K - gap, base.sigma_K, base.linear_per_K)
-        ts = np.linspace(hy.t_min_K - hy.a_K, hy.t_max_K + 2 * hy.a_K, 2001)
-        up = np.array([hy.update(t) for t in ts])
-        down = np.array([hy.update(t) for t in ts[::-1]])[::-1]
-        mid = 0.5 * (up[0] + up[-1])
-        _GAPS[key] = float(ts[np.argmax(up >= mid)] - ts[np.argmax(down >= mid)])
-    return _GAPS[key]
-
-
-def summarise(rows: list[dict]) -> tuple[dict, dict]:
-    """Per (point, claim): the best figure over the gain sets and whether one met the
-    claim; per point: whether one gain set met all three (``joint``)."""
-    best, per_cand = {}, {}
-    for r in rows:
-        if r["status"] != "ok":
-            continue
-        pt = (r["gap_K"], r["a_per_s"], r["P_W"], r["k_s"], r["rate_Hz"])
-        fig, held = best.get((pt, r["scenario"]), (math.inf, False))
-        v = r["figure"] if r["figure"] is not None else math.inf
-        best[pt, r["scenario"]] = (min(fig, v), held or r["holds"])
-        per_cand.setdefault((pt, r["candidate"]), {})[r["scenario"]] = r["holds"]
-    joint = {}
-    for (pt, _c), d in per_cand.items():
-        joint[pt] = joint.get(pt, False) or (len(d) == len(SCENARIOS) and all(d.values()))
-    return best, joint
-
-
-def heatmaps(rows, outdir: Path, gaps, rates, powers, stiff, ctl_rates) -> list[str]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.colors import LogNorm
-    best, joint = summarise(rows)
+def chains_of(args) -> list[tuple[str, list]]:
+    """(grid, cells) per chain: the timing grid's delays of one rate, filter and sigma,
+    ascending; the rig grid's gaps of one timing, cooling rate, power and spring."""
+    g, a, p = (float(x) for x in args.timing_rig.split(":"))
     out = []
-    for claim in list(SCENARIOS) + ["joint"]:
-        for ks in stiff:
-            fig, axes = plt.subplots(len(ctl_rates), len(powers), squeeze=False,
-                                     figsize=(3.2 * len(powers) + 1, 3.0 * len(ctl_rates) + 0.4),
-                                     constrained_layout=True)
-            for ax, (hz, p) in zip(axes.flat, itertools.product(ctl_rates, powers)):
-                z = np.full((len(rates), len(gaps)), np.nan)
-                held = np.zeros(z.shape, dtype=bool)
-                for i, a in enumerate(rates):
-                    for j, g in enumerate(gaps):
-                        pt = (g, a, p, ks, hz)
-                        if claim == "joint":
-                            held[i, j] = joint.get(pt, False)
-                            z[i, j] = float(held[i, j])
-                        elif (pt, claim) in best:
-                            v, held[i, j] = best[pt, claim]
-                            z[i, j] = v / TARGET[claim]
-                if claim == "joint":
-                    im = ax.imshow(z, origin="lower", cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
-                else:
-                    zz = np.where(np.isfinite(z), z, 50.0)
-                    im = ax.imshow(np.clip(zz, 0.1, 50.0), origin="lower", cmap="RdYlGn_r",
-                                   norm=LogNorm(0.1, 50.0), aspect="auto")
-                for i, j in zip(*np.nonzero(held)):
-                    ax.text(j, i, "ok", ha="center", va="center", fontsize=8, color="k")
-                ax.set_xticks(range(len(gaps)), [f"{g:g}" for g in gaps])
-                ax.set_yticks(range(len(rates)), [f"{a:g}" for a in rates])
-                ax.set_xlabel("hysteresis gap [K]")
-                ax.set_title(f"P_max = {p:g} W, controller {hz / 1e3:g} kHz", fontsize=9)
-                for name, g in ALLOYS.items():
-                    x = float(np.interp(g, gaps, range(len(gaps))))
-                    ax.axvline(x, color="k", lw=0.8, ls=":")
-                    ax.text(x, len(rates) - 0.55, name, rotation=90, fontsize=7, va="top", ha="right")
-            for row in axes:
-                row[0].set_ylabel("cooling rate a [1/s]")
-            label = {"settling": "settling time / 100 ms (never: top)",
-                     "disturbance": "disturbance peak / 1 deg", "sine_10hz": "10 Hz max error / 3 %",
-                     "joint": "one gain set meets all three"}[claim]
-            fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.9, label=label)
-            fig.suptitle(f"{claim}: best of the gain sets per cell ('ok': the claim holds), "
-                         f"k_s = {ks:g} N/m", fontsize=10)
-            path = outdir / (f"claims_{claim}" + (f"_ks{ks:g}" if len(stiff) > 1 else "") + ".png")
-            fig.savefig(path, dpi=90)
-            plt.close(fig)
-            out.append(str(path))
+    for rate, filt, sig in itertools.product(floats(args.rates), floats(args.filters),
+                                             floats(args.sigmas)):
+        out.append(("timing", [cs.Cell(rate, d / 1e6, filt, sig, g, a, p, args.timing_ks)
+                               for d in sorted(floats(args.delays_us))]))
+    for (rate, delay, filt, sig), a_, p_, ks in itertools.product(
+            rig_timings(args.rig_timings), floats(args.coolings), floats(args.powers),
+            floats(args.stiffness)):
+        out.append(("rig", [cs.Cell(rate, delay, filt, sig, gap, a_, p_, ks)
+                            for gap in sorted(floats(args.gaps))]))
     return out
+
+
+def jobs_of(chains, claims_, budget, lib, seed, temp_limit_K):
+    """The searches as (key, after, start) in dependency order: each waits for the one
+    before it in its chain and starts from its best (``handover``)."""
+    jobs, seen = [], set()
+    for claim in claims_:
+        for _grid, chain in chains:
+            prev = None
+            for c in chain:
+                key = f"{claim}/{c.key}"
+                if key not in seen:       # a cell in both grids is searched once
+                    seen.add(key)
+
+                    def start(before, c=c, claim=claim):
+                        warm = before["handover"] if before else []
+                        return cs.search(c, claim, budget, seed, lib, temp_limit_K, warm)
+                    jobs.append((key, prev, start))
+                prev = key
+    return jobs
+
+
+def settings(args, budget, lib) -> dict:
+    """What a cached search must have been made with to be used again."""
+    return {"format": FORMAT, "seed": args.seed, "budget": budget.__dict__, "space": cs.SPACE,
+            "variants": cs.VARIANTS, "claims": {k: [c.sets, c.long] for k, c in cs.CLAIMS.items()},
+            "levels": cs.LEVELS, "library": lib}
+
+
+def load_cache(cells_dir: Path, want: dict) -> dict:
+    out = {}
+    for f in sorted(cells_dir.glob("*/*.json")):
+        d = json.loads(f.read_text())
+        if json.loads(json.dumps(want)) != d.get("settings"):
+            raise ValueError(f"{f}: made with other settings (seed, budget, search space or "
+                             "scenarios); use another --work directory")
+        out[f"{d['claim']}/{d['key']}"] = d
+    return out
+
+
+def write_cache(cells_dir: Path, key: str, result: dict, sets: dict) -> None:
+    path = cells_dir / f"{key}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(dict(result, settings=sets), default=_finite))
+    os.replace(tmp, path)              # a search interrupted mid-write leaves no half file
+
+
+def _finite(x):
+    raise TypeError(f"not JSON: {x!r}")
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--gains", required=True, help="scripts/tune_family.py --law paper --json output")
-    ap.add_argument("--gaps", default="2,4,8,14,20,26", help="K (default %(default)s)")
-    ap.add_argument("--rates", default="15,30,60,120", help="a [1/s] (default %(default)s)")
-    ap.add_argument("--powers", default="5,10,20,40", help="P_max [W] (default %(default)s)")
-    ap.add_argument("--stiffness", default="3850", help="k_s [N/m] (default %(default)s)")
-    ap.add_argument("--controller-rates", default="1000,10000",
-                    help="controller (and rig) rates [Hz] (default %(default)s)")
-    ap.add_argument("--levels", type=int, default=36, help="KP grid (default %(default)s: 2 K)")
-    ap.add_argument("--candidates", type=int, default=6)
+    ap.add_argument("--claims", default="disturbance,sine_10hz", help="of: "
+                    + ", ".join(cs.CLAIMS) + " (default %(default)s)")
+    ap.add_argument("--rates", default="1000,2000,5000,10000,20000", help="loop rates [Hz]")
+    ap.add_argument("--delays-us", default="0,10,20,50,100,200,500", help="actuation delays [us]")
+    ap.add_argument("--filters", default="300,500,2000", help="encoder rate-filter corners [Hz]")
+    ap.add_argument("--sigmas", default="3,5", help="transformation band sigma [K]")
+    ap.add_argument("--timing-rig", default="4:45:15",
+                    help="the timing grid's rig, GAP_K:A_PER_S:P_MAX_W (default %(default)s)")
+    ap.add_argument("--timing-ks", type=float, default=3850.0, help="its spring [N/m]")
+    ap.add_argument("--gaps", default="2,4,8,14,26", help="rig grid: hysteresis gaps [K]")
+    ap.add_argument("--coolings", default="15,45,120", help="rig grid: a [1/s]")
+    ap.add_argument("--powers", default="5,15,40", help="rig grid: P_max [W]")
+    ap.add_argument("--stiffness", default="3850", help="rig grid: k_s [N/m]")
+    ap.add_argument("--rig-timings", default="1000:200:2000:5,10000:50:2000:5,20000:20:2000:5",
+                    help="the rig grid's timings RATE_HZ:DELAY_US:FILTER_HZ:SIGMA_K,... "
+                    "(default %(default)s)")
+    ap.add_argument("--draws", type=int, default=cs.Budget.draws)
+    ap.add_argument("--rounds", type=int, default=cs.Budget.rounds)
+    ap.add_argument("--per-round", type=int, default=cs.Budget.per_round)
+    ap.add_argument("--robust-top", type=int, default=cs.Budget.robust_top)
+    ap.add_argument("--robust-rounds", type=int, default=cs.Budget.robust_rounds)
+    ap.add_argument("--robust-per-round", type=int, default=cs.Budget.robust_per_round)
+    ap.add_argument("--check-top", type=int, default=cs.Budget.check_top)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--workers", type=int, default=None, help="Dask workers (default: the cores)")
-    ap.add_argument("--work", required=True, help="directory for the campaign specs and their rows")
+    ap.add_argument("--work", required=True, help="directory of the per-cell results (resumable)")
     ap.add_argument("--parquet", required=True)
-    ap.add_argument("--plots", help="directory for the heatmaps")
+    ap.add_argument("--tables", help="write the markdown tables here")
+    ap.add_argument("--plots", help="directory for the heatmaps and delay budgets")
     args = ap.parse_args(argv)
     try:
         import distributed  # noqa: F401
-        import pyarrow as pa
-        import pyarrow.parquet as pq
+        import pyarrow  # noqa: F401
     except ImportError:
         print("claims_map: needs the campaign extra: pip install -e '.[campaign]'", file=sys.stderr)
         return 2
-    from campaign_runs import Cluster, spec_text
+    from campaign_runs import Cluster
+    import claims_report as rep
+    from drivers.errors import ConfigError
+    from hil.bench import benches, config
+    t0 = time.perf_counter()
     try:
-        gaps, rates, powers, stiff, hzs = (floats(x) for x in (
-            args.gaps, args.rates, args.powers, args.stiffness, args.controller_rates))
-        cands = candidates(args.gains, args.candidates, args.seed)
-        work = Path(args.work)
-        work.mkdir(parents=True, exist_ok=True)
-        specs = []
-        for hz, (ci, cand), scen in itertools.product(hzs, enumerate(cands), SCENARIOS):
-            path = work / f"claims_{scen}_{hz:g}Hz_gains{ci}.toml"
-            path.write_text(spec_text(
-                bench="paper_setpoint", seed=args.seed, samples=0,
-                sets=fixed_sets(hz, args.levels, cand, scen), grid=grid(gaps, rates, powers, stiff),
-                description=f"claims map: {scen}, controller {hz:g} Hz, gain set {ci}"))
-            specs.append((path, dict(rate_Hz=hz, candidate=ci, scenario=scen,
-                                     **{k.split(".")[-1]: v for k, v in cand.items()})))
-        from hil.campaign import spec as spec_mod
-        for path, _ in specs:
-            spec_mod.load(str(path))           # every spec checked before any sample runs
+        claims_ = [c.strip() for c in args.claims.split(",") if c.strip()]
+        bad = [c for c in claims_ if c not in cs.CLAIMS]
+        if bad or not claims_:
+            raise ValueError(f"--claims: {', '.join(bad) or '(none)'} not allowed; allowed: "
+                             + ", ".join(cs.CLAIMS))
+        for name in ("draws", "rounds", "per_round", "robust_top", "robust_rounds",
+                     "robust_per_round", "check_top"):
+            if getattr(args, name) < (1 if name in ("robust_top", "check_top") else 0):
+                raise ValueError(f"--{name.replace('_', '-')}: {getattr(args, name)} is too small")
+        budget = cs.Budget(args.draws, args.rounds, args.per_round, args.robust_top,
+                           args.robust_rounds, args.robust_per_round, args.check_top)
+        base = config.load(benches.resolve(cs.BENCH))
+        lib = cs.library([benches.resolve("paper_setpoint"),
+                          benches.resolve("paper_sine_10hz_fast_wire")])
+        chains = chains_of(args)
+        grids: dict[str, set] = {}
+        for grid, chain in chains:
+            for c in chain:
+                grids.setdefault(c.key, set()).add(grid)
+        # every cell's bench is checked before any search runs (with a library gain set)
+        for c in {c for _g, chain in chains for c in chain}:
+            for claim in claims_:
+                config.load(benches.resolve(cs.BENCH), c.sets() + cs.gain_sets(lib[0], c.P_W)
+                            + list(cs.CLAIMS[claim].sets))
+        jobs = jobs_of(chains, claims_, budget, lib, args.seed, base.thermal.temp_limit_K)
+        sets = settings(args, budget, lib)
+        cells_dir = Path(args.work) / "cells"
+        cached = load_cache(cells_dir, sets)
     except (ValueError, OSError, KeyError, ConfigError) as err:
         print(f"claims_map: {err}", file=sys.stderr)
         return 2
-    rows = []
-    with Cluster(args.workers) as cl:
-        for path, key in specs:
-            rows += [dict(r, spec=path.name) for r in combined(cl.run(path), key, args.levels)]
-    cols = sorted({k for r in rows for k in r})
-    table = pa.table({c: [r.get(c) for r in rows] for c in cols})
+    todo = sum(1 for k, _a, _s in jobs if k not in cached)
+    print(f"claims_map: {len(jobs)} searches ({len(jobs) - todo} on disk), "
+          f"budget {budget.__dict__}", file=sys.stderr, flush=True)
+    results = {k: cached[k] for k, _a, _s in jobs if k in cached}
+    if todo:
+        t_run = time.perf_counter()
+        done_n = [0]
+
+        def done(key, result):
+            write_cache(cells_dir, key, result, sets)
+            results[key] = result
+            done_n[0] += 1
+            el = time.perf_counter() - t_run
+            print(f"claims_map: {done_n[0]}/{todo} {key} ({el:.0f} s, "
+                  f"~{el / done_n[0] * (todo - done_n[0]):.0f} s left)", file=sys.stderr, flush=True)
+        try:
+            with Cluster(args.workers) as cl:
+                cs.Driver(cl.client, cl.workers).run(jobs, cached, done)
+        except KeyboardInterrupt:
+            print(f"INTERRUPTED: claims map, {done_n[0]} of {todo} searches written to "
+                  f"{cells_dir}; the same command continues", flush=True)
+            return 130
+    rows = rep.rows([results[k] for k, _a, _s in jobs], grids)
+    wall = time.perf_counter() - t0
     meta = {"command": " ".join(["scripts/claims_map.py"] + (argv if argv is not None else sys.argv[1:])),
-            "gains": args.gains, "seed": str(args.seed),
-            "specs": "one campaign spec per (rate, gain set, scenario), column 'spec'"}
-    table = table.replace_schema_metadata({k.encode(): v.encode() for k, v in meta.items()})
-    pq.write_table(table, args.parquet)
-    outputs = [args.parquet, f"{work}/ ({len(specs)} specs and their Parquet)"]
+            "settings": json.dumps(sets), "wall_s_this_run": f"{wall:.0f}"}
+    rep.write_parquet(args.parquet, rows, meta)
+    outputs = [args.parquet, f"{cells_dir}/ ({len(results)} searches)"]
+    if args.tables:
+        Path(args.tables).write_text(rep.tables(rows, args, meta))
+        outputs.append(args.tables)
     if args.plots:
         Path(args.plots).mkdir(parents=True, exist_ok=True)
-        outputs += heatmaps(rows, Path(args.plots), gaps, rates, powers, stiff, hzs)
-    bad = [r for r in rows if r["status"] != "ok"]        # a map with holes is not a map
-    best, joint = summarise(rows)
-    npts = len(gaps) * len(rates) * len(powers) * len(stiff) * len(hzs)
-    print(("HELD" if not bad else "NOT HELD") + f": claims map, {len(rows)} runs over {npts} "
-          "points (rig x controller rate)"
-          + ("" if not bad else f"; {len(bad)} did not run ({bad[0]['status']}): {bad[0]['error']}"))
-    for c in SCENARIOS:
-        n = sum(1 for (_pt, cl), (_v, h) in best.items() if cl == c and h)
-        print(f"  {c:<12} holds at {n} of {npts} points")
-    print(f"  {'joint':<12} holds at {sum(joint.values())} of {npts} points")
+        outputs += rep.plots(rows, Path(args.plots), args)
+    causes: dict[str, int] = {}
+    for r in results.values():
+        for k, n in r["causes"].items():
+            causes[k] = causes.get(k, 0) + n
+    broken = causes.get("error", 0)
+    runs = sum(causes.values())
+    print(("HELD" if not broken else "NOT HELD") + f": claims map, {len(results)} searches, "
+          f"{runs} runs ({', '.join(f'{k} {n}' for k, n in sorted(causes.items()))})"
+          + (f"; {broken} runs raised or were lost" if broken else "") + f"; {wall:.0f} s")
+    for claim in claims_:
+        for kind in ("nominal", "robust"):
+            mine = [r for r in rows if r["claim"] == claim and r["kind"] == kind]
+            held = [r for r in mine if r["holds"]]
+            best = min(mine, key=lambda r: r["checked"])
+            print(f"  {claim:<12} {kind:<8} holds in {len(held)} of {len(mine)} cells; best "
+                  f"{best['checked']:.3g} (checked) at {best['key']}")
     print("outputs   " + ", ".join(outputs))
-    return 0 if not bad else 1
+    return 0 if not broken else 1
 
 
 if __name__ == "__main__":

@@ -8,8 +8,10 @@ from hil.measure import claims, metrics
 
 
 def step(settle=0.05, os=5.0, sse=0.1, peaks=None, peak=None):
+    unsettled = None if peaks is None else float(sum(not w["settled_before"] for w in peaks))
     return {"scenario": "setpoint", "settling_time_s": settle, "overshoot_pct": os,
-            "steady_state_error_deg": sse, "disturbance_peaks": peaks, "disturbance_peak_deg": peak}
+            "steady_state_error_deg": sse, "disturbance_peaks": peaks, "disturbance_peak_deg": peak,
+            "disturbance_unsettled_windows": unsettled}
 
 
 def window(peak, settled=True):
@@ -35,10 +37,28 @@ def test_each_claim_applies_to_its_own_scenario_only():
 
 
 def test_a_window_the_record_does_not_cover_fails_the_disturbance_claim():
-    # (a window outside the record has no peak: the claim is not shown to hold)
+    # (a window outside the record has no peak and is not settled: not shown to hold)
     run = step(peaks=[window(0.5), window(None, settled=False)], peak=0.5)
     assert claims.figure("disturbance", run) is None
     assert claims.holds("disturbance", run) is False
+
+
+def test_a_flap_resting_off_its_set_point_does_not_pass_the_disturbance_claim():
+    """Found by a gain search: a loop that never reaches 14.3 deg (it rests at 10.3,
+    where the wires answer a force more easily) moves 0.93 deg in each window.  Every
+    window starts unsettled: the claim does not hold, whatever the peaks."""
+    dt, target = 1e-4, math.radians(14.3)
+    t = (np.arange(5000) + 0.5) * dt
+    theta = np.full_like(t, math.radians(10.3))
+    theta[0] = 0.0
+    for a in (0.2, 0.35):
+        w = (t >= a) & (t < a + 0.1)
+        theta[w] += math.radians(0.93) * np.sin(math.pi * (t[w] - a) / 0.1)
+    m = metrics.tracking_metrics(t, theta, np.full_like(t, target), kind="setpoint", step_rad=target,
+                                 disturbance=[(0.2, 0.25, 3.0), (0.35, 0.4, -3.0)])
+    assert m["disturbance_peak_deg"] == pytest.approx(0.93, rel=1e-3)
+    assert m["disturbance_unsettled_windows"] == 2.0
+    assert claims.holds("disturbance", m) is False
 
 
 def test_a_sine_of_fewer_than_ten_periods_does_not_test_the_10_hz_claim():

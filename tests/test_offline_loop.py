@@ -103,6 +103,28 @@ def test_a_delay_of_whole_periods_shifts_the_wires_heat_by_that_many_ticks(bench
             assert np.array_equal(d[col][k:k + m + 1], base[col][:m + 1]), (k, col)
 
 
+def test_a_rig_off_its_model_is_simulated_with_the_firmware_of_the_model():
+    """sim.rig_*_factor: the plant and the heater's watts per duty are the rig's, the
+    firmware the bench's.  Oracle: the per-step replay on a bare plant built from the
+    rig's own values, fed the rig's watts for the duties the firmware commanded."""
+    sets = ["sim.rig_cooling_rate_factor=1.05", "sim.rig_stiffness_factor=0.97",
+            "sim.rig_power_factor=0.97"]
+    cfg = config.load(BENCH, sets)
+    nominal = offline.simulate(config.load(BENCH))
+    res = offline.simulate(cfg)
+    rig = offline.rig_of(cfg)
+    assert rig.thermal.cooling_rate_per_s == 1.05 * cfg.thermal.cooling_rate_per_s
+    assert rig.plant.stiffness_N_per_m == 0.97 * cfg.plant.stiffness_N_per_m
+    assert res.bench.gains == nominal.bench.gains         # designed for the bench's rig
+    assert rig.heater.max_power_W == 0.97 * cfg.heater.max_power_W
+    assert np.array_equal(res.series["power_pos_W"], res.series["duty_pos"] * rig.heater.max_power_W)
+    n_delay = round(cfg.sim.actuation_delay_s / cfg.sim.plant_dt_s)
+    assert np.array_equal(_replay(rig, res.series, n_delay), res.series["theta_rad"])
+    assert np.abs(res.series["theta_rad"] - nominal.series["theta_rad"]).max() > 1e-4
+    same = config.load(BENCH, ["sim.rig_power_factor=1.0"])
+    assert offline.rig_of(same) is same
+
+
 @pytest.mark.parametrize("value, why", [("3e-5", "whole number of plant steps"),
                                         ("1.23e-3", "whole number of plant steps"),
                                         ("-1e-4", "sim.actuation_delay_s")])

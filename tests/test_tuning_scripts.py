@@ -75,29 +75,49 @@ def test_plant_step_check_runs_and_decides():
     assert r.returncode == 2 and "divide" in r.stderr
 
 
+TINY = ["--rates", "10000", "--delays-us", "0,50", "--filters", "2000", "--sigmas", "5",
+        "--gaps", "4,8", "--coolings", "45", "--powers", "15", "--rig-timings", "10000:0:2000:5",
+        "--draws", "3", "--rounds", "1", "--per-round", "2", "--robust-top", "1",
+        "--robust-rounds", "1", "--robust-per-round", "1", "--check-top", "1", "--workers", "1"]
+
+
 @pytest.mark.slow
-def test_claims_map_writes_its_parquet_and_heatmaps(tmp_path):
+def test_claims_map_searches_each_cell_resumes_and_writes_its_outputs(tmp_path):
     pq = pytest.importorskip("pyarrow.parquet")
-    gains = tmp_path / "g.json"
-    best = {"params": {"controller.lambda_per_s": 200.0, "controller.proportional_band_deg": 0.3,
-                       "controller.kp_W": 20.0, "controller.kd_W_s": 0.07,
-                       "controller.deriv_cutoff_Hz": 5.0}, "violations": [], "badness": 1.0}
-    gains.write_text(json.dumps({"law": "paper", "candidates": [best]}))
-    out = tmp_path / "m.parquet"
     pytest.importorskip("distributed")
-    r = script("claims_map.py", "--gains", gains, "--gaps", "4,26", "--rates", "15", "--powers", "5",
-               "--candidates", 2, "--controller-rates", 1000, "--work", tmp_path / "work",
-               "--parquet", out, "--plots", tmp_path / "img", "--workers", 1)
+    work, out = tmp_path / "work", tmp_path / "m.parquet"
+    args = TINY + ["--work", work, "--parquet", out, "--tables", tmp_path / "t.md",
+                   "--plots", tmp_path / "img"]
+    r = script("claims_map.py", *args)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert r.stdout.startswith("HELD: claims map, 12 runs over 2 points")
-    specs = sorted((tmp_path / "work").glob("*.toml"))
-    assert len(specs) == 6            # 2 gain sets x 3 scenarios, each a campaign spec
-    from hil.campaign import spec as spec_mod
-    assert spec_mod.load(str(specs[0])).rows == 2           # the grid: 2 gaps
+    # cells: the timing grid's 2 delays and the rig grid's 2 gaps, one shared (10 kHz,
+    # 0 ms, gap 4 K): 3 cells x 2 claims, each a search written to the work directory
+    assert r.stdout.startswith("HELD: claims map, 6 searches"), r.stdout
+    assert len(list((work / "cells").glob("*/*.json"))) == 6
     t = pq.read_table(out).to_pylist()
-    assert len(t) == 12 and {x["scenario"] for x in t} == {"settling", "disturbance", "sine_10hz"}
-    assert all(x["status"] == "ok" for x in t)
-    gap = {x["gap_K"]: x["gap_measured_K"] for x in t}
-    assert abs(gap[26.0] - 26.0) < 2.0 and gap[4.0] < 8.0       # the operator's own loop
-    assert sorted(p.name for p in (tmp_path / "img").iterdir()) == sorted(
-        f"claims_{c}.png" for c in ("settling", "disturbance", "sine_10hz", "joint"))
+    assert len(t) == 12 and {x["kind"] for x in t} == {"nominal", "robust"}
+    for x in t:
+        # every run is counted by its cause; the checked figure is the worst of the checks
+        assert sum(x[f"runs_{c}"] for c in ("ok", "invalid", "error", "fault", "hot",
+                                            "unsettled", "none")) == x["runs"] > 0
+        assert x["checked"] >= max(x["figure"], x["figure_half_step"], x["figure_long"])
+        assert x["holds"] == (x["checked"] < x["threshold"])
+        assert x["command"].startswith("sma-hil sim paper_setpoint --set ")
+    shared = [x for x in t if x["grids"] == "rig,timing"]
+    assert len(shared) == 4                      # 2 claims x 2 kinds
+    assert "| 10 kHz |" in (tmp_path / "t.md").read_text()
+    assert len(list((tmp_path / "img").glob("claims_*.png"))) == 8
+    # again: every search is read back from disk, and the same figures come out
+    r2 = script("claims_map.py", *args)
+    assert r2.returncode == 0 and "6 searches (6 on disk)" in r2.stderr, r2.stderr
+    t2 = pq.read_table(out).to_pylist()
+    assert [x["checked"] for x in t2] == [x["checked"] for x in t]
+    # other settings in the same directory: refused, not mixed
+    r3 = script("claims_map.py", *args, "--seed", "2")
+    assert r3.returncode == 2 and "other settings" in r3.stderr
+
+
+def test_claims_map_refuses_an_unknown_claim(tmp_path):
+    pytest.importorskip("distributed")
+    r = script("claims_map.py", "--claims", "speed", "--work", tmp_path, "--parquet", tmp_path / "m.parquet")
+    assert r.returncode == 2 and "speed" in r.stderr and "allowed" in r.stderr

@@ -124,6 +124,17 @@ class SimSection:
         "offline: the previous duties stay on this long into each tick before the new ones "
         "apply (a rig applies a command when it arrives; default: the bridge's round trip); "
         "a whole number of plant steps, any number of controller periods; 0: at once"))
+    # a rig that is not the one its firmware was designed for: the claims map's robust
+    # figures (docs/model.md) take the worst over rigs a few % off
+    rig_cooling_rate_factor: float = spec(1.0, lo=0.5, hi=2.0, doc=(
+        "offline: the simulated wires cool at thermal.cooling_rate_per_s times this; the "
+        "firmware (design, supervisor) keeps the bench's value"))
+    rig_stiffness_factor: float = spec(1.0, lo=0.5, hi=2.0, doc=(
+        "offline: the simulated spring is plant.stiffness_N_per_m times this; the firmware "
+        "keeps the bench's value"))
+    rig_power_factor: float = spec(1.0, lo=0.5, hi=2.0, doc=(
+        "offline: a duty of 1 heats the simulated wire with heater.max_power_W times this; "
+        "the firmware keeps the bench's value (it commands duties for that power)"))
 
 
 @dataclass(frozen=True, kw_only=True)

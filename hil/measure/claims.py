@@ -5,10 +5,12 @@ where the claims hold (scripts/claims_map.py) and the docs.
 Claims (section IV of the paper, read in docs/model.md):
 
 - ``settling``: a set-point without disturbance settles (2 % band, and stays) in < 100 ms;
-- ``disturbance``: every +/-3 N window moves the flap by < 1 deg from where it was
-  (``disturbance_peak_deg``: the largest over every window, settled or not, so a loop
-  cannot pass by leaving a window unsettled; the scenario places its windows after the
-  settling, and ``disturbance_unsettled_windows`` says whether they hit a settled flap);
+- ``disturbance``: every +/-3 N window hits a flap settled on its set-point and moves
+  it by < 1 deg (``disturbance_peak_deg``: the largest over every window).  A run with a
+  window that started unsettled (``disturbance_unsettled_windows`` > 0), or outside the
+  record, does not hold: a loop cannot pass by leaving a window unsettled, nor by
+  resting off its set-point where the wires answer a force more easily (a gain search
+  finds both);
 - ``sine_10hz``: 10 Hz tracking error below 3 % of the amplitude: the maximum after the
   transient, over at least ``SINE_MIN_PERIODS`` whole periods (fewer: the run does not
   test the claim; the rms is reported beside it).
@@ -47,7 +49,8 @@ def applies(claim: str, m: dict) -> bool:
     if claim == "settling":
         return m.get("scenario") == "setpoint" and not m.get("disturbance_peaks")
     if claim == "disturbance":
-        return bool(m.get("disturbance_peaks"))
+        return (bool(m.get("disturbance_peaks"))
+                or m.get("disturbance_unsettled_windows") is not None)
     if claim == "sine_10hz":
         return (m.get("scenario") == "sine" and m.get("sine_periods") is not None
                 and m["sine_periods"] >= SINE_MIN_PERIODS)
@@ -56,11 +59,13 @@ def applies(claim: str, m: dict) -> bool:
 
 def figure(claim: str, m: dict) -> float | None:
     """The figure ``claim`` is judged on (None: the run does not test it, or has no such
-    figure: a loop that never settles, a window outside the record)."""
+    figure: a loop that never settles; a disturbance window that did not start from the
+    settled flap or lies outside the record, which ``disturbance_unsettled_windows``
+    counts)."""
     if not applies(claim, m):
         return None
-    if claim == "disturbance" and any(r.get("peak_deg") is None for r in m["disturbance_peaks"]):
-        return None                   # a window the record does not cover: not measured
+    if claim == "disturbance" and m.get("disturbance_unsettled_windows") != 0:
+        return None
     v = m.get(FIGURE[claim])
     return None if v is None else float(v)
 

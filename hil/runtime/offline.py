@@ -6,8 +6,9 @@ sub-steps with the duties held (a zero-order hold at the controller's rate, as o
 bench) and the disturbance held over the tick; with ``sim.actuation_delay_s`` > 0 each
 tick's duties apply that long after the tick, as a rig applies a command when it
 arrives: the previous duties stay on until then, and a delay longer than the period
-keeps the commands in flight in a queue (any loop rate with any delay).  Series live in fixed memory (``hil.measure.series``: any duration; long runs
-are decimated by the stated rule); nothing is logged per tick.  The rig's temperature
+keeps the commands in flight in a queue (any loop rate with any delay).  Series live in
+fixed memory (``hil.measure.series``: any duration; long runs are decimated by the
+stated rule); nothing is logged per tick.  The rig's temperature
 sensors are read every tick, so the supervisor always has a measurement; the sample is
 always fresh (no bus).
 
@@ -17,6 +18,7 @@ for any other law or plant (``SimResult.metrics["compiled_loop"]`` says which ra
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -56,10 +58,30 @@ def delay_substeps(cfg: BenchConfig) -> int:
     return int(round(d))
 
 
+def rig_of(cfg: BenchConfig) -> BenchConfig:
+    """The simulated rig: the bench, with the ``sim.rig_*_factor`` mismatches applied to
+    the plant's cooling rate and spring and to the heater's power per unit duty.  The
+    firmware is built from the bench itself, so it is designed and supervised for the
+    rig as the bench states it, and meets one that is off (the bench itself when every
+    factor is 1)."""
+    s = cfg.sim
+    if (s.rig_cooling_rate_factor, s.rig_stiffness_factor, s.rig_power_factor) == (1.0, 1.0, 1.0):
+        return cfg
+    th, pl, ht = cfg.thermal, cfg.plant, cfg.heater
+    return dataclasses.replace(
+        cfg,
+        thermal=dataclasses.replace(th, cooling_rate_per_s=th.cooling_rate_per_s
+                                    * s.rig_cooling_rate_factor),
+        plant=dataclasses.replace(pl, stiffness_N_per_m=pl.stiffness_N_per_m
+                                  * s.rig_stiffness_factor),
+        heater=dataclasses.replace(ht, max_power_W=ht.max_power_W * s.rig_power_factor))
+
+
 def simulate(cfg: BenchConfig, duration_s: float | None = None,
              series_capacity: int = DEFAULT_CAPACITY) -> SimResult:
     b = build.bench(cfg)
-    plant = build.plant(cfg)
+    rig = rig_of(cfg)
+    plant = build.plant(rig)
     fw = build.firmware(cfg, b)
     fw.arm()
     dt = build.controller_dt(cfg)
@@ -79,7 +101,7 @@ def simulate(cfg: BenchConfig, duration_s: float | None = None,
     out = np.zeros(cl.OUT_TELEMETRY + len(fw.telemetry_columns()))
     held = np.zeros((cl.delay_slots(n_delay, n_sub), 2))     # the commands in flight
     meta, windows = buf.counters(), aero.table(cfg.scenario.disturbance)
-    args = (dt, n_sub, n_delay, cfg.heater.max_power_W)
+    args = (dt, n_sub, n_delay, rig.heater.max_power_W)     # the rig's watts per unit duty
     tail = (enc.e, fw_arg, plant_arg, out, tele, held, buf.rows, meta)
     plant.advance(0.0, 0.0, 0.0, 0)      # compiled code loads before the timed loop
     run(0, 0, *args, enc.draw(0), windows, *tail)
