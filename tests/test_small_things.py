@@ -20,16 +20,19 @@ def test_compare_of_one_says_one_run(capsys):
         "HELD: compare: 1 run (1 law x 1 scenario; faults only")
 
 
-@pytest.mark.parametrize("peaks, says", [
-    (None, "disturbance peak - (no disturbance),"),
-    ([{"peak_deg": 13.7, "settled_before": False}],
-     "disturbance peak - (no window began on a settled flap),")])
-def test_a_missing_disturbance_peak_says_why(peaks, says):
+def test_a_missing_disturbance_peak_says_why():
+    """Every window is measured (settled or not), so only a scenario without one has no
+    peak; an unsettled window is said beside the figure it counts in."""
     line = summary.tracking_line({"scenario": "setpoint", "disturbance_peak_deg": None,
-                                  "disturbance_peaks": peaks})
-    assert says in line
+                                  "disturbance_peaks": None})
+    assert "disturbance peak - (no disturbance)," in line
+    rows = [{"peak_deg": 13.7, "settled_before": False}, {"peak_deg": 2.0, "settled_before": True}]
+    line = summary.tracking_line({"scenario": "setpoint", "disturbance_peak_deg": 13.7,
+                                  "disturbance_peaks": rows, "disturbance_unsettled_windows": 1})
+    assert "disturbance peak 13.7 deg (1 of 2 windows unsettled)," in line
     assert "(" not in summary.tracking_line({"scenario": "setpoint", "disturbance_peak_deg": 4.5,
-                                             "disturbance_peaks": peaks or []})
+                                             "disturbance_peaks": rows[1:],
+                                             "disturbance_unsettled_windows": 0})
 
 
 def test_the_fault_table_is_aligned_on_its_clock_skew_rows():
