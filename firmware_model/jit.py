@@ -18,15 +18,17 @@ compiled caller would keep running an old copy of a callee edited in another fil
 every compiled function it calls (found by name in its globals, recursively) and
 flushes its cache when that stamp changed.
 
-Where the cache lives: numba's own choice (``__pycache__`` beside the source, else the
-user's ``~/.cache/numba``).  When neither is writable (an installed tree and no writable
-home: numba then refuses to cache at all, with a RuntimeError at import), a directory
-of this user's own is used instead: ``$XDG_RUNTIME_DIR/sma-hil-numba`` or
-``<$TMPDIR or /tmp>/sma-hil-numba-<uid>``, created 0700, used only if it is a real
-directory owned by the user with no group or other permission bits, in a parent no
-other user can change.  A cache is code that is loaded and run, so a directory another
-user could write into is never used; if none can be had, the functions are compiled
-without a cache (a slower start) after a one-line notice on stderr.
+Where the cache lives: the user's cache directory, ``$XDG_CACHE_HOME/sma-hil/numba``
+(default ``~/.cache/sma-hil/numba``), never beside the source: numba's own first choice,
+``__pycache__`` in the package, would write into an installed package (site-packages)
+whenever that is writable.  ``NUMBA_CACHE_DIR``, when the user sets it, wins.  When the
+home is not writable, a directory of this user's own is used instead:
+``$XDG_RUNTIME_DIR/sma-hil-numba`` or ``<$TMPDIR or /tmp>/sma-hil-numba-<uid>``.  Each
+is created 0700 and used only if it is a real directory owned by the user with no group
+or other permission bits, in a parent no other user can change.  A cache is code that
+is loaded and run, so a directory another user could write into is never used; if none
+can be had, the functions are compiled without a cache (a slower start) after a
+one-line notice on stderr.
 """
 from __future__ import annotations
 
@@ -58,7 +60,7 @@ def _load_numba_without_scipy_blas() -> None:
         del sys.modules["scipy.linalg.cython_blas"]
 
 
-_FALLBACK = {"tried": False, "notice": False}
+_FALLBACK = {"placed": False, "tried": False, "notice": False}
 
 
 def _safe_parent(path: str) -> bool:
@@ -71,41 +73,78 @@ def _safe_parent(path: str) -> bool:
     return st.st_uid in (os.geteuid(), 0) and (not mode & 0o022 or bool(mode & 0o1000))
 
 
-def private_cache_dir() -> str | None:
-    """A directory for numba's cache that only this user can write (created 0700), or
+def _own_dir(base: str, name: str) -> str | None:
+    """``base/name``, created 0700 if missing, when it is a real directory of this user's
+    with no group or other bits in a parent only this user (or root) can change; else
     None.  No ``stat`` module here: O_DIRECTORY | O_NOFOLLOW makes the open itself the
     "a real directory, not a link" check."""
+    if not _safe_parent(base):
+        return None
+    path = os.path.join(base, name)
+    try:
+        os.mkdir(path, 0o700)
+    except FileExistsError:
+        pass
+    except OSError:
+        return None
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    except OSError:
+        return None
+    try:
+        st = os.fstat(fd)
+        return path if st.st_uid == os.geteuid() and not st.st_mode & 0o077 else None
+    finally:
+        os.close(fd)
+
+
+def user_cache_dir() -> str | None:
+    """``$XDG_CACHE_HOME/sma-hil/numba`` (default ``~/.cache``), this user's own, or None."""
+    base = os.environ.get("XDG_CACHE_HOME") or ""
+    if not os.path.isabs(base):
+        home = os.path.expanduser("~")
+        if not os.path.isabs(home):
+            return None
+        base = os.path.join(home, ".cache")
+        try:
+            os.makedirs(base, 0o700, exist_ok=True)
+        except OSError:
+            return None
+    top = _own_dir(base, "sma-hil")
+    return None if top is None else _own_dir(top, "numba")
+
+
+def private_cache_dir() -> str | None:
+    """A directory for numba's cache that only this user can write (created 0700) when
+    the home has none, or None."""
     uid = os.geteuid()
     xdg = os.environ.get("XDG_RUNTIME_DIR")
     places = [(xdg, "sma-hil-numba")] if xdg and os.path.isabs(xdg) else []
     places.append((os.environ.get("TMPDIR") or "/tmp", f"sma-hil-numba-{uid}"))
     for base, name in places:
-        if not _safe_parent(base):
-            continue
-        path = os.path.join(base, name)
-        try:
-            os.mkdir(path, 0o700)
-        except FileExistsError:
-            pass
-        except OSError:
-            continue
-        try:
-            fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
-        except OSError:
-            continue
-        try:
-            st = os.fstat(fd)
-            if st.st_uid == uid and not st.st_mode & 0o077:
-                return path
-        finally:
-            os.close(fd)
+        path = _own_dir(base, name)
+        if path is not None:
+            return path
     return None
+
+
+def _place_cache() -> None:
+    """Point numba's cache at this user's cache directory (once; NUMBA_CACHE_DIR set by
+    the user wins)."""
+    if _FALLBACK["placed"]:
+        return
+    _FALLBACK["placed"] = True
+    if not numba.config.CACHE_DIR:
+        place = user_cache_dir() or private_cache_dir()
+        if place is not None:
+            numba.config.CACHE_DIR = place
 
 
 def _cached(fn):
     """``numba.njit(cache=True, ...)(fn)``; when numba finds no place for the cache, in
     :func:`private_cache_dir`, else uncached (once said on stderr)."""
     options = dict(nogil=True, _nrt=False)
+    _place_cache()
     try:
         return numba.njit(cache=True, **options)(fn)
     except RuntimeError as err:

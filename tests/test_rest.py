@@ -10,6 +10,8 @@ spring and the cold wire's resistance) deflects the flap between the static f r 
 the underdamped peak (1 + exp(-pi zeta / sqrt(1 - zeta^2))) f r / k."""
 import math
 
+import numpy as np
+
 import pytest
 
 from firmware_model.sliding_mode import SlidingModeLaw
@@ -62,3 +64,18 @@ def test_the_rest_bench_holds_cold_at_every_delay(delay_s):
     peak = static * (1 + math.exp(-math.pi * zeta / math.sqrt(1 - zeta * zeta)))
     first = m["disturbance_peaks"][0]["peak_deg"]
     assert static <= first <= peak + math.degrees(COUNT_RAD), (static, first, peak)
+
+
+def test_a_run_shortened_below_the_hold_window_does_not_judge_the_hold_and_says_so():
+    """paper_rest's bound is on the last second: a 0.5 s run cannot measure it (not a
+    failure to hold), and the headline says it was not judged; a figure missing for
+    another reason still fails its bound."""
+    from hil.app import verdict as vd
+    from hil.measure.metrics import tracking_metrics
+    t = np.arange(0, 0.5, 1e-3)
+    m = tracking_metrics(t, np.zeros_like(t), np.zeros_like(t), kind="setpoint")
+    v = vd.Verdict("offline simulation")
+    vd.check_acceptance(v, {"hold_peak_to_peak_deg_max": 0.0165, "settling_time_s_max": 0.1}, m)
+    assert "hold_peak_to_peak_deg not judged: it needs a record of at least 1 s" in v.judged()
+    failed = [c.name for c in v.checks if not c.ok]
+    assert failed == ["settling_time_s"]          # missing because it never settled: fails

@@ -177,12 +177,18 @@ def check_faults(v: Verdict, controller_fault: str, rig_fault: str | None,
 
 def check_acceptance(v: Verdict, acceptance: dict, metrics: dict) -> None:
     """The bench's ``[acceptance]`` bounds (``<figure>_max`` / ``<figure>_min``); none set
-    is said in the headline."""
+    is said in the headline.  A figure this record cannot measure (``metrics
+    ["not_measured"]``: a run shortened below what the figure needs) is not judged, and
+    the headline says so; any other missing figure fails its bound."""
     if not acceptance:
         v.note("no acceptance bounds set")
+    unmeasured = metrics.get("not_measured") or {}
     for key, bound in acceptance.items():
         name, _, side = key.rpartition("_")
         value = metrics.get(name)
+        if value is None and name in unmeasured:
+            v.note(f"{name} not judged: it {unmeasured[name]}")
+            continue
         if value is None:
             v.add(name, False, None, f"{'<=' if side == 'max' else '>='} {bound:g}",
                   f"{name} does not exist for this run (bound {side} {bound:g})", ACCEPTANCE)
