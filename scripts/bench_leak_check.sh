@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Count the packets a bench sends onto a LAN (issue 10's acceptance), in a throwaway network
+# Count the packets a bench sends onto a LAN (docs/bus.md, "Figures"), in a throwaway network
 # namespace whose only non-loopback interface is a veth "LAN": nothing else of this machine
 # sends there.  Needs root (ip netns).  Prints: idle, the default bench, stock udp_multicast.
 #   sudo bash scripts/bench_leak_check.sh [SECONDS]

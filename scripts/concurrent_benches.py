@@ -5,7 +5,7 @@ first bench's loop.  Repeated ``--rounds`` times; every run must hold.
     .venv/bin/python scripts/concurrent_benches.py --rounds 10
 
 Prints HELD / NOT HELD first (with the count of runs that latched), then one line per
-round; exit 0 only when every run of every round held.  Issue 10's acceptance starts three
+round; exit 0 only when every run of every round held.  tests/test_bench_isolation.py starts three
 at once; this staggered start is what found start-up work done under SCHED_FIFO
 (docs/realtime.md).
 """

@@ -12,7 +12,7 @@ bench_configs/families/paper_rig.toml).  Candidates are ranked by
   member; a set-point member without disturbance still swinging more than 0.1 deg peak
   to peak over the last 20 % of its record (a sustained limit cycle); and each of the
   set-point members of 5 and 10 deg (either sign) that does not settle or overshoots
-  more than 10 % (issue 13's acceptance);
+  more than 10 % (the tuned gains' acceptance, docs/model.md);
 - badness (hil/measure/claims.py): per member, sum of log(max(figure/target, 1)) over
   settling < 100 ms, overshoot < 10 %, sse < 0.5 deg (set-points), disturbance peak < 1 deg,
   sine rms error < 3 %: 0 where the paper's targets are met.

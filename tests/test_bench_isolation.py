@@ -1,4 +1,4 @@
-"""A default bench on a shared machine (issue 10's acceptance, at the level of `sma-hil run`):
+"""A default bench on a shared machine (docs/bus.md's guarantees, at the level of `sma-hil run`):
 it holds no network socket at all (so nothing of it can leave the host), another local
 user who tries every endpoint its processes hold changes nothing, and three benches at
 once do not disturb each other."""

@@ -122,7 +122,7 @@ def test_compare_refuses_bad_input_before_any_run(capsys, args, needle):
 
 @pytest.mark.parametrize("law", ["pid", "relay"])
 def test_every_preset_runs_with_each_baseline(law, tmp_path, capsys):
-    """Issue 14's acceptance: sma-hil sim with controller.law set to each baseline runs
+    """The baselines' contract: sma-hil sim with controller.law set to each baseline runs
     every preset (briefly: it must run and keep the wires safe, not perform)."""
     names = benches.names()
     assert len(names) >= 10                          # every packaged bench, not a few

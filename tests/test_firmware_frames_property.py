@@ -1,4 +1,4 @@
-"""Issue 5's property, at the level of frames: for any sequence of received frames, valid
+"""The supervisor's safety, at the level of frames: for any sequence of received frames, valid
 or not, the controller node never commands a duty outside [0, 1], never both wires, and
 never a heater from an encoder report older than the staleness limit."""
 from pathlib import Path

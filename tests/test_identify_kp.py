@@ -186,7 +186,7 @@ def test_significant_reversals_ignores_sensor_wiggles():
 # -- the measured record -------------------------------------------------------------------
 @pytest.mark.skipif(not FLEXINOL.exists(), reason="measured Flexinol record not shipped")
 def test_measured_flexinol_major_loop_fits_within_the_acceptance(tmp_path):
-    """Acceptance of issue 14: one isobaric major loop of a commercial NiTi wire, ~500
+    """The identification's acceptance: one isobaric major loop of a commercial NiTi wire, ~500
     points, K = 20: rms_pct <= 3 (published KP/Preisach fits reach 1.3-1.6 %)."""
     js = tmp_path / "fit.json"
     rc = cli.main(["identify", str(FLEXINOL), "--temp-col", "temperature_C", "--output-col",

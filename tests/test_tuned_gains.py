@@ -1,4 +1,4 @@
-"""Issue 13's acceptance on the shipped gains: ``sma-hil sim`` of the packaged paper-scale
+"""The acceptance of the shipped gains (docs/model.md): ``sma-hil sim`` of the packaged paper-scale
 bench at a 5 and a 10 deg set-point (both signs), no disturbance, with the default
 offline timing (sim.actuation_delay_s, the bridge's), settles and overshoots at most
 10 %.  The command decides through ``[acceptance]`` bounds given with ``--set``, and the

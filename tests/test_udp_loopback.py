@@ -71,7 +71,7 @@ def test_unicast_junk_to_the_port_never_reaches_the_bus():
 
 
 def test_stock_udp_multicast_dies_of_one_short_datagram():
-    """The finding of issue 10, python-can 4.6.1: why this bus exists.  If python-can
+    """The finding of docs/bus.md, python-can 4.6.1: why this bus exists.  If python-can
     fixes it, this fails: update docs/bus.md."""
     port = free_udp_port()
     with can.Bus(interface="udp_multicast", channel=GROUP, port=port, hop_limit=0) as stock:

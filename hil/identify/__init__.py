@@ -1,4 +1,4 @@
-"""Identification of a wire from measured records (tracker issue 14).
+"""Identification of a wire from measured records (docs/identify.md).
 
     kp.py       KP weights theta_ij >= 0 and the linear term m from temperature/output
                 loops: the operator's own discrete rule run over the data's temperatures

@@ -31,7 +31,7 @@ import math
 SETTLING_MAX_S = 0.100
 DISTURBANCE_MAX_DEG = 1.0
 SINE_ERROR_MAX_PCT = 3.0
-OVERSHOOT_MAX_PCT = 10.0          # the acceptance of issue 13 for the 5 and 10 deg set-points
+OVERSHOOT_MAX_PCT = 10.0          # the tuned gains' acceptance for the 5 and 10 deg set-points
 SSE_MAX_DEG = 0.5                 # "small steady-state error": below 0.5 deg
 # the maximum over a few periods of a gain set searched on them is a lucky draw of the
 # loop's cycle-to-cycle spread: the claim is judged over 10 periods at least
