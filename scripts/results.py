@@ -175,9 +175,9 @@ def plan(exe: list[str], work: Path, opts) -> list[Run]:
         runs.append(Run(f"step:{label}", ["sim", "paper_setpoint", *sets, "--json", name], name))
     runs.append(Run("compare", ["compare", "paper_setpoint", "paper_sine_10hz", "--laws",
                                 "paper,pid,relay", "--json", "compare.json"], "compare.json"))
-    runs.append(Run("run", ["run", "--duration", str(opts.run_seconds), "--json", "run.json"],
+    runs.append(Run("run", ["run", "--duration", f"{opts.run_seconds:g}", "--json", "run.json"],
                     "run.json"))
-    runs.append(Run("latency", ["latency", "--seconds", str(opts.latency_seconds), "--json",
+    runs.append(Run("latency", ["latency", "--seconds", f"{opts.latency_seconds:g}", "--json",
                                 "latency.json"], "latency.json"))
     faults = ["faults", "--json", "faults.json"] + (["--no-processes"] if opts.no_processes else [])
     runs.append(Run("faults", faults, "faults.json"))
@@ -338,7 +338,8 @@ def page(runs: dict[str, Run], when: str, wall_s: float, mach, load_end, argv) -
          else (d.get("cyclictest_note") or "not run")],
         ["round trip ratio p50, 95 % interval from the blocks",
          f"{num(d.get('round_trip_ratio_p50'))} ({num(iv[0])}–{num(iv[1])}); goal ≤ 1.3: "
-         + ("met" if (iv[1] or math.inf) <= 1.3 else "not met" if (iv[0] or 0) > 1.3
+         + ("met (the whole interval lies below it)" if (iv[1] or math.inf) <= 1.3
+            else "not met (the whole interval lies above it)" if (iv[0] or 0) > 1.3
             else "undecided (the interval crosses it)")],
         ["round trip ratio p99", num(d.get("round_trip_ratio_p99"))],
         ["own cost p50 ≤ 15 µs", "met" if d.get("goal_response_p50_within_15us") else "not met"],
