@@ -35,6 +35,7 @@ campaign extra (pip install -e '.[campaign]').
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import os
@@ -102,6 +103,48 @@ def jobs_of(chains, claims_, budget, lib, seed, temp_limit_K):
     return jobs
 
 
+def neighbours(chains) -> dict:
+    """Each cell's neighbours: the cells of its grid one step away along one axis (the
+    timing grid: rate, delay, filter, sigma; the rig grid: gap, a, P_max, k_s)."""
+    axes = {"timing": ("rate_Hz", "delay_s", "filter_Hz", "sigma_K"),
+            "rig": ("gap_K", "a_per_s", "P_W", "k_s")}
+    out: dict = {}
+    for grid, names in axes.items():
+        cells = {c for g, chain in chains if g == grid for c in chain}
+        values = {n: sorted({getattr(c, n) for c in cells}) for n in names}
+        for c in cells:
+            for n in names:
+                i = values[n].index(getattr(c, n))
+                for j in (i - 1, i + 1):
+                    if 0 <= j < len(values[n]):
+                        other = dataclasses.replace(c, **{n: values[n][j]})
+                        if other in cells:
+                            out.setdefault(c, set()).add(other)
+    return out
+
+
+def polish_jobs(chains, claims_, results, temp_limit_K):
+    """After every search: each cell runs its neighbours' best (scripts/claims_search.py,
+    ``polish``)."""
+    near = neighbours(chains)
+    jobs, seen = [], set()
+    for claim in claims_:
+        for _g, chain in chains:
+            for c in chain:
+                key = f"{claim}/{c.key}"
+                if key in seen:
+                    continue
+                seen.add(key)
+                foreign = [(o.key, results[f"{claim}/{o.key}"][kind]["search"])
+                           for o in sorted(near.get(c, ()), key=lambda o: o.key)
+                           for kind in ("nominal", "robust")]
+
+                def start(_before, c=c, claim=claim, key=key, foreign=foreign):
+                    return cs.polish(c, claim, results[key], foreign, temp_limit_K)
+                jobs.append((key, None, start))
+    return jobs
+
+
 def settings(args, budget, lib) -> dict:
     """What a cached search must have been made with to be used again."""
     return {"format": FORMAT, "seed": args.seed, "budget": budget.__dict__, "space": cs.SPACE,
@@ -158,13 +201,22 @@ def main(argv=None) -> int:
     ap.add_argument("--robust-rounds", type=int, default=cs.Budget.robust_rounds)
     ap.add_argument("--robust-per-round", type=int, default=cs.Budget.robust_per_round)
     ap.add_argument("--check-top", type=int, default=cs.Budget.check_top)
+    ap.add_argument("--polish-passes", type=int, default=2, help="after the searches, passes in "
+                    "which every cell runs its neighbours' best (default %(default)s)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--workers", type=int, default=None, help="Dask workers (default: the cores)")
-    ap.add_argument("--work", required=True, help="directory of the per-cell results (resumable)")
-    ap.add_argument("--parquet", required=True)
+    ap.add_argument("--work", help="directory of the per-cell results (resumable); required")
+    ap.add_argument("--parquet", help="the map's rows; required")
     ap.add_argument("--tables", help="write the markdown tables here")
     ap.add_argument("--plots", help="directory for the heatmaps and delay budgets")
+    ap.add_argument("--cost", action="store_true", help="measure one simulation per loop rate "
+                    "and claim (the timing grid's rig, the packaged gains; median of 3) and "
+                    "estimate the map's CPU time, then stop")
     args = ap.parse_args(argv)
+    if args.cost:
+        return cost(args)
+    if not (args.work and args.parquet):
+        ap.error("--work and --parquet are required (or --cost)")
     try:
         import distributed  # noqa: F401
         import pyarrow  # noqa: F401
@@ -203,37 +255,49 @@ def main(argv=None) -> int:
                             + list(cs.CLAIMS[claim].sets))
         jobs = jobs_of(chains, claims_, budget, lib, args.seed, base.thermal.temp_limit_K)
         sets = settings(args, budget, lib)
+        if args.polish_passes < 0:
+            raise ValueError(f"--polish-passes: {args.polish_passes} is negative")
         cells_dir = Path(args.work) / "cells"
-        cached = load_cache(cells_dir, sets)
+        polish_dirs = [Path(args.work) / ("polish" if i == 0 else f"polish{i + 1}")
+                       for i in range(args.polish_passes)]
+        caches = [load_cache(d, sets) for d in [cells_dir] + polish_dirs]
     except (ValueError, OSError, KeyError, ConfigError) as err:
         print(f"claims_map: {err}", file=sys.stderr)
         return 2
-    todo = sum(1 for k, _a, _s in jobs if k not in cached)
-    print(f"claims_map: {len(jobs)} searches ({len(jobs) - todo} on disk), "
-          f"budget {budget.__dict__}", file=sys.stderr, flush=True)
-    results = {k: cached[k] for k, _a, _s in jobs if k in cached}
-    if todo:
-        t_run = time.perf_counter()
-        done_n = [0]
+    results = {}
+    stages = [("searches", cells_dir, caches[0], lambda: jobs)] + [
+        (f"polish passes ({i + 1} of {len(polish_dirs)})", d, caches[i + 1],
+         lambda: polish_jobs(chains, claims_, results, base.thermal.temp_limit_K))
+        for i, d in enumerate(polish_dirs)]
+    for what, where, have, make in stages:
+        these = make()
+        todo = sum(1 for k, _a, _s in these if k not in have)
+        print(f"claims_map: {len(these)} {what} ({len(these) - todo} on disk), "
+              f"budget {budget.__dict__}", file=sys.stderr, flush=True)
+        got = {k: have[k] for k, _a, _s in these if k in have}
+        if todo:
+            t_run, done_n = time.perf_counter(), [0]
 
-        def done(key, result):
-            write_cache(cells_dir, key, result, sets)
-            results[key] = result
-            done_n[0] += 1
-            el = time.perf_counter() - t_run
-            print(f"claims_map: {done_n[0]}/{todo} {key} ({el:.0f} s, "
-                  f"~{el / done_n[0] * (todo - done_n[0]):.0f} s left)", file=sys.stderr, flush=True)
-        try:
-            with Cluster(args.workers) as cl:
-                cs.Driver(cl.client, cl.workers).run(jobs, cached, done)
-        except KeyboardInterrupt:
-            print(f"INTERRUPTED: claims map, {done_n[0]} of {todo} searches written to "
-                  f"{cells_dir}; the same command continues", flush=True)
-            return 130
+            def done(key, result, where=where, got=got, todo=todo, t_run=t_run, done_n=done_n):
+                write_cache(where, key, result, sets)
+                got[key] = result
+                done_n[0] += 1
+                el = time.perf_counter() - t_run
+                print(f"claims_map: {done_n[0]}/{todo} {key} ({el:.0f} s, ~"
+                      f"{el / done_n[0] * (todo - done_n[0]):.0f} s left)", file=sys.stderr, flush=True)
+            try:
+                with Cluster(args.workers) as cl:
+                    cs.Driver(cl.client, cl.workers).run(these, have, done)
+            except KeyboardInterrupt:
+                print(f"INTERRUPTED: claims map, {done_n[0]} of {todo} {what} written to "
+                      f"{where}; the same command continues", flush=True)
+                return 130
+        results = got                   # each polish pass's records replace the stage before
     rows = rep.rows([results[k] for k, _a, _s in jobs], grids)
     wall = time.perf_counter() - t0
     meta = {"command": " ".join(["scripts/claims_map.py"] + (argv if argv is not None else sys.argv[1:])),
-            "settings": json.dumps(sets), "wall_s_this_run": f"{wall:.0f}"}
+            "settings": json.dumps(sets),
+            "wall_s_of_this_invocation": f"{wall:.0f} (searches already on disk are not run again)"}
     rep.write_parquet(args.parquet, rows, meta)
     outputs = [args.parquet, f"{cells_dir}/ ({len(results)} searches)"]
     if args.tables:
@@ -244,8 +308,9 @@ def main(argv=None) -> int:
         outputs += rep.plots(rows, Path(args.plots), args)
     causes: dict[str, int] = {}
     for r in results.values():
-        for k, n in r["causes"].items():
-            causes[k] = causes.get(k, 0) + n
+        for part in (r["causes"], r["polish"]["causes"]):
+            for k, n in part.items():
+                causes[k] = causes.get(k, 0) + n
     broken = causes.get("error", 0)
     runs = sum(causes.values())
     print(("HELD" if not broken else "NOT HELD") + f": claims map, {len(results)} searches, "
@@ -260,6 +325,45 @@ def main(argv=None) -> int:
                   f"{best['checked']:.3g} (checked) at {best['key']}")
     print("outputs   " + ", ".join(outputs))
     return 0 if not broken else 1
+
+
+def cost(args) -> int:
+    """The cost of one simulation at each loop rate, for each claim's record, and what
+    the map's searches would take on one core at that cost (a search runs about
+    ``runs_per_search`` simulations: its draws, rounds, variants and checks; the checks'
+    longer records and halved steps cost about twice a nominal run)."""
+    import statistics
+    from hil.bench import benches
+    from hil.campaign import engine
+    bench_file, raw = engine.parse_bench(cs.BENCH)
+    lib = cs.library([benches.resolve("paper_setpoint")])
+    b = cs.Budget(args.draws, args.rounds, args.per_round, args.robust_top, args.robust_rounds,
+                  args.robust_per_round, args.check_top)
+    variants = len(cs.VARIANTS)
+    nominal = 2 + b.draws + b.rounds * b.per_round + 6          # the library, the previous cell's
+    checks = b.check_top * 2 + b.check_top * (2 + variants)
+    runs = nominal + b.robust_top * variants + b.robust_rounds * b.robust_per_round * (1 + variants)
+    g, a, p = (float(x) for x in args.timing_rig.split(":"))
+    claims_ = [c.strip() for c in args.claims.split(",") if c.strip()]
+    per: dict = {}
+    print(f"cost of one simulation (median of 3, wall), {os.cpu_count()} cores, load "
+          f"{os.getloadavg()[0]:.1f}:")
+    for rate in floats(args.rates):
+        cell = cs.Cell(rate, 2e-4, 2000.0, 5.0, g, a, p, args.timing_ks)
+        for claim in claims_:
+            sets = cell.sets() + cs.gain_sets(lib[0], cell.P_W) + list(cs.CLAIMS[claim].sets)
+            engine.run_sample(bench_file, raw, sets)                   # compiled, cached
+            w = statistics.median(engine.run_sample(bench_file, raw, sets)["wall_time_s"]
+                                  for _ in range(3))
+            per[rate, claim] = w
+            print(f"  {rate / 1e3:g} kHz  {claim:<12} {w * 1e3:7.1f} ms")
+    chains = chains_of(args)
+    cells = {c for _g, chain in chains for c in chain}
+    total = sum((runs + 2 * checks) * per.get((c.rate_Hz, claim), max(per.values()))
+                for c in cells for claim in claims_)
+    print(f"estimate: {len(cells)} cells x {len(claims_)} claims, ~{runs + checks} runs a search "
+          f"({checks} checks at twice the cost): {total:.0f} s of one core at these costs")
+    return 0
 
 
 if __name__ == "__main__":

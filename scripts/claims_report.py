@@ -51,8 +51,11 @@ def rows(results: list[dict], grids: dict) -> list[dict]:
                    "nominal_rms_pct": best_row.get("tracking_error_rms_pct"),
                    "nominal_unsettled_windows": best_row.get("disturbance_unsettled_windows"),
                    "nominal_max_wire_temp_K": best_row.get("max_wire_temp_K"),
-                   "runs": res["runs"], "candidates": res["candidates"], "warm": res["warm"],
-                   **{f"runs_{c}": res["causes"].get(c, 0) for c in CAUSES},
+                   "runs": res["runs"] + res["polish"]["runs"], "candidates": res["candidates"],
+                   "warm": res["warm"], "polish_tried": res["polish"]["tried"],
+                   "found_in": rec.get("found_in", cell.key),
+                   **{f"runs_{c}": res["causes"].get(c, 0) + res["polish"]["causes"].get(c, 0)
+                      for c in CAUSES},
                    "command": rec["command"]}
             out.append(row)
     return out
@@ -218,6 +221,7 @@ def plots(rows_, outdir: Path, args) -> list[str]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker  # noqa: F401 - the budget's axis labels
     from matplotlib.patches import Rectangle
     out = []
     tr = timing_rows(rows_)
@@ -254,7 +258,7 @@ def plots(rows_, outdir: Path, args) -> list[str]:
                 x, y = delays.index(BRIDGE_DELAY_S), rates.index(BRIDGE_RATE_HZ)
                 ax.axvline(x, color="k", lw=0.8, ls=":")
                 ax.add_patch(Rectangle((x - 0.5, y - 0.5), 1, 1, fill=False, lw=2, ec="k"))
-                ax.text(x, y - 0.62, "bridge", fontsize=6, ha="center", va="top")
+                ax.text(x, y + 0.42, "bridge", fontsize=6, ha="center", va="top")
             ax.set_title(f"{kind}, " + ("best of every filter and σ" if filt is None
                                         else f"rate filter {filt:g} Hz (best σ)"), fontsize=8)
         _colorbar(fig, im, axes.ravel().tolist(), claim)
@@ -267,25 +271,32 @@ def plots(rows_, outdir: Path, args) -> list[str]:
         plt.close(fig)
         out.append(str(path))
 
-        fig, axes = plt.subplots(1, 2, squeeze=False, constrained_layout=True, figsize=(10, 3.8))
+        # the delay budget: the figure against the delay at each loop rate; a claim's
+        # budget at a rate is where its line crosses the threshold
+        fig, axes = plt.subplots(1, 2, squeeze=False, constrained_layout=True, figsize=(10, 3.9))
         for ax, kind in zip(axes[0], ("nominal", "robust")):
-            for filt in [None] + filters:
+            xs = range(len(delays))
+            for rate in rates:
                 ys = []
-                for rate in rates:
-                    d, _b = budget(rows_, claim, kind, rate, **({} if filt is None else {"filter_Hz": filt}))
-                    ys.append(np.nan if d is None else d * 1e3)
-                ax.plot(range(len(rates)), ys, "o-" if filt is None else ".--",
-                        lw=2 if filt is None else 1,
-                        label="best of all" if filt is None else f"rate filter {filt:g} Hz")
-            ax.axhline(BRIDGE_DELAY_S * 1e3, color="k", ls=":", lw=1)
-            ax.text(0, BRIDGE_DELAY_S * 1e3, " bridge p50 ~0.2 ms", fontsize=7, va="bottom")
-            ax.set_xticks(range(len(rates)), [f"{r / 1e3:g}" for r in rates])
-            ax.set_xlim(-0.3, len(rates) - 0.7)
-            ax.set_ylim(-0.02, max(delays) * 1e3 * 1.1)
-            ax.set_xlabel("loop rate [kHz]")
-            ax.set_ylabel("largest delay at which it holds [ms]")
-            ax.set_title(f"{claim}, {kind} (missing: holds at no delay)", fontsize=9)
-            ax.legend(fontsize=7)
+                for d in delays:
+                    r = _best(tr, claim=claim, kind=kind, rate_Hz=rate, delay_s=d)
+                    ys.append(r["checked"] if r and math.isfinite(r["checked"]) else np.nan)
+                ax.plot(xs, ys, "o-", label=f"{rate / 1e3:g} kHz")
+            ax.axhline(thr, color="k", lw=1.5)
+            ax.text(0, thr, f" threshold {_fmt(thr, claim)} {UNIT[claim]}", fontsize=7, va="bottom")
+            if BRIDGE_DELAY_S in delays:
+                x = delays.index(BRIDGE_DELAY_S)
+                ax.axvline(x, color="k", ls=":", lw=1)
+                ax.text(x, thr, " bridge p50 ~0.2 ms", fontsize=7, rotation=90, va="bottom")
+            ax.set_yscale("log")
+            ax.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+            ax.yaxis.set_minor_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+            ax.set_xticks(list(xs), [f"{d * 1e3:g}" for d in delays])
+            ax.set_xlabel("actuation delay [ms]")
+            ax.set_ylabel(f"best checked figure [{UNIT[claim]}]")
+            ax.set_title(f"{claim}, {kind}: best of every filter and σ (missing: no figure)",
+                         fontsize=9)
+            ax.legend(fontsize=7, title="loop rate", title_fontsize=7)
         path = outdir / f"claims_{claim}_budget.png"
         fig.savefig(path, dpi=90)
         plt.close(fig)

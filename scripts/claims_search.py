@@ -318,6 +318,93 @@ def search(cell: Cell, claim: str, budget: Budget, seed: int, lib: list[dict],
                      "why": {t: w for t, (_v, w, _r) in c["runs"].items()}} for c in cands]}
 
 
+def polish(cell: Cell, claim: str, own: dict, foreign: list[tuple[str, dict]],
+           temp_limit_K: float):
+    """Generator: the best gains of neighbouring cells (``foreign``: (their key, the
+    search's quantities)) run in this cell, after every search has finished, so that a
+    good gain set found one grid step away is not missed here by the luck of a search.
+    Lazy: a candidate's checks run only when its nominal (or robust) figure is below this
+    cell's checked one.  Returns ``own`` with its nominal / robust record replaced where
+    a foreign candidate's checked figure is lower, and ``polish``: what was tried."""
+    cl = CLAIMS[claim]
+    variants = [v for v, _ in VARIANTS]
+    seen, cands, causes = set(), [], {}
+    for src, g in foreign:
+        k = tuple(round(g[n], 12) for n, _lo, _hi in SPACE)
+        if k not in seen:
+            seen.add(k)
+            cands.append({"i": len(cands), "gains": g, "runs": {}, "from": src})
+
+    def run(pairs):
+        todo = [(c, t) for c, t in pairs if t not in c["runs"]]
+        rows = yield [_sets(cell, cl, c, t) for c, t in todo]
+        for (c, t), row in zip(todo, rows):
+            v, why = score(claim, row, temp_limit_K)
+            causes[why] = causes.get(why, 0) + 1
+            c["runs"][t] = (v, why, {k: row.get(k) for k in KEEP})
+
+    def fig(c, t):
+        return c["runs"][t][0]
+
+    def robust(c):
+        return max(fig(c, t) for t in ["nominal"] + variants)
+
+    def checked_nominal(c):
+        return max(fig(c, t) for t in ("nominal", "half|nominal", "long|nominal"))
+
+    def checked_robust(c):
+        return max([robust(c), fig(c, "half|nominal"), fig(c, "long|nominal")]
+                   + [fig(c, f"long|{v}") for v in variants])
+
+    out = dict(own)
+    n_best, r_best = own["nominal"]["checked"], own["robust"]["checked"]
+    yield from run((c, "nominal") for c in cands)
+    hope_n = [c for c in cands if fig(c, "nominal") < n_best]
+    hope_r = [c for c in cands if fig(c, "nominal") < r_best]
+    yield from run([(c, t) for c in hope_n for t in ("half|nominal", "long|nominal")]
+                   + [(c, v) for c in hope_r for v in variants])
+    hope_r = [c for c in hope_r if robust(c) < r_best]
+    yield from run((c, t) for c in hope_r for t in ["half|nominal", "long|nominal"]
+                   + [f"long|{v}" for v in variants])
+    improved = {}
+    for kind, hope, checked, best in (("nominal", hope_n, checked_nominal, n_best),
+                                      ("robust", hope_r, checked_robust, r_best)):
+        if hope:
+            c = min(hope, key=lambda c: (checked(c), c["i"]))
+            if checked(c) < best:
+                out[kind] = _record(cell, cl, c, checked(c),
+                                    fig(c, "nominal") if kind == "nominal" else robust(c))
+                out[kind]["found_in"] = c["from"]
+                improved[kind] = c["from"]
+    before = own.get("polish", {"tried": 0, "runs": 0, "causes": {}, "improved": []})
+    if isinstance(before["improved"], dict):     # a single pass's record
+        before = dict(before, improved=[before["improved"]])
+    total = dict(before["causes"])
+    for k, n in causes.items():
+        total[k] = total.get(k, 0) + n
+    out["polish"] = {"tried": before["tried"] + len(cands),
+                     "runs": before["runs"] + sum(causes.values()), "causes": total,
+                     "improved": list(before["improved"]) + [improved]}
+    return out
+
+
+def _sets(cell: Cell, cl: Claim, c: dict, tag: str) -> list[str]:
+    """The --set texts of candidate ``c``'s run ``tag`` (as in ``search``)."""
+    return (cell.sets(cell.plant_dt_s / 2 if tag.startswith("half") else None)
+            + gain_sets(c["gains"], cell.P_W)
+            + list(cl.long if tag.startswith("long") else cl.sets)
+            + list(dict(VARIANTS).get(tag.split("|")[-1], ())))
+
+
+def _record(cell: Cell, cl: Claim, c: dict, checked: float, figure: float) -> dict:
+    figs = {t: v for t, (v, _w, _r) in c["runs"].items()}
+    return {"candidate": c["i"], "gains": gains(c["gains"], cell.P_W), "search": c["gains"],
+            "figure": figure, "checked": checked, "figures": figs,
+            "worst_run": max(figs, key=lambda t: (figs[t], t)),
+            "rows": {t: r for t, (_v, _w, r) in c["runs"].items()},
+            "command": command(_sets(cell, cl, c, "nominal"))}
+
+
 # the columns of a run's row kept in a cell's record (the figures the map reports)
 KEEP = ("status", "error", "supervisor_first_fault", "settling_time_s", "overshoot_pct",
         "steady_state_error_deg", "disturbance_peak_deg", "disturbance_unsettled_windows",
