@@ -94,8 +94,9 @@ def test_claims_map_searches_each_cell_resumes_and_writes_its_outputs(tmp_path):
     # 0 ms, gap 4 K): 3 cells x 2 claims, each a search written to the work directory
     assert r.stdout.startswith("HELD: claims map, 6 searches"), r.stdout
     assert len(list((work / "cells").glob("*/*.json"))) == 6
-    # then each cell runs its neighbours' best (the polish pass), also written
+    # then each cell runs its neighbours' best (two polish passes), each written too
     assert len(list((work / "polish").glob("*/*.json"))) == 6
+    assert len(list((work / "polish2").glob("*/*.json"))) == 6
     t = pq.read_table(out).to_pylist()
     assert len(t) == 12 and {x["kind"] for x in t} == {"nominal", "robust"}
     for x in t:
@@ -113,7 +114,8 @@ def test_claims_map_searches_each_cell_resumes_and_writes_its_outputs(tmp_path):
     # again: every search is read back from disk, and the same figures come out
     r2 = script("claims_map.py", *args)
     assert r2.returncode == 0 and "6 searches (6 on disk)" in r2.stderr, r2.stderr
-    assert "6 polish passes (6 on disk)" in r2.stderr
+    assert "6 polish passes (1 of 2) (6 on disk)" in r2.stderr
+    assert "6 polish passes (2 of 2) (6 on disk)" in r2.stderr
     t2 = pq.read_table(out).to_pylist()
     assert [x["checked"] for x in t2] == [x["checked"] for x in t]
     # other settings in the same directory: refused, not mixed
