@@ -308,7 +308,7 @@ def main(argv=None) -> int:
         outputs += rep.plots(rows, Path(args.plots), args)
     causes: dict[str, int] = {}
     for r in results.values():
-        for part in (r["causes"], r["polish"]["causes"]):
+        for part in (r["causes"], r.get("polish", {}).get("causes", {})):
             for k, n in part.items():
                 causes[k] = causes.get(k, 0) + n
     broken = causes.get("error", 0)

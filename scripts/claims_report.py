@@ -20,11 +20,21 @@ UNIT = {"disturbance": "deg", "sine_10hz": "%", "settling": "s"}
 
 
 def rows(results: list[dict], grids: dict) -> list[dict]:
+    """One row per (cell, claim, kind = nominal / robust): the cell (``key``, its grids,
+    rate, delay, filter, sigma, gap and the gap measured on the operator, a, P_max, k_s);
+    ``threshold``; ``figure`` (the best gain set's, nominal or the worst over the rig
+    variants), ``figure_half_step``, ``figure_long``, ``checked`` (the worst of those and,
+    robust, of every variant at both record lengths) and ``worst_run`` (which run it is);
+    ``holds`` (checked < threshold); the gains as bench keys and as searched, the band in
+    rate quanta; the best run's rms / unsettled windows / hottest wire; ``runs`` and
+    ``runs_<cause>`` (every run of the cell's search and polish passes); ``found_in``
+    (the cell whose search found the gains); ``command`` (the nominal run, ``sma-hil sim``)."""
     from hil.bench import benches, build, config
     base = benches.resolve(cs.BENCH)
     out = []
     for res in results:
         cell = cs.Cell(**res["cell"])
+        pol = res.get("polish", {"runs": 0, "tried": 0, "causes": {}})   # no polish pass
         cfg = config.load(base, cell.sets())
         quantum = build.rate_quantum(cfg)
         for kind in ("nominal", "robust"):
@@ -33,6 +43,9 @@ def rows(results: list[dict], grids: dict) -> list[dict]:
             long_tags = [t for t in figs if t.startswith("long|")]
             if kind == "nominal":
                 long_tags = ["long|nominal"]
+            # the runs the checked figure is the worst of
+            judged = ["nominal", "half|nominal"] + long_tags + (
+                [v for v, _ in cs.VARIANTS] if kind == "robust" else [])
             best_row = rec["rows"]["nominal"]
             g = rec["gains"]
             row = {"key": cell.key, "claim": res["claim"], "kind": kind,
@@ -41,7 +54,8 @@ def rows(results: list[dict], grids: dict) -> list[dict]:
                    "threshold": res["threshold"], "figure": rec["figure"], "checked": rec["checked"],
                    "holds": rec["checked"] < res["threshold"],
                    "figure_half_step": figs["half|nominal"],
-                   "figure_long": max(figs[t] for t in long_tags), "worst_run": rec["worst_run"],
+                   "figure_long": max(figs[t] for t in long_tags),
+                   "worst_run": max(judged, key=lambda t: (figs[t], t)),
                    **{k: g[f"controller.{k}"] for k in GAIN_COLUMNS},
                    "kp_per_W": rec["search"]["kp_per_W"], "lead_s": rec["search"]["lead_s"],
                    # the band at rest, z = lambda e, in rate quanta (the boundary-layer
@@ -51,10 +65,10 @@ def rows(results: list[dict], grids: dict) -> list[dict]:
                    "nominal_rms_pct": best_row.get("tracking_error_rms_pct"),
                    "nominal_unsettled_windows": best_row.get("disturbance_unsettled_windows"),
                    "nominal_max_wire_temp_K": best_row.get("max_wire_temp_K"),
-                   "runs": res["runs"] + res["polish"]["runs"], "candidates": res["candidates"],
-                   "warm": res["warm"], "polish_tried": res["polish"]["tried"],
+                   "runs": res["runs"] + pol["runs"], "candidates": res["candidates"],
+                   "warm": res["warm"], "polish_tried": pol["tried"],
                    "found_in": rec.get("found_in", cell.key),
-                   **{f"runs_{c}": res["causes"].get(c, 0) + res["polish"]["causes"].get(c, 0)
+                   **{f"runs_{c}": res["causes"].get(c, 0) + pol["causes"].get(c, 0)
                       for c in CAUSES},
                    "command": rec["command"]}
             out.append(row)
