@@ -19,11 +19,15 @@ In every cell and for every claim (``--claims``) a seeded search tunes the gains
 claim's own figure, nominally and as the worst over rigs a few % off, and checks the best
 on the halved plant step and a longer record (scripts/claims_search.py says how).  The
 searches of one chain (the delays of one rate, filter and sigma, ascending; the gaps of
-one rig-grid column) start from the best of the cell before them.
+one rig-grid column) start from the best of the cell before them; after every search,
+``--polish-passes`` passes run each cell's grid neighbours' best in it (a neighbour's
+gain set replaces the cell's where its checked figure is lower).  ``--cost`` measures
+one simulation per loop rate first and estimates the map's CPU time.
 
-Resumable: each finished search is written to ``--work``/cells/ at once, and a run with
-the same settings reads those back instead of running them again (a run with other
-settings in the same directory is refused).  Outputs: ``--parquet`` one row per (cell,
+Resumable: each finished search is written to ``--work``/cells/ (a polish pass's to
+polish/, polish2/, ...) at once, and a run with the same settings reads those back
+instead of running them again (a run with other settings in the same directory is
+refused).  Outputs: ``--parquet`` one row per (cell,
 claim, nominal / robust) with the figure, the checked figure, whether the claim holds,
 the gains, the runs by cause, and the ``sma-hil sim`` command of the best; ``--tables``
 the markdown tables of docs/model.md; ``--plots`` the heatmaps and delay budgets
@@ -224,6 +228,7 @@ def main(argv=None) -> int:
         print("claims_map: needs the campaign extra: pip install -e '.[campaign]'", file=sys.stderr)
         return 2
     from campaign_runs import Cluster
+    from claims_driver import Driver
     import claims_report as rep
     from drivers.errors import ConfigError
     from hil.bench import benches, config
@@ -287,7 +292,7 @@ def main(argv=None) -> int:
                       f"{el / done_n[0] * (todo - done_n[0]):.0f} s left)", file=sys.stderr, flush=True)
             try:
                 with Cluster(args.workers) as cl:
-                    cs.Driver(cl.client, cl.workers).run(these, have, done)
+                    Driver(cl.client, cl.workers).run(these, have, done)
             except KeyboardInterrupt:
                 print(f"INTERRUPTED: claims map, {done_n[0]} of {todo} {what} written to "
                       f"{where}; the same command continues", flush=True)

@@ -5,8 +5,8 @@ spring k_s) with a timing (loop rate, actuation delay, the encoder's rate-filter
 corner).  For each cell and claim (hil/measure/claims.py) :func:`search` runs a seeded
 search on the claim's own figure (the maximum the claim is judged on):
 
-1. ``draws`` log-uniform draws over the gains (``SPACE``), and the packaged presets'
-   gains (``library``);
+1. ``draws`` log-uniform draws over the gains (``SPACE``), the packaged presets' gains
+   (``library``) and the best of the cell before it in its chain (``warm``);
 2. ``rounds`` rounds of ``per_round`` log-normal perturbations of the best four by the
    nominal figure (spread halving each round);
 3. the best ``robust_top`` distinct candidates run on every rig variant
@@ -20,6 +20,9 @@ search on the claim's own figure (the maximum the claim is judged on):
    robust ranking) on every variant too.  A candidate's checked figure is the largest
    of its figures over those runs; the cell's is the least checked figure among them.
 
+6. later, after every search (:func:`polish`): the best of the cell's grid neighbours,
+   run and checked here, replacing the cell's where its checked figure is lower.
+
 A claim holds in a cell (nominally, or robustly) when that checked figure is below the
 claim's threshold.  A run that is refused by the bench (``invalid``), latches a
 supervisor fault (``fault``), heats a wire to its limit (``hot``), has a disturbance
@@ -32,8 +35,8 @@ The gains are searched as (lambda, proportional band, k_p / P_max, k_d / k_p, th
 derivative filter's corner): the duty is w / P_max and the phase lead is k_d / k_p, so
 these carry from one P_max to another.  The search is a generator: it yields the runs it
 needs (lists of ``--set`` texts for the base bench) and receives their result rows (the
-campaign engine's, ``hil.campaign.engine.run_sample``); :class:`Driver` runs many
-searches at once on a Dask cluster through ``hil.campaign.engine.run_batch``.
+campaign engine's, ``hil.campaign.engine.run_sample``); scripts/claims_driver.py runs
+many searches at once on a Dask cluster through ``hil.campaign.engine.run_batch``.
 """
 from __future__ import annotations
 
@@ -410,76 +413,3 @@ KEEP = ("status", "error", "supervisor_first_fault", "settling_time_s", "oversho
         "steady_state_error_deg", "disturbance_peak_deg", "disturbance_unsettled_windows",
         "tracking_error_max_pct", "tracking_error_rms_pct", "sine_periods", "amplitude_ratio",
         "phase_lag_deg", "max_wire_temp_K")
-
-
-class Driver:
-    """Many searches at once on a Dask client.  ``jobs``: (key, after, start) in a
-    dependency order, ``after`` the key whose result the job waits for (or None) and
-    ``start(result of after or None)`` the job's search generator.  Each search's request
-    is cut into tasks of at most ``batch`` runs (``hil.campaign.engine.run_batch``); a
-    search resumes when all of its request's rows are back; ``done(key, result)`` is
-    called as each finishes.  ``cached``: results already on disk (not run again)."""
-
-    def __init__(self, client, workers: int, batch: int = 8, active: int | None = None):
-        self.client, self.batch = client, batch
-        self.active = active or 8 * workers
-
-    def run(self, jobs, cached: dict, done) -> None:
-        from distributed import as_completed
-        from hil.campaign import engine
-        results = dict(cached)
-        waiting = [(k, after, start) for k, after, start in jobs if k not in results]
-        live: dict = {}                    # key -> [generator, rows, tasks left]
-        futures: dict = {}
-        ac = as_completed()
-
-        def send(key, gen, rows):
-            while True:
-                try:
-                    req = gen.send(rows) if rows is not None else next(gen)
-                except StopIteration as stop:
-                    live.pop(key, None)
-                    results[key] = stop.value
-                    done(key, stop.value)
-                    return
-                if req:
-                    break
-                rows = []                  # nothing to run (all cached): answer at once
-            chunks = [req[i:i + self.batch] for i in range(0, len(req), self.batch)]
-            live[key] = [gen, [None] * len(req), len(chunks)]
-            for j, ch in enumerate(chunks):
-                work = tuple((j * self.batch + i, tuple(ov)) for i, ov in enumerate(ch))
-                f = self.client.submit(engine.run_batch, BENCH, work, pure=False)
-                futures[f] = (key, [i for i, _ov in work])
-                ac.add(f)
-
-        def refill():
-            started = True
-            while started and len(live) < self.active:
-                started = False           # a search that ends at once can free others
-                for i, (key, after, start) in enumerate(waiting):
-                    if after is None or after in results:
-                        waiting.pop(i)
-                        send(key, start(results.get(after)), None)
-                        started = True
-                        break
-
-        refill()
-        while futures or waiting:
-            if not futures:
-                raise RuntimeError(f"{len(waiting)} searches wait for results that never come "
-                                   f"(first: {waiting[0][0]} after {waiting[0][1]})")
-            f = next(ac)
-            key, indices = futures.pop(f)
-            gen, rows, left = live[key]
-            if f.status == "finished":
-                res = f.result()
-            else:                          # a lost batch: every run in it says so
-                res = [dict(engine.lost_row("batch lost: " + engine.one_line(f.exception())),
-                            index=i) for i in indices]
-            for r in res:
-                rows[r["index"]] = r
-            live[key][2] = left - 1
-            if left - 1 == 0:
-                send(key, gen, rows)
-            refill()
