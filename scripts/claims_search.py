@@ -5,8 +5,8 @@ spring k_s) with a timing (loop rate, actuation delay, the encoder's rate-filter
 corner).  For each cell and claim (hil/measure/claims.py) :func:`search` runs a seeded
 search on the claim's own figure (the maximum the claim is judged on):
 
-1. ``draws`` log-uniform draws over the gains (``SPACE``), and the packaged presets'
-   gains (``library``);
+1. ``draws`` log-uniform draws over the gains (``SPACE``), the packaged presets' gains
+   (``library``) and the best of the cell before it in its chain (``warm``);
 2. ``rounds`` rounds of ``per_round`` log-normal perturbations of the best four by the
    nominal figure (spread halving each round);
 3. the best ``robust_top`` distinct candidates run on every rig variant
@@ -20,6 +20,9 @@ search on the claim's own figure (the maximum the claim is judged on):
    robust ranking) on every variant too.  A candidate's checked figure is the largest
    of its figures over those runs; the cell's is the least checked figure among them.
 
+6. later, after every search (:func:`polish`): the best of the cell's grid neighbours,
+   run and checked here, replacing the cell's where its checked figure is lower.
+
 A claim holds in a cell (nominally, or robustly) when that checked figure is below the
 claim's threshold.  A run that is refused by the bench (``invalid``), latches a
 supervisor fault (``fault``), heats a wire to its limit (``hot``), has a disturbance
@@ -32,8 +35,8 @@ The gains are searched as (lambda, proportional band, k_p / P_max, k_d / k_p, th
 derivative filter's corner): the duty is w / P_max and the phase lead is k_d / k_p, so
 these carry from one P_max to another.  The search is a generator: it yields the runs it
 needs (lists of ``--set`` texts for the base bench) and receives their result rows (the
-campaign engine's, ``hil.campaign.engine.run_sample``); :class:`Driver` runs many
-searches at once on a Dask cluster through ``hil.campaign.engine.run_batch``.
+campaign engine's, ``hil.campaign.engine.run_sample``); scripts/claims_driver.py runs
+many searches at once on a Dask cluster through ``hil.campaign.engine.run_batch``.
 """
 from __future__ import annotations
 
@@ -318,81 +321,95 @@ def search(cell: Cell, claim: str, budget: Budget, seed: int, lib: list[dict],
                      "why": {t: w for t, (_v, w, _r) in c["runs"].items()}} for c in cands]}
 
 
+def polish(cell: Cell, claim: str, own: dict, foreign: list[tuple[str, dict]],
+           temp_limit_K: float):
+    """Generator: the best gains of neighbouring cells (``foreign``: (their key, the
+    search's quantities)) run in this cell, after every search has finished, so that a
+    good gain set found one grid step away is not missed here by the luck of a search.
+    Lazy: a candidate's checks run only when its nominal (or robust) figure is below this
+    cell's checked one.  Returns ``own`` with its nominal / robust record replaced where
+    a foreign candidate's checked figure is lower, and ``polish``: what was tried."""
+    cl = CLAIMS[claim]
+    variants = [v for v, _ in VARIANTS]
+    seen, cands, causes = set(), [], {}
+    for src, g in foreign:
+        k = tuple(round(g[n], 12) for n, _lo, _hi in SPACE)
+        if k not in seen:
+            seen.add(k)
+            cands.append({"i": len(cands), "gains": g, "runs": {}, "from": src})
+
+    def run(pairs):
+        todo = [(c, t) for c, t in pairs if t not in c["runs"]]
+        rows = yield [_sets(cell, cl, c, t) for c, t in todo]
+        for (c, t), row in zip(todo, rows):
+            v, why = score(claim, row, temp_limit_K)
+            causes[why] = causes.get(why, 0) + 1
+            c["runs"][t] = (v, why, {k: row.get(k) for k in KEEP})
+
+    def fig(c, t):
+        return c["runs"][t][0]
+
+    def robust(c):
+        return max(fig(c, t) for t in ["nominal"] + variants)
+
+    def checked_nominal(c):
+        return max(fig(c, t) for t in ("nominal", "half|nominal", "long|nominal"))
+
+    def checked_robust(c):
+        return max([robust(c), fig(c, "half|nominal"), fig(c, "long|nominal")]
+                   + [fig(c, f"long|{v}") for v in variants])
+
+    out = dict(own)
+    n_best, r_best = own["nominal"]["checked"], own["robust"]["checked"]
+    yield from run((c, "nominal") for c in cands)
+    hope_n = [c for c in cands if fig(c, "nominal") < n_best]
+    hope_r = [c for c in cands if fig(c, "nominal") < r_best]
+    yield from run([(c, t) for c in hope_n for t in ("half|nominal", "long|nominal")]
+                   + [(c, v) for c in hope_r for v in variants])
+    hope_r = [c for c in hope_r if robust(c) < r_best]
+    yield from run((c, t) for c in hope_r for t in ["half|nominal", "long|nominal"]
+                   + [f"long|{v}" for v in variants])
+    improved = {}
+    for kind, hope, checked, best in (("nominal", hope_n, checked_nominal, n_best),
+                                      ("robust", hope_r, checked_robust, r_best)):
+        if hope:
+            c = min(hope, key=lambda c: (checked(c), c["i"]))
+            if checked(c) < best:
+                out[kind] = _record(cell, cl, c, checked(c),
+                                    fig(c, "nominal") if kind == "nominal" else robust(c))
+                out[kind]["found_in"] = c["from"]
+                improved[kind] = c["from"]
+    before = own.get("polish", {"tried": 0, "runs": 0, "causes": {}, "improved": []})
+    if isinstance(before["improved"], dict):     # a single pass's record
+        before = dict(before, improved=[before["improved"]])
+    total = dict(before["causes"])
+    for k, n in causes.items():
+        total[k] = total.get(k, 0) + n
+    out["polish"] = {"tried": before["tried"] + len(cands),
+                     "runs": before["runs"] + sum(causes.values()), "causes": total,
+                     "improved": list(before["improved"]) + [improved]}
+    return out
+
+
+def _sets(cell: Cell, cl: Claim, c: dict, tag: str) -> list[str]:
+    """The --set texts of candidate ``c``'s run ``tag`` (as in ``search``)."""
+    return (cell.sets(cell.plant_dt_s / 2 if tag.startswith("half") else None)
+            + gain_sets(c["gains"], cell.P_W)
+            + list(cl.long if tag.startswith("long") else cl.sets)
+            + list(dict(VARIANTS).get(tag.split("|")[-1], ())))
+
+
+def _record(cell: Cell, cl: Claim, c: dict, checked: float, figure: float) -> dict:
+    figs = {t: v for t, (v, _w, _r) in c["runs"].items()}
+    return {"candidate": c["i"], "gains": gains(c["gains"], cell.P_W), "search": c["gains"],
+            "figure": figure, "checked": checked, "figures": figs,
+            "worst_run": max(figs, key=lambda t: (figs[t], t)),
+            "rows": {t: r for t, (_v, _w, r) in c["runs"].items()},
+            "command": command(_sets(cell, cl, c, "nominal"))}
+
+
 # the columns of a run's row kept in a cell's record (the figures the map reports)
 KEEP = ("status", "error", "supervisor_first_fault", "settling_time_s", "overshoot_pct",
         "steady_state_error_deg", "disturbance_peak_deg", "disturbance_unsettled_windows",
         "tracking_error_max_pct", "tracking_error_rms_pct", "sine_periods", "amplitude_ratio",
         "phase_lag_deg", "max_wire_temp_K")
-
-
-class Driver:
-    """Many searches at once on a Dask client.  ``jobs``: (key, after, start) in a
-    dependency order, ``after`` the key whose result the job waits for (or None) and
-    ``start(result of after or None)`` the job's search generator.  Each search's request
-    is cut into tasks of at most ``batch`` runs (``hil.campaign.engine.run_batch``); a
-    search resumes when all of its request's rows are back; ``done(key, result)`` is
-    called as each finishes.  ``cached``: results already on disk (not run again)."""
-
-    def __init__(self, client, workers: int, batch: int = 8, active: int | None = None):
-        self.client, self.batch = client, batch
-        self.active = active or 8 * workers
-
-    def run(self, jobs, cached: dict, done) -> None:
-        from distributed import as_completed
-        from hil.campaign import engine
-        results = dict(cached)
-        waiting = [(k, after, start) for k, after, start in jobs if k not in results]
-        live: dict = {}                    # key -> [generator, rows, tasks left]
-        futures: dict = {}
-        ac = as_completed()
-
-        def send(key, gen, rows):
-            while True:
-                try:
-                    req = gen.send(rows) if rows is not None else next(gen)
-                except StopIteration as stop:
-                    live.pop(key, None)
-                    results[key] = stop.value
-                    done(key, stop.value)
-                    return
-                if req:
-                    break
-                rows = []                  # nothing to run (all cached): answer at once
-            chunks = [req[i:i + self.batch] for i in range(0, len(req), self.batch)]
-            live[key] = [gen, [None] * len(req), len(chunks)]
-            for j, ch in enumerate(chunks):
-                work = tuple((j * self.batch + i, tuple(ov)) for i, ov in enumerate(ch))
-                f = self.client.submit(engine.run_batch, BENCH, work, pure=False)
-                futures[f] = (key, [i for i, _ov in work])
-                ac.add(f)
-
-        def refill():
-            started = True
-            while started and len(live) < self.active:
-                started = False           # a search that ends at once can free others
-                for i, (key, after, start) in enumerate(waiting):
-                    if after is None or after in results:
-                        waiting.pop(i)
-                        send(key, start(results.get(after)), None)
-                        started = True
-                        break
-
-        refill()
-        while futures or waiting:
-            if not futures:
-                raise RuntimeError(f"{len(waiting)} searches wait for results that never come "
-                                   f"(first: {waiting[0][0]} after {waiting[0][1]})")
-            f = next(ac)
-            key, indices = futures.pop(f)
-            gen, rows, left = live[key]
-            if f.status == "finished":
-                res = f.result()
-            else:                          # a lost batch: every run in it says so
-                res = [dict(engine.lost_row("batch lost: " + engine.one_line(f.exception())),
-                            index=i) for i in indices]
-            for r in res:
-                rows[r["index"]] = r
-            live[key][2] = left - 1
-            if left - 1 == 0:
-                send(key, gen, rows)
-            refill()
