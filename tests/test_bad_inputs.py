@@ -117,6 +117,8 @@ ROWS = [
     row("run --set a value over 64 KiB", ["run", "--set", "description=\"" + "x" * 70_000 + "\""],
         "at most 65536 allowed"),
     row("run: a bench that is a FIFO", ["run", "{fifo}.toml"], FIFO),
+    row("run: a 20 kHz bench (offline only)", ["run", "claims_sine_10hz_20khz"],
+        "at most 2000 Hz in real time"),
     row("sim: a bench that is a device", ["sim", "/dev/zero"], "is a character device, not a regular file"),
     row("sim: a bench over 1 MiB", ["sim", "{tmp}/huge.toml"], "at most 1048576 allowed"),
     row("sim: a bench that is not UTF-8", ["sim", "{tmp}/latin1.toml"], "not UTF-8"),
@@ -241,7 +243,7 @@ def files(tmp_path, monkeypatch):
 
 
 def test_the_matrix_has_every_row_of_the_issue_and_states_its_count():
-    assert len({r[0] for r in ROWS}) == len(ROWS) == 85
+    assert len({r[0] for r in ROWS}) == len(ROWS) == 86
 
 
 @pytest.mark.parametrize("row", ROWS, ids=[r[0] for r in ROWS])

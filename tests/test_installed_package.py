@@ -76,14 +76,16 @@ def refusal(raw: dict, where: str) -> str | None:
     """Why a bench cannot run here, as a word its one-line refusal must contain; None if it
     must run.  ``where``: "run" (sma-hil run, virtual rig), "realtime" or "lockstep" (the
     plugin).  From the bench's values (the schema's defaults where it has none: 1 kHz, the
-    private bus) and this machine: a controller faster than the rig's reports cannot run in
-    real time; a bus other than the private one must be there to be opened."""
+    private bus) and this machine: a controller faster than the rig's reports, or faster
+    than 2 kHz (a 0.5 ms period: the bridge's round trip at p99, docs/results.md), cannot
+    run in real time; a bus other than the private one must be there to be opened."""
     from hil.bench.schema import ControllerSection, RigSection
 
     def rate(section, cls):
         default = next(f.default for f in dataclasses.fields(cls) if f.name == "rate_Hz")
         return raw.get(section, {}).get("rate_Hz", default)
-    if rate("controller", ControllerSection) != rate("rig", RigSection):
+    if rate("controller", ControllerSection) != rate("rig", RigSection) or \
+            (where != "lockstep" and rate("controller", ControllerSection) > 2000):
         return "rate_Hz"
     if where == "lockstep":                 # the bench's processes and bus are simulated
         return None

@@ -66,16 +66,26 @@ def test_the_rest_bench_holds_cold_at_every_delay(delay_s):
     assert static <= first <= peak + math.degrees(COUNT_RAD), (static, first, peak)
 
 
-def test_a_run_shortened_below_the_hold_window_does_not_judge_the_hold_and_says_so():
-    """paper_rest's bound is on the last second: a 0.5 s run cannot measure it (not a
-    failure to hold), and the headline says it was not judged; a figure missing for
-    another reason still fails its bound."""
+def test_a_run_shortened_below_its_benchs_scenario_judges_no_acceptance_bound_and_says_so():
+    """paper_rest's bounds are on the last second of its 2 s scenario: a run cut to 0.5 s
+    (``--duration``) cannot meet or miss them fairly, so they are not judged and the
+    headline says so; at the bench's length or longer they are judged, and a figure
+    missing there (never settled) fails its bound."""
     from hil.app import verdict as vd
+    from hil.bench import benches, config
     from hil.measure.metrics import tracking_metrics
+    bench = benches.resolve("paper_rest")
+    short = config.load(bench, ["scenario.duration_s=0.5"])
+    assert config.shortened(short) == (0.5, 2.0)
+    assert config.shortened(config.load(bench)) is None
+    assert config.shortened(config.load(bench, ["scenario.duration_s=5"])) is None
     t = np.arange(0, 0.5, 1e-3)
     m = tracking_metrics(t, np.zeros_like(t), np.zeros_like(t), kind="setpoint")
     v = vd.Verdict("offline simulation")
+    vd.check_acceptance(v, short.acceptance, m, config.shortened(short))
+    assert v.checks == [] and "2 acceptance bounds not judged: the record (0.5 s) is " \
+        "shorter than the bench's scenario (2 s)" in v.judged()
+    v = vd.Verdict("offline simulation")
     vd.check_acceptance(v, {"hold_peak_to_peak_deg_max": 0.0165, "settling_time_s_max": 0.1}, m)
-    assert "hold_peak_to_peak_deg not judged: it needs a record of at least 1 s" in v.judged()
-    failed = [c.name for c in v.checks if not c.ok]
-    assert failed == ["settling_time_s"]          # missing because it never settled: fails
+    assert sorted(c.name for c in v.checks if not c.ok) == ["hold_peak_to_peak_deg",
+                                                             "settling_time_s"]

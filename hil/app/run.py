@@ -22,6 +22,7 @@ from drivers.bus import claim, open_bus
 from drivers.errors import ConfigError, SmaHilError, TransportError
 from drivers.protocol import load_protocol
 from hil.app import summary, verdict as vd
+from hil.bench import config
 from hil.app.report import deliver, plural, write_json
 from hil.measure import endurance
 from hil.measure.metrics import tracking_metrics
@@ -176,7 +177,7 @@ def run_verdict(cfg, out, node, sched, expect, args, died, signum) -> vd.Verdict
               f">= {100 * vd.MIN_STEPPED_FRACTION:g} %", f"the controller stepped on "
               f"{100 * frac:.1f} % of {plural(ticks, 'tick')} (at least "
               f"{100 * vd.MIN_STEPPED_FRACTION:g} % needed)", group="stepping")
-        vd.check_acceptance(v, cfg.acceptance, out["tracking"])
+        vd.check_acceptance(v, cfg.acceptance, out["tracking"], config.shortened(cfg))
     if "trace" in out:
         t = out["trace"]
         v.add("trace_complete", t["frames_recorded"] == t["frames_counted"],

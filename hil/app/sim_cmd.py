@@ -10,6 +10,7 @@ import dataclasses
 
 from firmware_model.dbc_facts import ControllerFault as F, ControllerState as S
 from hil.app import report, summary, verdict as vd
+from hil.bench import config
 
 
 def design_rows(b) -> dict:
@@ -36,7 +37,7 @@ def sim_verdict(cfg, m: dict, expect, what: str = "offline simulation") -> vd.Ve
     else:
         vd.check_faults(v, fault, None, expect)
     if expect is None:
-        vd.check_acceptance(v, cfg.acceptance, m)
+        vd.check_acceptance(v, cfg.acceptance, m, config.shortened(cfg))
     return v
 
 

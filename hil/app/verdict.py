@@ -175,20 +175,24 @@ def check_faults(v: Verdict, controller_fault: str, rig_fault: str | None,
               f"expected {expected} only, observed {why}", group=f"the expected fault {expected}")
 
 
-def check_acceptance(v: Verdict, acceptance: dict, metrics: dict) -> None:
+def check_acceptance(v: Verdict, acceptance: dict, metrics: dict,
+                     shortened: tuple[float, float] | None = None) -> None:
     """The bench's ``[acceptance]`` bounds (``<figure>_max`` / ``<figure>_min``); none set
-    is said in the headline.  A figure this record cannot measure (``metrics
-    ["not_measured"]``: a run shortened below what the figure needs) is not judged, and
-    the headline says so; any other missing figure fails its bound."""
+    is said in the headline.  ``shortened``: (this record's length, the bench's own) when
+    the run was made shorter than the scenario the bounds were written for (``--duration
+    0.3`` on a 2 s bench: config.shortened): then they are not judged, and the headline
+    says so, since a truncated scenario can neither meet nor miss them fairly (a hold
+    over the last second, ten sine periods, a window after the record's end)."""
     if not acceptance:
         v.note("no acceptance bounds set")
-    unmeasured = metrics.get("not_measured") or {}
+    elif shortened is not None:
+        v.note(f"{len(acceptance)} acceptance bound{'' if len(acceptance) == 1 else 's'} not "
+               f"judged: the record ({shortened[0]:g} s) is shorter than the bench's "
+               f"scenario ({shortened[1]:g} s) they are set for")
+        return
     for key, bound in acceptance.items():
         name, _, side = key.rpartition("_")
         value = metrics.get(name)
-        if value is None and name in unmeasured:
-            v.note(f"{name} not judged: it {unmeasured[name]}")
-            continue
         if value is None:
             v.add(name, False, None, f"{'<=' if side == 'max' else '>='} {bound:g}",
                   f"{name} does not exist for this run (bound {side} {bound:g})", ACCEPTANCE)

@@ -47,6 +47,14 @@ class BenchConfig:
     acceptance: dict = field(default_factory=dict)   # [acceptance]: bounds on the figures
     description: str = ""
     file: str = ""                  # the bench file itself (relative paths start from it)
+    file_duration_s: float | None = None    # the file's own scenario length (before --set)
+
+
+def shortened(cfg: BenchConfig) -> tuple[float, float] | None:
+    """(this run's scenario length, the bench file's own) when an override made the run
+    shorter than the scenario its [acceptance] bounds were written for; else None."""
+    own, now = cfg.file_duration_s, cfg.scenario.duration_s
+    return None if own is None or not now < own else (now, own)
 
 
 # the default bus: this project's private embedded bus (drivers/local_bus.py), on a
@@ -195,8 +203,22 @@ def _check_combinations(path: str, s: dict) -> None:
                           f"beyond N1 = controller.max_angle_deg ({c.max_angle_deg} deg)")
 
 
-def check_realtime(cfg: BenchConfig) -> None:
-    """What a real-time run (``run``, ``rig``) needs beyond an offline one."""
+# The fastest loop the bridge closes in real time: its period must hold the round trip
+# report -> command, which is about 0.2 ms at p50 and 0.5 ms at p99 on the 2-vCPU machines
+# measured (docs/results.md, `sma-hil latency`), so 0.5 ms.  Faster loops are for the
+# offline simulator (the claims map's 20 kHz presets) or an inner loop on the rig's MCU.
+REALTIME_MAX_RATE_HZ = 2000.0
+
+
+def check_realtime(cfg: BenchConfig, wall_clock: bool = True) -> None:
+    """What a real-time run (``run``, ``rig``) needs beyond an offline one; ``wall_clock``
+    False: a lock-step run (simulated time), which answers every report too but has no
+    round trip to fit in a period."""
+    if wall_clock and cfg.controller.rate_Hz > REALTIME_MAX_RATE_HZ:
+        raise ConfigError(cfg.path, "controller.rate_Hz", f"{cfg.controller.rate_Hz:g} Hz: "
+                          f"at most {REALTIME_MAX_RATE_HZ:g} Hz in real time (a period must hold "
+                          "the bridge's report -> command round trip, ~0.5 ms at p99); this "
+                          "bench is for sma-hil sim")
     if cfg.rig.rate_Hz != cfg.controller.rate_Hz:
         raise ConfigError(cfg.path, "rig.rate_Hz", f"{cfg.rig.rate_Hz:g} Hz: must equal "
                           f"controller.rate_Hz ({cfg.controller.rate_Hz:g} Hz) in real time: "
@@ -230,10 +252,17 @@ def load(path: str | Path, overrides: Iterable[str] = ()) -> BenchConfig:
     e.g. from ``--set``) applied before validation: one check for file and command line."""
     p = Path(path)
     raw = read_toml(p)
+    scen = raw.get("scenario")
+    own = scen.get("duration_s") if isinstance(scen, dict) else None
     overrides = list(overrides)
     for text in overrides:
         _override(raw, str(p), text)
-    return from_dict(raw, str(p) + "".join(f" --set {o}" for o in overrides), str(p))
+    cfg = from_dict(raw, str(p) + "".join(f" --set {o}" for o in overrides), str(p))
+    if not (isinstance(own, (int, float)) and not isinstance(own, bool)):
+        # the file has none (the schema's default applies), or the overrides' check above
+        # already refused what it has
+        own = next(f.default for f in dataclasses.fields(ScenarioSection) if f.name == "duration_s")
+    return dataclasses.replace(cfg, file_duration_s=float(own))
 
 
 def _override(raw: dict, path: str, text: str) -> None:

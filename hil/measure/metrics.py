@@ -164,9 +164,6 @@ def tracking_metrics(t, theta, theta_d, *, kind: str, step_rad: float = 0.0,
     if kind == "setpoint":
         out.update(step_figures(t, theta, step_rad))
         out["hold_peak_to_peak_deg"] = hold_peak_to_peak_deg(t, theta)
-        if out["hold_peak_to_peak_deg"] is None:      # not a failure to hold: not measured
-            out["not_measured"] = {"hold_peak_to_peak_deg": f"needs a record of at least "
-                                   f"{HOLD_WINDOW_S:g} s (this one: {t[-1] - t[0]:.3g} s)"}
         if disturbance:
             rows = disturbance_figures(t, theta, step_rad, step_rad - theta[0], disturbance)
             out["disturbance_peaks"] = rows

@@ -72,7 +72,8 @@ class Bench:
         self.spec = spec
         self.bench_path = benches.resolve(spec.bench)
         cfg = bench_config.load(self.bench_path, spec.overrides)
-        bench_config.check_realtime(cfg)         # both modes answer every report
+        # both modes answer every report; only the wall clock has a round trip to fit
+        bench_config.check_realtime(cfg, wall_clock=self.mode != "lockstep")
         check_injectable(cfg, ())
         self.config = cfg
         self.controller = spec.controller
@@ -294,7 +295,7 @@ class Bench:
             raise ValueError(f"{self.bench_path} has no [acceptance] table: nothing to check")
         m = self.metrics()
         v = Verdict("acceptance")
-        check_acceptance(v, self.config.acceptance, m)
+        check_acceptance(v, self.config.acceptance, m, bench_config.shortened(self.config))
         if not v.held:
             raise AssertionError("sma_bench: [acceptance] not met: " + "; ".join(v.reasons)
                                  + f"\n  {self.state_line()}")
