@@ -6,6 +6,9 @@
 #   make size       the size report of the board image
 #   make host       the host library and test objects only (no cross compiler needed)
 #   make sanitize   $(BUILD)/asan/rig_fuzz, built with -fsanitize=address,undefined
+#   make posix      $(BUILD)/posix/rig_posix: the firmware as a Linux process, on SocketCAN,
+#                   sma_local or serial, its pins on a socket to the simulated hardware
+#                   (port/posix/; sma-hil builds it on first use: docs/firmware.md)
 #   make BUILD=DIR  build elsewhere (the tests do, in a temporary directory)
 #
 # The generated sources (generated/) are committed: regenerate them with
@@ -20,6 +23,8 @@ RAM_BUDGET ?= 8192
 CORE_SRC := src/rig_core.c src/e2e.c src/serial_frame.c src/rig_main.c \
             generated/sma_rig.c generated/sma_rig_protocol.c
 HOST_TEST_SRC := host/hal_script.c host/rig_fuzz.c
+POSIX_DIR := port/posix
+POSIX_SRC := $(wildcard $(POSIX_DIR)/*.c)
 BOARD_DIR := board/nucleo_f446re
 BOARD_SRC := $(BOARD_DIR)/startup.c $(BOARD_DIR)/board.c $(BOARD_DIR)/main.c
 INCLUDES := -Iinclude -Isrc -Igenerated -Ihost
@@ -27,6 +32,7 @@ HEADERS := $(wildcard include/*.h src/*.h generated/*.h host/*.h $(BOARD_DIR)/*.
 WARN := -std=c11 -Wall -Wextra -Werror
 
 HOST_CFLAGS := $(WARN) -O2 -g -fPIC $(INCLUDES)
+POSIX_CFLAGS := $(WARN) -O2 -g $(INCLUDES) -I$(POSIX_DIR)
 ASAN_CFLAGS := $(WARN) -O1 -g -fsanitize=address,undefined -fno-sanitize-recover=all \
                -fno-omit-frame-pointer $(INCLUDES)
 ARM_CFLAGS := $(WARN) -Wdouble-promotion -Os -g -mcpu=cortex-m4 -mthumb -mfloat-abi=hard \
@@ -43,9 +49,10 @@ ELF := $(BUILD)/arm/rig_firmware.elf
 HOST_OBJ := $(patsubst %.c,$(BUILD)/host/%.o,$(CORE_SRC) $(HOST_TEST_SRC))
 ASAN_OBJ := $(patsubst %.c,$(BUILD)/asan/%.o,$(CORE_SRC) $(HOST_TEST_SRC))
 ARM_OBJ := $(patsubst %.c,$(BUILD)/arm/%.o,$(CORE_SRC) $(BOARD_SRC))
+POSIX_OBJ := $(patsubst %.c,$(BUILD)/posix/%.o,$(CORE_SRC) $(POSIX_SRC))
 
-.PHONY: all host sanitize arm size clean
-all: host sanitize arm size
+.PHONY: all host sanitize arm size posix clean
+all: host sanitize posix arm size
 
 host: $(BUILD)/host/librigfw.a $(filter $(BUILD)/host/host/%,$(HOST_OBJ))
 sanitize: $(BUILD)/asan/rig_fuzz
@@ -57,6 +64,15 @@ $(BUILD)/host/%.o: %.c $(HEADERS)
 
 $(BUILD)/host/librigfw.a: $(filter-out $(BUILD)/host/host/%,$(HOST_OBJ))
 	$(AR) rcs $@ $^
+
+posix: $(BUILD)/posix/rig_posix
+
+$(BUILD)/posix/%.o: %.c $(HEADERS) $(wildcard $(POSIX_DIR)/*.h)
+	@mkdir -p $(dir $@)
+	$(HOST_CC) $(POSIX_CFLAGS) -c $< -o $@
+
+$(BUILD)/posix/rig_posix: $(POSIX_OBJ)
+	$(HOST_CC) $^ -lm -o $@
 
 $(BUILD)/asan/%.o: %.c $(HEADERS)
 	@mkdir -p $(dir $@)

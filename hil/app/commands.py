@@ -34,13 +34,16 @@ def _overrides(args) -> list[str]:
     return out
 
 
-def _load(args, realtime: bool = False):
+def _load(args, realtime: bool = False, starts_rig: bool = False):
     from hil.bench import benches, config
     bench = benches.resolve(args.bench)
     cfg = config.load(bench, _overrides(args))
     if realtime:
         config.check_realtime(cfg)
         _check_bus_dir(cfg)
+    if starts_rig and cfg.rig.implementation == "c-sil":
+        from hil.sil import firmware             # built (or found) before any work: exit 2
+        firmware.binary(quiet=getattr(args, "quiet", False))
     return bench, cfg
 
 
@@ -85,7 +88,7 @@ def cmd_run(args) -> int:
     if args.max_overrun_pct is not None:
         args.max_overrun_pct = _number(args.max_overrun_pct, "--max-overrun-pct", 0.0, 100.0, False)
     args.max_rss_growth_MB = _number(args.max_rss_growth_MB, "--max-rss-growth-MB", 0.0, 1e6, False)
-    bench, cfg = _load(args, realtime=True)
+    bench, cfg = _load(args, realtime=True, starts_rig=not args.external_rig)
     _scenario_reference(cfg, "run")
     from hil.app import run
     return run.cmd_run(args, cfg, bench)
@@ -96,7 +99,7 @@ def cmd_rig(args) -> int:
     if args.exit_when_silent is not None:
         args.exit_when_silent = _number(args.exit_when_silent, "--exit-when-silent", 0.0, 1e6)
     dur, args.duration = args.duration, None      # the rig's --duration is its own, not the scenario's
-    bench, cfg = _load(args, realtime=True)
+    bench, cfg = _load(args, realtime=True, starts_rig=True)
     args.duration = None if dur is None else _number(dur, "--duration", 0.0, 1e7)
     from hil.app import rig_cmd
     return rig_cmd.cmd_rig(args, cfg, bench)
@@ -131,7 +134,7 @@ def cmd_console(args) -> int:
     from hil.app.outputs import check_dir
     check_dir("--record-dir", args.record_dir, create=False)
     args.set = [*(args.set or ()), 'reference.source="bus"']   # the console's controller
-    bench, cfg = _load(args, realtime=True)
+    bench, cfg = _load(args, realtime=True, starts_rig=not getattr(args, "external_rig", False))
     from hil.bench import build
     build.bench(cfg)                          # the design's checks: before any process starts
     from hil.console import command           # imports textual; says how to install it
@@ -146,13 +149,13 @@ def cmd_latency(args) -> int:
     from hil.app import latency
     args.blocks = latency.blocks_for(args.seconds, None if args.blocks is None else _number(
         args.blocks, "--blocks", 1, 36000, lo_open=False, integer=True))
-    bench, cfg = _load(args, realtime=True)
+    bench, cfg = _load(args, realtime=True, starts_rig=True)
     return latency.run(args, cfg, bench)
 
 
 def cmd_faults(args) -> int:
     _outputs(args, json="json")
-    bench, cfg = _load(args, realtime=True)
+    bench, cfg = _load(args, realtime=True, starts_rig=True)
     from hil.app import faults_cmd
     return faults_cmd.run(args, cfg, bench)
 

@@ -25,6 +25,9 @@ from hil.app.run import loop_clock, rt_settings
 
 
 def cmd_rig(args, cfg, bench: str) -> int:
+    if cfg.rig.implementation == "c-sil":        # the C firmware behind the same pins
+        from hil.sil import rig_sil
+        return rig_sil.cmd_rig(args, cfg, bench)
     from hil.nodes.faults import BUS_KINDS, FaultClock, FaultyBus, check_injectable
     from hil.nodes.rig import RigNode
     faults = check_injectable(cfg, args.fault)

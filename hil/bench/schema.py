@@ -151,6 +151,10 @@ class RigSection:
                                     doc="a heating command answering an older report is refused")
     clock_skew_ppm: float = spec(0.0, lo=-1000, hi=1000,
                                  doc="the virtual rig's crystal against this machine's clock")
+    implementation: str = spec("python", choices=("python", "c-sil"), doc=(
+        '"python": the virtual rig (hil/nodes/rig.py); "c-sil": the C rig firmware '
+        "(rig_firmware/, built on first use) with the same simulated hardware on its pins "
+        '(docs/firmware.md, "Running your firmware against the bridge")'))
 
 
 @dataclass(frozen=True, kw_only=True)

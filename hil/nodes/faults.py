@@ -133,6 +133,11 @@ def check_injectable(cfg, specs) -> tuple[Fault, ...]:
         if f.kind in PROCESS_KINDS:
             raise ConfigError(cfg.path, f.kind, "process faults are run by `sma-hil faults`, "
                               "not injected into a rig")
+        if f.kind in BUS_KINDS and cfg.rig.implementation == "c-sil":
+            raise ConfigError(cfg.path, f.kind, "bus faults are injected by the Python rig's "
+                              "bus wrapper; the C rig's links are its firmware's own "
+                              '(rig.implementation = "c-sil"): its hardware faults are '
+                              + ", ".join(RIG_KINDS))
     return faults
 
 
