@@ -16,6 +16,7 @@ from __future__ import annotations
 import uuid
 
 from drivers.bus import BusConfig, open_bus
+from drivers.errors import ConfigError
 from hil.nodes.controller import ControllerNode
 from hil.nodes.faults import FaultClock, FaultyBus
 from hil.nodes.rig import RigNode
@@ -43,6 +44,11 @@ class LockstepBench(Bench):
     def __init__(self, spec: BenchSpec):
         super().__init__(spec)                   # (check_spec: lock-step's rig is virtual)
         cfg, proto = self.config, self.protocol
+        if cfg.rig.implementation == "c-sil":
+            raise ConfigError(cfg.path, "rig.implementation", '"c-sil" runs the C firmware as '
+                              "a process of its own on the bus, in real time; lock-step runs "
+                              'the Python rig in this process: use mode="realtime" '
+                              "(--sma-mode realtime)")
         channel = f"sma-bench-{uuid.uuid4().hex}"
         self.bus_config = {"interface": "virtual", "channel": channel}
         bus = BusConfig("virtual", channel)
