@@ -96,6 +96,7 @@ class Row:
     frames_counted: int
     passed: bool
     problems: list = dataclasses.field(default_factory=list)
+    applies: bool = True           # False: this rig cannot run the row; observed says why
 
 
 def _cfg(base):

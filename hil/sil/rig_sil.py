@@ -146,11 +146,11 @@ def cmd_rig(args, cfg, bench: str) -> int:
               flush=True)
         ended, died = _serve(args, cfg, rig, conn, port, stop, control, live, mem)
     finally:
+        if port is not None:      # first, and served at once: a port kept waiting on its
+            why = port.stop(conn, rig)        # pins would judge the wait as silence
+            died = died or (why if not stop.signal == PARENT_DIED else None)
         if rt:
             restore(rt)
-        if port is not None:
-            why = port.stop(conn, rig)
-            died = died or (why if not stop.signal == PARENT_DIED else None)
         pins.close()
     if stop.signal == PARENT_DIED or orphaned(args.parent_pid):
         _orphan_cleanup(args)
