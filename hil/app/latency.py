@@ -18,6 +18,9 @@ Measured in one run, each for ``--seconds`` in all:
    that interval is below the goal, above it or across it;
 3. on the default ``sma_local`` bus, the same raw echo over ``sma_udp_loopback`` (the bus
    it replaced), after the first floor block;
+3a. the C echo (``hil.sil.c_echo``): the rig firmware's host port answering each report
+   with a command and nothing else, in blocks beside the raw echo's (when the firmware can
+   be built; else its line says why): the bridge's round trip against a C peer too;
 4. the machine's floor: cyclictest at the same period and CPU (rt-tests installed).
 Ratios (bridge / floor) are what to read: absolute figures move with the machine's load.
 Verdict: held when every measurement is valid (at least 90 % of the expected samples)
@@ -99,6 +102,26 @@ def raw_echo(cfg, table: dict, seconds: float, stop=None) -> tuple[np.ndarray, i
         if rt is not None:
             restore(rt)
         stop_peer(child)
+
+
+def c_echo(cfg, exe: str, seconds: float, stop=None) -> tuple[np.ndarray, int]:
+    """Round trips (ns) through the C echo (``hil.sil.c_echo``: the rig firmware's host
+    port answering each report with a command), this end scheduled as for the raw echo."""
+    from hil.sil import c_echo as ce
+    rt = rt_settings(cfg, cfg.runner.cpu)
+    try:
+        return ce.round_trips(cfg, exe, seconds, stop)
+    finally:
+        restore(rt)
+
+
+def _c_echo_binary(cfg):
+    """The host port's binary for the C echo, or (None, why not)."""
+    from hil.sil import firmware
+    try:
+        return firmware.binary(quiet=True), None
+    except ConfigError as err:
+        return None, f"not run: {err.problem}"
 
 
 def _same_rt_as_rig(cfg, pid: int) -> None:
@@ -202,6 +225,8 @@ def run(args, cfg, bench: str) -> int:
     table, echo_s, bridge_s = _table(cfg.bus), args.seconds / (n + 1), args.seconds / n
     extra = [a for o in (*(args.set or ()), *child_sets) for a in ("--set", o)]
     floor = [raw_echo(cfg, table, echo_s, stop)]
+    exe, c_note = _c_echo_binary(cfg)            # the C echo beside it, interleaved alike
+    cfloor = [] if exe is None or stop.set else [c_echo(cfg, exe, echo_s, stop)]
     udp = udp_sent = None
     if cfg.bus.interface == "sma_local" and not stop.set:     # beside the bus it replaced
         udp, udp_sent = raw_echo(cfg, udp_loopback_table(), args.seconds, stop)
@@ -213,6 +238,8 @@ def run(args, cfg, bench: str) -> int:
         if stop.set:
             break
         floor.append(raw_echo(cfg, table, echo_s, stop))
+        if exe is not None and not stop.set:
+            cfloor.append(c_echo(cfg, exe, echo_s, stop))
         if br.faulted() or br.died:                 # NOT HELD already: no more blocks
             break
     raw, raw_sent = np.concatenate([r for r, _ in floor]), sum(k for _, k in floor)
@@ -223,6 +250,8 @@ def run(args, cfg, bench: str) -> int:
     ct = None if stop.set else run_cyclictest(args.seconds, interval_us=1000,
                                               priority=cfg.runner.priority or 80, cpu=cpu)
     raw_s, e2e_s = summary_us(raw, raw_sent), summary_us(e2e)
+    c_s = None if not cfloor else summary_us(np.concatenate([r for r, _ in cfloor]),
+                                             sum(k for _, k in cfloor))
     udp_s = None if udp is None else summary_us(udp, udp_sent)
     late_s, resp_s = st["lateness"], st["response"]
     out = {
@@ -231,6 +260,11 @@ def run(args, cfg, bench: str) -> int:
         "raw_echo_round_trip_us": raw_s,
         "raw_echo_blocks_us": [summary_us(r, k) for r, k in floor],
         "udp_loopback_raw_echo_round_trip_us": udp_s,
+        "c_echo_round_trip_us": c_s,
+        "c_echo_blocks_us": [summary_us(r, k) for r, k in cfloor],
+        "c_echo_note": c_note if c_s is None else None,
+        "round_trip_ratio_p50_vs_c_echo": None if c_s is None
+        else safe_ratio(e2e_s["p50_us"], c_s["p50_us"]),
         "bridge_round_trip_us": e2e_s,
         "bridge_blocks_us": [summary_us(r) for r in br.round_trips_ns],
         "bridge_response_us": resp_s,
@@ -253,6 +287,7 @@ def run(args, cfg, bench: str) -> int:
         else resp_s["p50_us"] <= GOAL_RESPONSE_P50_US
     # 1 kHz over the blocks that ran (a fault ends the run early: that is its verdict)
     expected = {"raw_echo_samples": len(floor) * echo_s * 1000.0,
+                "c_echo_samples": len(cfloor) * echo_s * 1000.0,
                 "bridge_samples": len(br.round_trips_ns) * bridge_s * 1000.0,
                 "udp_loopback_samples": args.seconds * 1000.0}
     v = vd.Verdict("latency measurement", interrupted=vd.signal_name(stop.signal))
@@ -263,7 +298,8 @@ def run(args, cfg, bench: str) -> int:
     # follows) first: a faulted block ends the run, and its fault is what the verdict says
     vd.check_faults(v, br.controller_first_fault, br.rig_first_fault, None)
     for name, d in (("raw_echo_samples", raw_s), ("bridge_samples", e2e_s),
-                    *((("udp_loopback_samples", udp_s),) if udp_s else ())):
+                    *((("udp_loopback_samples", udp_s),) if udp_s else ()),
+                    *((("c_echo_samples", c_s),) if c_s else ())):
         want = MIN_SAMPLE_FRACTION * expected[name]
         v.add(name, d["count"] >= want, d["count"], f">= {want:.0f}",
               f"{name.split('_samples')[0]}: only {d['count']} round trips of "
@@ -329,6 +365,9 @@ def _lines(out, args, rt_desc, ct) -> list[str]:
         + _by_block(out["raw_echo_blocks_us"]),
         *(["udp       " + lat(udp, "round trip, sma_udp_loopback")
            + f"; this bus / udp p50 {f(out['bus_ratio_p50_vs_udp_loopback'])}"] if udp else []),
+        ("c echo    " + lat(out["c_echo_round_trip_us"], "round trip, the C rig's port answering "
+                            "each report") + "; " + _by_block(out["c_echo_blocks_us"])
+         if out["c_echo_round_trip_us"] else f"c echo    {out['c_echo_note']}"),
         "bridge    " + lat(out["bridge_round_trip_us"], "round trip (report -> command, by the rig)")
         + "; " + _by_block(out["bridge_blocks_us"]),
         "          " + lat(out["bridge_response_us"], "own cost, report received -> command sent"),
@@ -338,6 +377,8 @@ def _lines(out, args, rt_desc, ct) -> list[str]:
         f"ratios    round trip p50 {f(out['round_trip_ratio_p50'])} (goal <= {GOAL_RATIO_P50:g}), "
         f"95 % interval from the blocks {interval}: {_against_goal(iv)}; " + (
             "not judged" if args.max_ratio is None else f"judged against --max-ratio {args.max_ratio:g}"),
+        f"          against the C echo: round trip p50 {f(out['round_trip_ratio_p50_vs_c_echo'])}"
+        " (bridge / C echo)",
         f"          round trip p99 {f(out['round_trip_ratio_p99'])}; bridge's own cost p50 goal <= "
         f"{GOAL_RESPONSE_P50_US:g} us: {'met' if out['goal_response_p50_within_15us'] else 'not met'}"
         " (not judged)"]
