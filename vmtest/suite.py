@@ -9,7 +9,8 @@ figures the tests left there.
 numba: the guest's emulated CPU is not the host's, so machine code compiled for the host
 would not load there.  ``NUMBA_CPU_NAME=generic`` makes portable code; the host compiles
 the plant once into ``<cache>/numba`` and the guest copies that into its tmpfs
-(compiling under emulation takes ~30 s per process).
+(compiling under emulation takes ~30 s per process).  The C rig firmware's host port is
+built on the host likewise, into the kit's cache, and found there by the guest.
 """
 from __future__ import annotations
 
@@ -48,6 +49,7 @@ cd {root} || exit 90
 export PATH={can_utils}:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin
 export HOME=/tmp/home MPLCONFIGDIR=/tmp/mpl PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1
 export NUMBA_CACHE_DIR=/tmp/numba {numba_env}
+export SMA_HIL_RIG_CACHE={rig_cache}
 export SMA_HIL_IN_VM=1 SMA_HIL_VM_RESULTS={results} SMA_HIL_SOCKETCAN_CHANNEL=vcan0
 mkdir -p /tmp/home /tmp/mpl /tmp/numba
 [ -d {numba_cache} ] && cp -R {numba_cache}/. /tmp/numba/
@@ -225,7 +227,23 @@ def warm_numba(kit: packages.Kit, log: Log) -> Path:
     return d
 
 
-def write_job(results: Path, kit: packages.Kit, numba_cache: Path, pytest_args=()) -> None:
+def warm_firmware(kit: packages.Kit, log: Log) -> Path:
+    """The C rig firmware's host port, built on the host into the kit's cache: the guest
+    finds it there (``SMA_HIL_RIG_CACHE``) instead of compiling it under emulation."""
+    xdg = kit.cache / "xdg"
+    env = dict(os.environ, XDG_CACHE_HOME=str(xdg))
+    r = subprocess.run([sys.executable, "-c", "from hil.sil import firmware; "
+                        "print(firmware.binary(quiet=True))"], cwd=ROOT, env=env,
+                       capture_output=True, text=True, timeout=600)
+    if r.returncode:
+        raise VMError(f"building the rig firmware's host port for the guest failed:\n"
+                      f"{r.stderr[-2000:]}")
+    log(f"vm: rig firmware {r.stdout.strip()}")
+    return xdg / "sma-hil"
+
+
+def write_job(results: Path, kit: packages.Kit, numba_cache: Path, pytest_args=(),
+              rig_cache: Path | None = None) -> None:
     # no cache (read-only root), no hypothesis plugin (no inner test uses it; 5 s to import)
     inner = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-p", "no:hypothesispytest",
              "-o", "junit_family=xunit1",
@@ -235,17 +253,21 @@ def write_job(results: Path, kit: packages.Kit, numba_cache: Path, pytest_args=(
     (results / initramfs.JOB).write_text(JOB.format(
         root=q(str(ROOT)), can_utils=q(str(kit.can_utils_bin)), results=q(str(results)),
         numba_env=" ".join(f"{k}={q(v)}" for k, v in GUEST_NUMBA.items()),
-        numba_cache=q(str(numba_cache)), pytest=" ".join(q(a) for a in inner)))
+        numba_cache=q(str(numba_cache)), pytest=" ".join(q(a) for a in inner),
+        rig_cache=q(str(rig_cache or ""))))
     (results / "vm.env").write_text(f"SMA_HIL_VM_RESULTS={q(str(results))}\n"
                                     f"SMA_HIL_VM_ROOT={q(str(ROOT))}\n")
-    (results / "keep.list").write_text("".join(f"{p}\n" for p in keep_paths(numba_cache)))
+    (results / "keep.list").write_text("".join(f"{p}\n" for p in keep_paths(numba_cache,
+                                                                              rig_cache)))
 
 
-def keep_paths(numba_cache: Path) -> list[str]:
+def keep_paths(numba_cache: Path, rig_cache: Path | None = None) -> list[str]:
     """Host paths the guest must still see once it mounts tmpfs on /tmp and /run: the
-    checkout, the virtualenv, the interpreter it was made from, the numba cache."""
+    checkout, the virtualenv, the interpreter it was made from, the numba cache, the rig
+    firmware's build."""
     found = sorted({Path(p).resolve() for p in (ROOT, sys.prefix, sys.base_prefix,
-                                                 Path(sys.executable).parent, numba_cache)
+                                                 Path(sys.executable).parent, numba_cache,
+                                                 *([rig_cache] if rig_cache else []))
                     if Path(p).is_dir()}, key=lambda p: len(p.parts))
     out: list[Path] = []
     for p in found:                       # a path inside one already kept comes with it
@@ -269,7 +291,7 @@ def run(results: Path | None = None, accel: str | None = None, pytest_args=(),
     initrd = initramfs.build(kit)
     chosen, why = machine.choose_accel(kit, initrd, accel, log)
     numba_cache = warm_numba(kit, log)
-    write_job(results, kit, numba_cache, pytest_args)
+    write_job(results, kit, numba_cache, pytest_args, warm_firmware(kit, log))
     prepare_s = time.monotonic() - t0
     log(f"vm: booting ({chosen}: {why}); results in {results}")
     boot = machine.run(kit, initrd, results, chosen, timeout_s, log=log,

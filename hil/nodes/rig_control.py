@@ -132,4 +132,5 @@ class StdinControl:
                 "stale_commands_refused": m.stale_commands,
                 "heater_on_while_not_armed": m.heater_on_while_not_armed,
                 "frames_sent": node.frames_sent, "frames_received": node.frames_received,
-                "frames_rejected": node.frames_rejected}
+                "frames_rejected": node.frames_rejected, "rx_counts": node.rx.counts.as_dict(),
+                "rig_state": int(m.state), "rig_fault": int(m.fault)}

@@ -24,11 +24,12 @@ COUNTERS = (
     "iterations", "overruns", "skipped_periods", "ring_overflow", "link_tx_dropped",
     "link_rx_malformed", "link_peers", "latency_dropped", "reports_dropped")
 HEAD = struct.Struct("<BBBBI")                              # magic, version, kind, flags, number
-REQUEST = struct.Struct(f"<BBBBIQQQQQHHBBBB{LATENCY_MAX}I{len(COUNTERS)}I")
+REQUEST = struct.Struct(f"<BBBBIQQQQQHHBBBB{LATENCY_MAX}II{len(COUNTERS)}I")
 REPLY = struct.Struct("<BBBBIiiiI")
-REQUEST_SIZE, REPLY_SIZE = REQUEST.size, REPLY.size         # 208, 24
+REQUEST_SIZE, REPLY_SIZE = REQUEST.size, REPLY.size         # 212, 24
 _LAT0 = 16                                                  # index of latency_us[0]
-_CNT0 = _LAT0 + LATENCY_MAX
+_LATE = _LAT0 + LATENCY_MAX                                 # lateness_us
+_CNT0 = _LATE + 1
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,6 +48,7 @@ class Request:
     fault: int
     first_fault: int
     latency_us: tuple
+    lateness_us: int               # how late the iteration before woke
     counters: tuple                # in COUNTERS' order
 
 
@@ -63,7 +65,7 @@ def parse_request(buf: bytes) -> Request:
                         f"version {v[1]}, kind {v[2]})")
     n = min(v[15], LATENCY_MAX)
     return Request(v[2], bool(v[3] & FLAG_RELAY_OPEN), v[4], v[5], v[6], v[7], v[8], v[9],
-                   v[10], v[11], v[12], v[13], v[14], v[_LAT0:_LAT0 + n], v[_CNT0:])
+                   v[10], v[11], v[12], v[13], v[14], v[_LAT0:_LAT0 + n], v[_LATE], v[_CNT0:])
 
 
 def reply(number: int, counts: int, temp_pos_mK: int, temp_neg_mK: int, pos_valid: bool,

@@ -24,6 +24,7 @@ import secrets
 import select
 import socket
 import struct
+from types import SimpleNamespace
 
 from drivers.errors import SmaHilError, TransportError
 from drivers.local_dir import check_runtime_dir, open_private_dir
@@ -35,6 +36,7 @@ from hil.nodes.rig_hw import SimulatedRig
 from hil.sil import pin_link as pl
 
 ACCEPT_WAIT_S = 10.0
+_ITER = pl.COUNTERS.index("iterations")
 
 
 class PinServer:
@@ -98,6 +100,19 @@ def _now_s() -> float:
     return time.monotonic()
 
 
+class _RxCounts:
+    """``RigNode.rx.counts``' fields, from the firmware's receivers' counters."""
+
+    def __init__(self, rig: "PinRig"):
+        self.rig = rig
+
+    def as_dict(self) -> dict:
+        c = self.rig.c
+        return {"ok": c["rx_ok"], "lost": c["rx_lost"], "wrong_length": c["rx_wrong_length"],
+                "crc": c["rx_crc"], "repeated": c["rx_repeated"], "skipped": c["rx_skipped"],
+                "range": c["rx_range"], "unknown_id": c["unknown_id"], "ignored": c["ignored"]}
+
+
 class PinRig:
     """The hardware behind the firmware's pins, and what the bench reads of the rig: its
     state and counters as the last request carried them, the round trips it measured,
@@ -114,12 +129,14 @@ class PinRig:
         self.relay = False
         self.set_ns = None              # when the duties held now were set
         self.latency = LatencyRecorder()
+        self.lateness = LatencyRecorder()  # the port's wake-up after each deadline
         self.series = SeriesBuffer(SERIES, series_capacity)
         self.last: pl.Request | None = None
         self.c = dict.fromkeys(pl.COUNTERS, 0)
         self.timeout_off_after_s = None
         self.counts = 0
         self.bye = False
+        self.rx = SimpleNamespace(counts=_RxCounts(self))     # RigNode.rx's counts
 
     # what the rig control channel and the live figures read (RigNode's names)
     mcu = property(lambda self: self)
@@ -174,6 +191,8 @@ class PinRig:
             self.timeout_off_after_s = (req.t_set_us - req.last_cmd_us) * 1e-6
         for v in req.latency_us:
             self.latency.record(v * 1000)
+        if req.kind == pl.SAMPLE and req.counters[_ITER]:
+            self.lateness.record(req.lateness_us * 1000)
         if now_ns is not None:
             self.series.append(self.hw.series_row(now_ns))
 
@@ -196,11 +215,7 @@ class PinRig:
             "frames_sent": c["frames_sent"], "frames_received": c["frames_received"],
             "frames_rejected": c["frames_rejected"], "e2e_errors": c["e2e_errors"],
             "send_errors": c["send_errors"], "own_echoes": c["own_echoes"],
-            "rx_counts": {"ok": c["rx_ok"], "lost": c["rx_lost"],
-                          "wrong_length": c["rx_wrong_length"], "crc": c["rx_crc"],
-                          "repeated": c["rx_repeated"], "skipped": c["rx_skipped"],
-                          "range": c["rx_range"], "unknown_id": c["unknown_id"],
-                          "ignored": c["ignored"]},
+            "rx_counts": self.rx.counts.as_dict(),
             "commands_applied": c["commands_applied"], "command_timeouts": c["timeouts"],
             "rejected_commands": c["rejected_cmds"],
             "timeout_heaters_off_after_s": self.timeout_off_after_s,

@@ -226,7 +226,8 @@ def _report(args, cfg, bench, rig, port, stop, ended, died, mem) -> int:
           st["heater_on_while_not_armed"], 0)
     fw = st["firmware"]
     loop = {"period_us": rig.period_ns / 1e3, "ticks": st["rig_ticks"],
-            "skipped": fw["skipped_periods"], "overruns": fw["overruns"]}
+            "skipped": fw["skipped_periods"], "overruns": fw["overruns"],
+            "lateness": rig.lateness.summary()}
     out = dict(st, loop=loop, ended=ended, memory=mem.summary(),
                realtime=port.ready_line.split("; ", 1)[-1] if port else "off",
                verdict=v.as_dict())

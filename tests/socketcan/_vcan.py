@@ -99,9 +99,13 @@ def write_bench(path: Path, channel: str, changes: dict | None = None) -> Path:
         if key in todo:
             line = f"{m.group(1)}{m.group(2)}{_toml(todo.pop(key))}{m.group(4) or ''}"
         lines.append(line)
-    for key, value in todo.items():       # keys the file does not have: new sections
+    for key, value in todo.items():       # keys the file does not have: into their section
         section, name = key.rsplit(".", 1)
-        lines += ["", f"[{section}]", f"{name} = {_toml(value)}"]
+        head = next((i for i, ln in enumerate(lines) if ln.strip() == f"[{section}]"), None)
+        if head is None:
+            lines += ["", f"[{section}]", f"{name} = {_toml(value)}"]
+        else:
+            lines.insert(head + 1, f"{name} = {_toml(value)}")
     path.write_text("\n".join(lines) + "\n")
     from hil.bench import config
     cfg = config.load(path)

@@ -253,6 +253,7 @@ static uint32_t exchange_number;
 static uint16_t duty[RIG_WIRES];
 static bool relay_open, set_this_iteration;
 static uint64_t t_set_us, start_us;
+static uint32_t lateness_us;
 static int32_t counts_in, temp_in[RIG_WIRES];
 static bool temp_valid_in[RIG_WIRES];
 static bool latched;                       /* a sample was taken for this iteration */
@@ -266,6 +267,7 @@ void hal_posix_use_pins(int fd, int timeout_ms)
 }
 
 void hal_posix_attach(const void *a) { app = a; }
+void hal_posix_lateness(uint64_t us) { lateness_us = us > UINT32_MAX ? UINT32_MAX : (uint32_t)us; }
 bool hal_posix_pins_lost(void) { return pins_lost; }
 
 static void put_u16(uint8_t *p, uint16_t v) { p[0] = (uint8_t)v; p[1] = (uint8_t)(v >> 8); }
@@ -347,8 +349,9 @@ static void build_request(uint8_t *req, uint8_t kind, uint64_t t_us)
         put_u32(&req[56 + 4 * i], latency_us[i]);
     }
     latency_n = 0;
+    put_u32(&req[88], lateness_us);
     for (unsigned i = 0; i < PIN_COUNTER_COUNT; i++) {
-        put_u32(&req[88 + 4 * i], port_counters[i]);
+        put_u32(&req[92 + 4 * i], port_counters[i]);
     }
 }
 

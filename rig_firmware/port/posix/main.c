@@ -286,6 +286,8 @@ static int run_rig(const options_t *o, const rig_config_t *cfg, unsigned links)
         if (stop_signal) {
             break;
         }
+        uint64_t woke = port_now_us();
+        hal_posix_lateness(woke > t0 + k * period ? woke - (t0 + k * period) : 0u);
         rig_main_iteration(&app);
         if (hal_posix_pins_lost()) {
             port_warn("the plant on the pin link is gone: heaters off, stopping");

@@ -26,7 +26,8 @@
  *   52  u8   state, 53 u8 fault, 54 u8 first_fault (RigStatus' values), 55 u8 n_latency
  *   56  u32  latency_us[PIN_LATENCY_MAX]  report sent -> its command received, measured
  *                          since the previous request
- *   88  u32  counters[PIN_COUNTER_COUNT]  in PIN_COUNTERS' order, as of the request
+ *   88  u32  lateness_us   how late the last iteration woke after its deadline
+ *   92  u32  counters[PIN_COUNTER_COUNT]  in PIN_COUNTERS' order, as of the request
  * reply (plant -> port), PIN_REPLY_SIZE bytes:
  *   0   u8   magic 0x50          1   u8   version 1      2   u8   kind (READING 1)
  *   3   u8   flags: bit 0 the positive thermistor reads, bit 1 the negative one, bit 2 the
@@ -64,7 +65,7 @@
 enum { PIN_COUNTERS(PIN_COUNTER_ID) PIN_COUNTER_COUNT };
 #undef PIN_COUNTER_ID
 
-#define PIN_REQUEST_SIZE (88u + 4u * PIN_COUNTER_COUNT)
+#define PIN_REQUEST_SIZE (92u + 4u * PIN_COUNTER_COUNT)
 #define PIN_REPLY_SIZE 24u
 
 #endif

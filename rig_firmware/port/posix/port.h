@@ -69,6 +69,7 @@ void hal_posix_service(const struct pollfd *fds, int n);    /* after a poll: tak
 /* the firmware's state for the pin link's request (rig_main.h's app, as void: no cycle) */
 void hal_posix_attach(const void *app);
 bool hal_posix_pins_lost(void);                             /* the plant hung up or is silent */
+void hal_posix_lateness(uint64_t us);                       /* the iteration's wake-up, late by */
 /* the pins read for the instant t_us (the coming deadline), exchanged before it: the
  * iteration at t_us then reads them at once, as a board's latched counter */
 void hal_posix_latch(uint64_t t_us);
