@@ -4,8 +4,7 @@ import json
 import subprocess
 import sys
 
-from hil.app import latency
-from hil.bench import config
+from hil.sil import c_echo
 
 BENCH = "bench_configs/virtual_rig.toml"
 
@@ -31,5 +30,5 @@ def test_latency_measures_the_c_echo_and_the_bridge_on_the_c_rig(tmp_path):
 
 def test_without_a_compiler_the_c_echo_says_why_it_did_not_run(monkeypatch):
     monkeypatch.setenv("CC", "/nonexistent/cc")
-    exe, note = latency._c_echo_binary(config.load(BENCH))
+    exe, note = c_echo.binary_or_why()
     assert exe is None and note.startswith("not run: ") and "C compiler" in note

@@ -54,6 +54,7 @@ from hil.runtime.loops import StopFlag, run_controller
 from hil.runtime.scheduler import ReportPaced
 from hil.runtime.rigproc import RigProcess, RunDir
 from hil.runtime.rtsetup import restore, settle_memory
+from hil.sil.c_echo import binary_or_why as c_echo_binary, measure as c_echo
 
 MIN_SAMPLE_FRACTION = 0.9    # a measurement with fewer round trips than this is not valid
 GOAL_RATIO_P50, GOAL_RESPONSE_P50_US = 1.3, 15.0
@@ -102,26 +103,6 @@ def raw_echo(cfg, table: dict, seconds: float, stop=None) -> tuple[np.ndarray, i
         if rt is not None:
             restore(rt)
         stop_peer(child)
-
-
-def c_echo(cfg, exe: str, seconds: float, stop=None) -> tuple[np.ndarray, int]:
-    """Round trips (ns) through the C echo (``hil.sil.c_echo``: the rig firmware's host
-    port answering each report with a command), this end scheduled as for the raw echo."""
-    from hil.sil import c_echo as ce
-    rt = rt_settings(cfg, cfg.runner.cpu)
-    try:
-        return ce.round_trips(cfg, exe, seconds, stop)
-    finally:
-        restore(rt)
-
-
-def _c_echo_binary(cfg):
-    """The host port's binary for the C echo, or (None, why not)."""
-    from hil.sil import firmware
-    try:
-        return firmware.binary(quiet=True), None
-    except ConfigError as err:
-        return None, f"not run: {err.problem}"
 
 
 def _same_rt_as_rig(cfg, pid: int) -> None:
@@ -225,7 +206,7 @@ def run(args, cfg, bench: str) -> int:
     table, echo_s, bridge_s = _table(cfg.bus), args.seconds / (n + 1), args.seconds / n
     extra = [a for o in (*(args.set or ()), *child_sets) for a in ("--set", o)]
     floor = [raw_echo(cfg, table, echo_s, stop)]
-    exe, c_note = _c_echo_binary(cfg)            # the C echo beside it, interleaved alike
+    exe, c_note = c_echo_binary()               # the C echo beside it, interleaved alike
     cfloor = [] if exe is None or stop.set else [c_echo(cfg, exe, echo_s, stop)]
     udp = udp_sent = None
     if cfg.bus.interface == "sma_local" and not stop.set:     # beside the bus it replaced

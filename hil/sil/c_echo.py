@@ -16,7 +16,7 @@ import can
 import numpy as np
 
 from drivers.bus import open_bus
-from drivers.errors import TransportError
+from drivers.errors import ConfigError, TransportError
 from drivers.protocol import load_protocol
 from drivers.roundtrip import paced
 from hil.sil import firmware
@@ -90,3 +90,22 @@ def round_trips(cfg, exe: str, seconds: float, stop_flag=None,
             return np.asarray(out, dtype=np.int64), sent
     finally:
         stop(child)
+
+
+def binary_or_why() -> tuple[str | None, str | None]:
+    """The host port's binary for the C echo, or (None, why it is not run)."""
+    try:
+        return firmware.binary(quiet=True), None
+    except ConfigError as err:
+        return None, f"not run: {err.problem}"
+
+
+def measure(cfg, exe: str, seconds: float, stop_flag=None) -> tuple[np.ndarray, int]:
+    """``round_trips`` with this end scheduled as for the raw echo (``sma-hil latency``)."""
+    from hil.app.run import rt_settings
+    from hil.runtime.rtsetup import restore
+    rt = rt_settings(cfg, cfg.runner.cpu)
+    try:
+        return round_trips(cfg, exe, seconds, stop_flag)
+    finally:
+        restore(rt)
