@@ -92,3 +92,37 @@ def test_over_serial_the_frames_are_sma_serials_and_a_failed_write_resyncs(kit):
         assert got == ([] if k == 100 else want.frames), k
     assert a.counts.send_errors == 2              # step 100's report and status, 5 bytes each
     assert a.core.counts.frames_received > 300 and a.deframer.counts.frames > 300
+
+
+def test_frames_handled_as_they_arrive_leave_the_rig_as_the_step_would(kit):
+    """rig_main_receive between iterations (each frame handled at its arrival, the heaters
+    set at once) then the iteration with nothing left to drain: after every iteration the
+    same frames out, duties, relay, state and counters as the step given the frames; and
+    between iterations the PWM already shows each command the moment it was handled."""
+    ffi, lib = kit
+    from tests.test_fw_core import random_case
+    for seed in (0, 5, 11):
+        cfg, values, steps = random_case(seed)
+        a = app(ffi, lib, values, lib.RIG_LINK_CAN)
+        direct = rig_oracle.CRig(ffi, lib, values)
+        applied = 0
+        for st in steps:
+            for f in st.frames:
+                assert lib.hal_script_push_can(rx(ffi, *f))
+                lib.hal_script_set_time(f[0])
+                lib.rig_main_receive(a)            # as it arrives
+                pwm = (lib.hal_script_pwm(0), lib.hal_script_pwm(1))
+                assert pwm == (a.core.duty[0], a.core.duty[1])
+                applied += pwm != (0, 0)
+            assert sent_can(ffi, lib) == []        # receiving sends nothing
+            lib.hal_script_set_time(st.now_us)
+            lib.hal_script_set_sensors(st.counts, st.temp_mK[0], True, st.temp_mK[1], True)
+            lib.rig_main_iteration(a)
+            want = direct.step(rig_oracle.Step(st.now_us, st.frames, st.counts, st.temp_mK))
+            assert sent_can(ffi, lib) == want.frames
+            assert (lib.hal_script_pwm(0), lib.hal_script_pwm(1)) == want.duty
+            assert lib.hal_script_relay_open() == want.relay_open
+            assert (a.core.state, a.core.fault, a.core.first_fault) == \
+                (want.state, want.fault, want.first_fault)
+            assert a.core.counts.commands_applied == want.counts["commands_applied"]
+        assert applied > 0, seed                   # some command heated between iterations

@@ -108,7 +108,7 @@ class Controller:
 
 def test_the_pins_carry_what_the_firmware_was_sent(tmp_path):
     """The port on sma_local with a fake plant: the angle it reports is the counts the pins
-    read; a command's duty appears at the pins at the next tick; the controller's
+    read; a command's duty appears at the pins as it arrives; the controller's
     silence turns it off there after the command timeout, not before; SIGTERM ends with
     the heaters off (BYE) and exit status 143."""
     ch = unique_channel("siltest")
@@ -122,8 +122,13 @@ def test_the_pins_carry_what_the_firmware_was_sent(tmp_path):
         ctl.duty = 0.25
         on = plant.wait_for(lambda r: r.duty_pos_e4 == 2500)
         assert on is not None, "the commanded duty never reached the pins"
-        # applied at the iteration after the command's arrival (the firmware's tick)
-        assert 0 < on.t_set_us - on.last_cmd_us <= PERIOD_US + REALTIME_STALL_S * 1e6
+        # applied as it arrives (rig_main_receive, between the firmware's ticks), not at the
+        # next tick (which set it up to a period later): the first request with the duty
+        # carries that command's arrival as last_cmd_us, and the pins changed then (the
+        # stamp is taken as the frame is read, the handling follows at once: a quarter of
+        # a period covers a busy machine, and is far from the period the tick would add)
+        first_on = next(r for r in plant.requests if r.duty_pos_e4 == 2500)
+        assert 0 <= first_on.t_set_us - first_on.last_cmd_us < PERIOD_US / 4, first_on
         angle = ctl.reports[-1][1][3]
         assert angle == pytest.approx(1000 * 2 * 3.141592653589793 / CFG.sensor.counts_per_rev,
                                       abs=1e-7)

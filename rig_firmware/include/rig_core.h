@@ -106,6 +106,11 @@ typedef struct {
 } rig_state_t;
 
 void rig_init(rig_state_t *s, const rig_config_t *cfg);
+/* One frame, handled at its arrival (rx->t_us) exactly as rig_step handles each of its
+ * frames: a port calls it between steps, as a receive interrupt would, so that a command
+ * reaches the heaters the moment it arrives (s->duty, s->relay_open), as on the Python rig;
+ * the frames a step is given are those not handled so.  Never sends anything. */
+void rig_receive(rig_state_t *s, const rig_rx_t *rx);
 void rig_step(rig_state_t *s, uint64_t now_us, const rig_inputs_t *in, rig_outputs_t *out);
 
 #endif

@@ -1,8 +1,10 @@
-/* The rig's main loop body above the HAL: one call per period, on a board (from its tick)
- * or in a host process (after its own wait).  It drains what arrived (CAN frames, serial
- * bytes through the deframer), reads the encoder and the temperatures, runs rig_step(),
- * sets the outputs (heaters off first, then the relay) and sends the frames on every
- * enabled link. */
+/* The rig's main loop body above the HAL: rig_main_iteration() once per period, on a
+ * board (from its tick) or in a host process (after its own wait): it drains what arrived
+ * (CAN frames, serial bytes through the deframer), reads the encoder and the
+ * temperatures, runs rig_step(), sets the outputs (heaters off first, then the relay) and
+ * sends the frames on every enabled link.  Between iterations, rig_main_receive() as soon
+ * as something arrived: the frames handled at once (rig_receive) and the outputs set, so
+ * a HeaterCommand drives the heaters the moment it arrives, not up to a period later. */
 #ifndef RIG_MAIN_H
 #define RIG_MAIN_H
 
@@ -33,5 +35,6 @@ typedef struct {
 
 void rig_app_init(rig_app_t *app, const rig_config_t *cfg, unsigned links);
 void rig_main_iteration(rig_app_t *app);
+void rig_main_receive(rig_app_t *app);
 
 #endif

@@ -323,11 +323,22 @@ void rig_init(rig_state_t *s, const rig_config_t *cfg)
                       sma_rig_controller_status_in_range);
 }
 
-void rig_step(rig_state_t *s, uint64_t now_us, const rig_inputs_t *in, rig_outputs_t *out)
+static void forget_stale_reports(rig_state_t *s, uint64_t t_us)
 {
-    if (s->stepped && elapsed_us(now_us, s->last_step_us) >= SENT_STALE_US) {
+    if (s->stepped && elapsed_us(t_us, s->last_step_us) >= SENT_STALE_US) {
         memset(s->sent_valid, 0, sizeof s->sent_valid);   /* a stall of over 35 minutes */
     }
+}
+
+void rig_receive(rig_state_t *s, const rig_rx_t *rx)
+{
+    forget_stale_reports(s, rx->t_us);
+    handle(s, rx);
+}
+
+void rig_step(rig_state_t *s, uint64_t now_us, const rig_inputs_t *in, rig_outputs_t *out)
+{
+    forget_stale_reports(s, now_us);
     s->stepped = true;
     s->last_step_us = now_us;
     for (size_t i = 0; i < in->n_frames; i++) {

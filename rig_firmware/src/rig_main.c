@@ -57,9 +57,8 @@ static void send(rig_app_t *app, const rig_frame_t *f)
     }
 }
 
-void rig_main_iteration(rig_app_t *app)
+static size_t drain(rig_app_t *app)
 {
-    uint64_t drained_us = hal_time_us();
     size_t n = 0;
     if (app->links & RIG_LINK_CAN) {
         while (n < RIG_MAX_RX && hal_can_recv(&app->rx[n])) {
@@ -69,6 +68,33 @@ void rig_main_iteration(rig_app_t *app)
     if (app->links & RIG_LINK_SERIAL) {
         n = drain_serial(app, n);
     }
+    return n;
+}
+
+static void set_outputs(const rig_state_t *s)
+{
+    /* the duties first: a latch turns the heaters off in the same call as the relay */
+    for (int w = 0; w < RIG_WIRES; w++) {
+        hal_pwm_set(w, s->duty[w]);
+    }
+    hal_relay_set(s->relay_open);
+}
+
+void rig_main_receive(rig_app_t *app)
+{
+    size_t n = drain(app);
+    for (size_t i = 0; i < n; i++) {
+        rig_receive(&app->core, &app->rx[i]);
+    }
+    if (n > 0u) {
+        set_outputs(&app->core);
+    }
+}
+
+void rig_main_iteration(rig_app_t *app)
+{
+    uint64_t drained_us = hal_time_us();
+    size_t n = drain(app);
     rig_inputs_t in = {.frames = app->rx, .n_frames = n, .judge_us = drained_us};
     in.encoder_counts = hal_encoder_counts();
     for (int w = 0; w < RIG_WIRES; w++) {
@@ -76,11 +102,7 @@ void rig_main_iteration(rig_app_t *app)
     }
     rig_outputs_t *out = &app->out;
     rig_step(&app->core, hal_time_us(), &in, out);
-    /* the duties first: a latch turns the heaters off in the same iteration as the relay */
-    for (int w = 0; w < RIG_WIRES; w++) {
-        hal_pwm_set(w, out->duty[w]);
-    }
-    hal_relay_set(out->relay_open);
+    set_outputs(&app->core);              /* out->duty and relay_open are the core's */
     for (size_t i = 0; i < out->n_frames; i++) {
         send(app, &out->frames[i]);
     }

@@ -85,6 +85,7 @@ typedef struct {
 } rig_state_t;
 void rig_init(rig_state_t *s, const rig_config_t *cfg);
 void rig_step(rig_state_t *s, uint64_t now_us, const rig_inputs_t *in, rig_outputs_t *out);
+void rig_receive(rig_state_t *s, const rig_rx_t *rx);
 
 typedef struct { uint32_t send_errors, rx_overflow, iterations; ...; } rig_app_counts_t;
 typedef struct { rig_state_t core; serial_deframer_t deframer; rig_outputs_t out;
@@ -93,6 +94,7 @@ typedef struct { rig_state_t core; serial_deframer_t deframer; rig_outputs_t out
 #define RIG_LINK_SERIAL ...
 void rig_app_init(rig_app_t *app, const rig_config_t *cfg, unsigned links);
 void rig_main_iteration(rig_app_t *app);
+void rig_main_receive(rig_app_t *app);
 
 void hal_script_reset(void);
 void hal_script_set_time(uint64_t t_us);

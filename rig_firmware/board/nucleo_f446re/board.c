@@ -339,14 +339,23 @@ void SysTick_Handler(void)
     ticks++;
 }
 
-void board_wait_tick(void)
+bool board_wait_event(void)
 {
     static uint32_t seen;
-    while (ticks == seen) {
+    /* interrupts masked around the test and the sleep: an interrupt that comes between
+     * them stays pending and ends the wfi at once, instead of being slept through (which
+     * would hold a tick up to the next interrupt) */
+    __asm volatile("cpsid i" ::: "memory");
+    if (ticks == seen && can_tail == can_head && ser_rx_tail == ser_rx_head) {
         __asm volatile("wfi");
+    }
+    __asm volatile("cpsie i" ::: "memory");   /* the interrupt that woke it runs here */
+    if (ticks == seen) {
+        return false;                        /* a frame (or a byte) came in: receive it */
     }
     seen = ticks;
     IWDG->KR = 0xAAAAu;                 /* the loop is alive */
+    return true;
 }
 
 void board_safe_outputs(void)           /* heaters off, relay open: from a fault handler */

@@ -3,7 +3,11 @@
 #define BOARD_H
 
 void board_init(void);          /* clock, pins, peripherals, the tick, the watchdog */
-void board_wait_tick(void);     /* sleep until the next period; feeds the watchdog */
+#include <stdbool.h>
+
+/* sleep until something happens: true when the next period has come (and the watchdog is
+ * fed), false when a frame or a serial byte came in first */
+bool board_wait_event(void);
 void board_safe_outputs(void);  /* heaters off, relay open: for the fault handlers */
 
 #endif

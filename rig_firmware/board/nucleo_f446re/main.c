@@ -1,4 +1,5 @@
-/* The rig firmware on a NUCLEO-F446RE: the board, then the rig's loop once per period. */
+/* The rig firmware on a NUCLEO-F446RE: the board, then the rig's loop once per period and,
+ * between periods, every frame handled as it arrives (a command drives the PWM at once). */
 #include "board.h"
 #include "rig_config.h"
 #include "rig_main.h"
@@ -11,7 +12,10 @@ int main(void)
     board_init();
     rig_app_init(&app, &cfg, RIG_CFG_LINKS);
     for (;;) {
-        board_wait_tick();
-        rig_main_iteration(&app);
+        if (board_wait_event()) {
+            rig_main_iteration(&app);
+        } else {
+            rig_main_receive(&app);
+        }
     }
 }

@@ -251,7 +251,7 @@ static bool pins_lost;
 static const rig_app_t *app;
 static uint32_t exchange_number;
 static uint16_t duty[RIG_WIRES];
-static bool relay_open, set_this_iteration;
+static bool relay_open;
 static uint64_t t_set_us, start_us;
 static uint32_t lateness_us;
 static int32_t counts_in, temp_in[RIG_WIRES];
@@ -419,7 +419,6 @@ void hal_posix_latch(uint64_t t_us)
 
 int32_t hal_encoder_counts(void)
 {
-    set_this_iteration = false;
     uint64_t now = port_now_us();
     /* woken late (a stall): the latched sample is old, read the pins again now */
     if (pins_fd >= 0 && !pins_lost && (!latched || now > latched_us + PIN_LATE_US)) {
@@ -435,16 +434,26 @@ bool hal_temperature_mK(int wire, int32_t *mK)
     return temp_valid_in[wire & 1];
 }
 
+/* The pins change when a value changes, and t_set_us says when: between two samples the
+ * plant runs the old duties to that instant and the new ones after it (plant_proc.py).
+ * Setting the same value again (every iteration does) is no change.  Two changes within
+ * one sample interval send only the last with its time: at most one command answers each
+ * report. */
 void hal_pwm_set(int wire, uint16_t duty_e4)
 {
-    if (!set_this_iteration) {
-        set_this_iteration = true;
+    if (duty[wire & 1] != duty_e4) {
+        duty[wire & 1] = duty_e4;
         t_set_us = port_now_us();
     }
-    duty[wire & 1] = duty_e4;
 }
 
-void hal_relay_set(bool open) { relay_open = open; }
+void hal_relay_set(bool open)
+{
+    if (relay_open != open) {
+        relay_open = open;
+        t_set_us = port_now_us();
+    }
+}
 
 void hal_posix_bye(void)
 {

@@ -7,7 +7,9 @@
  *   rig_posix --bus ... --echo        the latency floor: each EncoderReport answered at once
  *                                     by a zero-duty HeaterCommand, and nothing else
  *
- * A period: listen on the link (each frame stamped as it arrives, into the receive ring);
+ * A period: listen on the link (each frame stamped as it arrives, into the receive ring,
+ * and handled at once by rig_main_receive(): a HeaterCommand sets the pins the moment it
+ * arrives, as the Python rig applies it, and the plant switches the heaters at that stamp);
  * PIN_LEAD_NS before the deadline read the pins for the deadline's instant (one exchange
  * with the plant, which runs its model to that instant: the duties are the firmware's
  * until its next iteration, so nothing can change them meanwhile; the firmware then reads
@@ -256,6 +258,7 @@ static void listen_until(int64_t t_ns)
             continue;
         }
         hal_posix_service(fds, n);
+        rig_main_receive(&app);            /* a command drives the pins as it arrives */
         for (int i = 0; i < n; i++) {
             if (fds[i].revents & (POLLERR | POLLNVAL) ||
                 (fds[i].revents & POLLHUP && !(fds[i].revents & POLLIN))) {
