@@ -15,6 +15,12 @@
 Library errors (python-can, pyserial, OSError) are translated at the boundary with
 ``raise ... from err`` so callers catch only these.  Bad argument values in code stay
 ``ValueError``.
+
+Why here, at the root of ``drivers``: every layer that raises or catches these stands on
+this package already (the protocol and the transports raise them, ``hil`` imports
+``drivers`` and never the reverse), and the module imports nothing, so any layer can
+reach it without pulling in a transport.  ``firmware_model`` raises none of them: it is
+pure firmware (no I/O; a bad argument is a ``ValueError``).
 """
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
-"""Generated from drivers/sma_rig.dbc by ``python -m drivers.gen_facts``: do not edit
-(tests/test_protocol_facts.py fails when the two disagree; what is here: drivers/gen_facts.py).
+"""Generated from drivers/sma_rig.dbc by ``python -m drivers.tools.gen_facts``: do not edit
+(tests/test_protocol_facts.py fails when the two disagree; what is here: drivers/tools/gen_facts.py).
 """
 from enum import IntEnum
 

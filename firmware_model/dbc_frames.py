@@ -1,5 +1,5 @@
-"""Generated from drivers/sma_rig.dbc by ``python -m drivers.gen_frames``: do not edit
-(tests/test_frames.py fails when the two disagree; what is here and why: drivers/gen_frames.py).
+"""Generated from drivers/sma_rig.dbc by ``python -m drivers.tools.gen_frames``: do not edit
+(tests/test_frames.py fails when the two disagree; what is here and why: drivers/tools/gen_frames.py).
 """
 import numpy as np
 

@@ -6,7 +6,7 @@ would do it.
 Why: in the bridge, the Python protocol path (check, decode, encode, two CRCs over 7
 bytes each) cost more than the compiled tick itself on a cold cache (docs/realtime.md,
 "The bridge's own cost").  The codec is generated from the DBC (``dbc_frames``, by
-``drivers/gen_frames.py``); the E2E rules are ``drivers.e2e``'s, and tests/test_frames.py
+``drivers/tools/gen_frames.py``); the E2E rules are ``drivers.protocol.e2e``'s, and tests/test_frames.py
 holds both forms (compiled, and this source run as Python) against it and against cantools.
 
 ``report_in`` only *accepts*: a frame that is exactly right (length, CRC, the counter one
@@ -25,7 +25,7 @@ from firmware_model.jit import njit
 
 
 def _crc8_table(poly: int) -> np.ndarray:
-    """drivers.e2e's table once more: the firmware imports nothing of the drivers (an MCU
+    """drivers.protocol.e2e's table once more: the firmware imports nothing of the drivers (an MCU
     has neither cantools nor python-can); tests/test_frames.py checks the two CRCs agree."""
     table = np.zeros(256, dtype=np.int64)
     for byte in range(256):

@@ -231,7 +231,7 @@ def entry_point(fn, *args):
 
     Why: a 1 kHz loop runs each compiled call after a millisecond asleep, on cold caches,
     where the dispatch (typing every argument, looking up the specialisation) costs more
-    than the call's work.  One run of ``python scripts/bridge_cost.py dispatch``, cold
+    than the call's work.  One run of ``python -m hil.benchmarks.bridge_cost dispatch``, cold
     p50: report_in 16.0 -> 9.5 us, command_out 18.1 -> 10.6 us (hot: 0.39 -> 0.16 and
     0.60 -> 0.44 us).
 

@@ -1,6 +1,6 @@
 """Helpers of the sma_local tests, with a reference of the wire format of their own.
 
-The reference here is written from the table in drivers/local_wire.py's docstring, not
+The reference here is written from the table in drivers/transports/local_wire.py's docstring, not
 from its code, so the tests check the implementation against the documented format."""
 from __future__ import annotations
 

@@ -140,7 +140,7 @@ def forged_frames() -> list[list[int]]:
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="needs root to become another user (CI runs as root)")
 def test_another_user_trying_every_endpoint_changes_nothing(tmp_path):
-    from drivers.local_dir import runtime_dir
+    from drivers.transports.local_dir import runtime_dir
 
     def once():                       # the outsider tries again on every attempt
         p = run("--duration", "5", "--json", tmp_path / "x.json", cwd=tmp_path)

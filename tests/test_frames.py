@@ -1,5 +1,5 @@
 """The firmware's frames in compiled form (firmware_model/frames.py, its codec generated
-into firmware_model/dbc_frames.py by drivers/gen_frames.py) against the Python protocol
+into firmware_model/dbc_frames.py by drivers/tools/gen_frames.py) against the Python protocol
 path, which tests/test_protocol_codec.py and tests/test_protocol_e2e.py hold against
 cantools: the same bytes, values, refusals and counters.  Each generated function is run
 compiled and as its Python source (``py_func``), both against the same reference."""
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from drivers import gen_frames
-from drivers.codec import Codec
+from drivers.tools import gen_frames
+from drivers.protocol.codec import Codec
 from drivers.errors import ConfigError, ProtocolError, RangeError
 from drivers.protocol import load_protocol
 from firmware_model import dbc_frames, frames
@@ -67,7 +67,7 @@ CASE_IDS = [f"{name}-{'compiled' if i % 2 == 0 else 'python'}" for i, (name, _, 
 
 def test_the_checked_in_module_is_what_the_generator_makes_of_the_dbc():
     assert gen_frames.TARGET.read_text() == gen_frames.render(PROTO), \
-        "firmware_model/dbc_frames.py is out of date: run python -m drivers.gen_frames"
+        "firmware_model/dbc_frames.py is out of date: run python -m drivers.tools.gen_frames"
     assert dbc_frames.FINGERPRINT == gen_frames.fingerprint(PROTO)
 
 

@@ -1,5 +1,5 @@
 """E2E in C (rig_firmware/src/e2e.c) against the published check value, cantools' own
-profile-2 CRC and the project's Python E2E (drivers/e2e.py): protect, and the receiver's
+profile-2 CRC and the project's Python E2E (drivers/protocol/e2e.py): protect, and the receiver's
 checks in their order (length, CRC, repeated, skipped, range) with the same counts."""
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import random
 import pytest
 from cantools.autosar.end_to_end import compute_profile2_crc
 
-from drivers import e2e as py_e2e
+from drivers.protocol import e2e as py_e2e
 from drivers.errors import CounterError, CrcError, RangeError, WrongLengthError
 from tests.helpers import rig_c
 from tests.helpers.rig_oracle import PROTO

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from drivers import cobs
+from drivers.transports import cobs
 from drivers.errors import FramingError
 from tests.helpers import rig_c, rig_oracle, rig_scripts
 from tests.test_fw_core import bench

@@ -1,5 +1,5 @@
 """Serial framing in C (rig_firmware/src/serial_frame.c) against sma_serial's
-(drivers/cobs.py), both ways: CRC-16, COBS, one frame's wire bytes, and a byte stream of
+(drivers/transports/cobs.py), both ways: CRC-16, COBS, one frame's wire bytes, and a byte stream of
 frames and garbage through each side's deframer (the same frames, the same counts)."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import random
 
 import pytest
 
-from drivers import cobs as py
+from drivers.transports import cobs as py
 from drivers.errors import FramingError
 from tests.helpers import rig_c
 

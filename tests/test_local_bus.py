@@ -11,9 +11,9 @@ import time
 import can
 import pytest
 
-from drivers.bus import BusConfig, open_bus
+from drivers.transports.bus import BusConfig, open_bus
 from drivers.errors import ConfigError, TransportError
-from drivers.local_dir import runtime_dir, unique_channel
+from drivers.transports.local_dir import runtime_dir, unique_channel
 from localbus_util import channel_dir, drain, members, msg, number, start_member
 
 pytestmark = pytest.mark.usefixtures("no_leaked_buses")

@@ -16,7 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from drivers.local_wire import BAD, FRAME, HELLO, parse_record
+from drivers.transports.local_wire import BAD, FRAME, HELLO, parse_record
 from localbus_util import (channel_dir, deadline, drain, members, msg, number, raw_link,
                            ref_frame, ref_hello, ref_record, start_member)
 

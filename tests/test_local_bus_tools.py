@@ -16,7 +16,7 @@ import time
 import can
 import pytest
 
-from drivers.local_dir import unique_channel
+from drivers.transports.local_dir import unique_channel
 from localbus_util import drain
 
 pytestmark = pytest.mark.usefixtures("no_leaked_buses")

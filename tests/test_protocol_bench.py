@@ -5,7 +5,7 @@ import argparse
 import json
 import time
 
-from drivers import bench_protocol
+from hil.benchmarks import protocol as bench_protocol
 
 
 def test_bench_reports_codec_and_round_trip_side_by_side(tmp_path, capsys):

@@ -13,7 +13,7 @@ import cantools
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from drivers.codec import Codec
+from drivers.protocol.codec import Codec
 from drivers.errors import ConfigError, RangeError, WrongLengthError
 from drivers.protocol import load_protocol
 

@@ -9,7 +9,7 @@ from cantools.autosar.end_to_end import compute_profile2_crc
 from hypothesis import given, settings, strategies as st
 
 from helpers import fuzz
-from drivers.e2e import E2EReceiver, E2ESender, crc8h2f, p02_crc
+from drivers.protocol.e2e import E2EReceiver, E2ESender, crc8h2f, p02_crc
 from drivers.errors import CounterError, CrcError, RangeError, UnknownIdError, WrongLengthError
 from drivers.protocol import load_protocol
 
@@ -129,7 +129,7 @@ def test_wrong_length_is_counted():
 
 
 def test_receiver_refuses_unprotected_codec():
-    from drivers.codec import Codec
+    from drivers.protocol.codec import Codec
     plain = Codec(P.codec("EncoderReport").message)  # same layout, no E2E spec attached
     with pytest.raises(ValueError, match="not E2E protected"):
         E2ESender(plain)

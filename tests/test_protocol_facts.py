@@ -4,7 +4,7 @@ import enum
 
 import cantools
 
-from drivers import gen_facts
+from drivers.tools import gen_facts
 from drivers.protocol import load_protocol
 from firmware_model import dbc_facts
 
@@ -13,7 +13,7 @@ DB = cantools.database.load_file(str(gen_facts.TARGET.parent.parent / "drivers" 
 
 def test_the_checked_in_module_is_what_the_generator_makes_of_the_dbc():
     assert gen_facts.TARGET.read_text() == gen_facts.render(load_protocol()), \
-        "firmware_model/dbc_facts.py is out of date: run python -m drivers.gen_facts"
+        "firmware_model/dbc_facts.py is out of date: run python -m drivers.tools.gen_facts"
 
 
 def test_every_value_table_is_an_enum_with_the_same_names_and_values():

@@ -26,7 +26,7 @@ CTRL_IDS = {HC.frame_id, PROTO.codec("ControllerStatus").frame_id}
 def bench(tmp_path):
     """virtual_rig.toml on a named sma_local channel of its own (the rig and the controller
     started as two commands share it; the sniffer joins it after the bench holds it)."""
-    from drivers.local_dir import unique_channel
+    from drivers.transports.local_dir import unique_channel
     channel = unique_channel("e2e")
     text = (ROOT / "bench_configs" / "virtual_rig.toml").read_text()
     old = '# channel = "mybench"'

@@ -10,7 +10,7 @@ import can
 import numpy as np
 import pytest
 
-from drivers.bus import claim
+from drivers.transports.bus import claim
 from drivers.errors import ConfigError
 from drivers.protocol import load_protocol
 from hil.bench import config

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from drivers.local_dir import runtime_dir, unique_channel
+from drivers.transports.local_dir import runtime_dir, unique_channel
 from hil.app.fault_process import DRIFT_SETTINGS
 from hil.runtime.rigproc import RigProcess, RunDir
 from hil.testing.spec import BenchError

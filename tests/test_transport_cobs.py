@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from helpers import fuzz
-from drivers.cobs import (MAX_ENCODED, Deframer, cobs_decode, cobs_encode, crc16,
+from drivers.transports.cobs import (MAX_ENCODED, Deframer, cobs_decode, cobs_encode, crc16,
                           decode_packet, encode_frame)
 from drivers.errors import FramingError
 

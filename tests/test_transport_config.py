@@ -9,7 +9,7 @@ import uuid
 import can
 import pytest
 
-from drivers.bus import STRICT, BusConfig, backend_options, open_bus, recv, send_frame
+from drivers.transports.bus import STRICT, BusConfig, backend_options, open_bus, recv, send_frame
 from drivers.errors import ConfigError, TransportError
 
 pytestmark = pytest.mark.usefixtures("no_leaked_buses")

@@ -1,7 +1,7 @@
 """One contract, every backend on this machine: what is sent comes back intact, timeouts are
 bounded, a dead bus raises TransportError, protocol frames survive with E2E.
 
-Each link has a peer running :func:`drivers.echo.serve` (raw frames come back with
+Each link has a peer running :func:`drivers.transports.echo.serve` (raw frames come back with
 ID + 0x400; an EncoderReport is answered by a HeaterCommand echoing its seq): a thread
 for ``virtual``, ``sma_local``, the serial pty pair and ``socketcan``, another *process*
 for ``sma_local_process``, ``udp_multicast`` and ``sma_udp_loopback``.  ``loop://`` is its
@@ -27,10 +27,10 @@ import can
 import pytest
 
 from conftest import free_udp_port
-from drivers.bus import BusConfig, open_bus, recv, send_frame
-from drivers.echo import REPLY_OFFSET, serve
+from drivers.transports.bus import BusConfig, open_bus, recv, send_frame
+from drivers.transports.echo import REPLY_OFFSET, serve
 from drivers.errors import TransportError
-from drivers.local_dir import unique_channel
+from drivers.transports.local_dir import unique_channel
 from drivers.protocol import load_protocol
 from helpers.pty_link import PtyLink
 
@@ -67,7 +67,7 @@ def _echo_thread(table: dict):
 
 def _echo_process(table: dict):
     """An echo in another process; yields once its bus is open."""
-    child = subprocess.Popen([sys.executable, "-m", "drivers.echo", "--bus", json.dumps(table),
+    child = subprocess.Popen([sys.executable, "-m", "drivers.transports.echo", "--bus", json.dumps(table),
                               "--seconds", "120"], stdout=subprocess.PIPE, text=True)
     try:
         assert child.stdout.readline().strip() == "ready"

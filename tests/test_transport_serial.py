@@ -9,11 +9,11 @@ import can
 import pytest
 import serial
 
-from drivers.bus import BusConfig, open_bus, recv, send_frame
-from drivers.cobs import encode_frame
+from drivers.transports.bus import BusConfig, open_bus, recv, send_frame
+from drivers.transports.cobs import encode_frame
 from drivers.errors import TransportError, TransportTimeout
 from helpers.pty_link import PtyLink
-from drivers.serial_bus import SerialFrameBus
+from drivers.transports.serial_bus import SerialFrameBus
 
 pytestmark = pytest.mark.usefixtures("no_leaked_buses")
 
@@ -24,7 +24,7 @@ def _serial(channel: str, **kw) -> can.BusABC:
 
 
 def test_registered_as_a_python_can_interface():
-    assert can.interfaces.BACKENDS["sma_serial"] == ("drivers.serial_bus", "SerialFrameBus")
+    assert can.interfaces.BACKENDS["sma_serial"] == ("drivers.transports.serial_bus", "SerialFrameBus")
     with can.Bus(interface="sma_serial", channel="loop://", ignore_config=True) as bus:
         assert isinstance(bus, SerialFrameBus)
 

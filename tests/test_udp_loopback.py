@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import free_udp_port
-from drivers.bus import BusConfig
+from drivers.transports.bus import BusConfig
 from drivers.errors import ConfigError
 from localbus_util import drain, msg, number
 
@@ -129,7 +129,7 @@ def _netns_reason() -> str | None:
 
 
 def _leak(bus: str) -> dict:
-    run = subprocess.run([sys.executable, "-m", "drivers.udp_leak_check", "--netns", "--json",
+    run = subprocess.run([sys.executable, "-m", "drivers.transports.udp_leak_check", "--netns", "--json",
                           "--bus", bus, "--seconds", "1"], capture_output=True, text=True,
                          timeout=120)
     assert run.returncode == 0, run.stderr

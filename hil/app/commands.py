@@ -48,7 +48,7 @@ def _check_bus_dir(cfg) -> None:
     """sma_local's runtime directory, before any work: refused is bad input (exit 2)."""
     if cfg.bus.interface != "sma_local":
         return
-    from drivers.local_dir import RefusedDirectory, check_runtime_dir
+    from drivers.transports.local_dir import RefusedDirectory, check_runtime_dir
     try:
         check_runtime_dir()
     except RefusedDirectory as err:

@@ -20,7 +20,7 @@ import dataclasses
 import math
 import sys
 
-from drivers.bus import claim, open_bus
+from drivers.transports.bus import claim, open_bus
 from drivers.protocol import load_protocol
 from firmware_model.dbc_facts import ControllerFault, ControllerState
 from hil.app import summary, verdict as vd

@@ -26,7 +26,7 @@ import subprocess
 import sys
 import time
 
-from drivers.bus import claim
+from drivers.transports.bus import claim
 from drivers.errors import SmaHilError
 from drivers.protocol import load_protocol
 from firmware_model import supervisor as sv
@@ -97,7 +97,7 @@ def _settled(bus_cfg, timeout_s: float = 30.0, settle_s: float = 0.5) -> bool:
     """Listen on the bench's bus until the controller drives a heater, then ``settle_s``
     more.  False if, by then, either side had latched a fault (ControllerStatus FAULT,
     RigStatus not ARMED)."""
-    from drivers.bus import open_bus, recv
+    from drivers.transports.bus import open_bus, recv
     proto = load_protocol()
     hc, cs, rs = (proto.codec(n) for n in ("HeaterCommand", "ControllerStatus", "RigStatus"))
     i_p, i_n = hc.signals.index("duty_pos"), hc.signals.index("duty_neg")

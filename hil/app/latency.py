@@ -1,7 +1,7 @@
 """``sma-hil latency``: how much the bridge adds to what the bus and the machine cost anyway.
 
 Measured in one run, each for ``--seconds`` in all:
-1. the bus's floor: a raw python-can echo over the bench's bus (a frame -> ``drivers.echo``
+1. the bus's floor: a raw python-can echo over the bench's bus (a frame -> ``drivers.transports.echo``
    in another process -> back), at 1 kHz, scheduled as the bridge is; and
 2. the bridge: the real closed loop (virtual rig process + controller bridge): the
    end-to-end latency measured by the rig (EncoderReport sent -> matching HeaterCommand
@@ -36,10 +36,10 @@ import os
 
 import numpy as np
 
-from drivers.bus import BusConfig, claim, open_bus
+from drivers.transports.bus import BusConfig, claim, open_bus
 from drivers.errors import ConfigError, SmaHilError
 from drivers.protocol import load_protocol
-from drivers.roundtrip import round_trips, start_peer, stop_peer, summary_us, udp_loopback_table, \
+from hil.benchmarks.roundtrip import round_trips, start_peer, stop_peer, summary_us, udp_loopback_table, \
     wait_answered
 from firmware_model import dbc_frames
 from hil.app import report, summary, verdict as vd

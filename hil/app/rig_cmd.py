@@ -12,7 +12,7 @@ import sys
 
 import numpy as np
 
-from drivers.bus import claim, open_bus
+from drivers.transports.bus import claim, open_bus
 from drivers.protocol import load_protocol
 from firmware_model.dbc_facts import RigFault, RigState
 from hil.app import summary, verdict as vd

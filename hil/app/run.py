@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.bus import claim, open_bus
+from drivers.transports.bus import claim, open_bus
 from drivers.errors import ConfigError, SmaHilError, TransportError
 from drivers.protocol import load_protocol
 from hil.app import summary, verdict as vd

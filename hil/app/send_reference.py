@@ -19,7 +19,7 @@ import math
 import sys
 import time
 
-from drivers.bus import claim, open_bus, send_frame
+from drivers.transports.bus import claim, open_bus, send_frame
 from drivers.errors import ConfigError, SmaHilError, TransportError
 from drivers.protocol import load_protocol
 from firmware_model.dbc_facts import CYCLE_S, ReferenceMode

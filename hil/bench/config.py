@@ -42,14 +42,14 @@ class BenchConfig:
     runner: RunnerSection
     safety: SafetySection
     reference: ReferenceSection = field(default_factory=ReferenceSection)
-    bus: Any = None                 # drivers.bus.BusConfig
+    bus: Any = None                 # drivers.transports.bus.BusConfig
     faults: tuple = ()              # hil.nodes.faults.Fault, from [[faults]]
     acceptance: dict = field(default_factory=dict)   # [acceptance]: bounds on the figures
     description: str = ""
     file: str = ""                  # the bench file itself (relative paths start from it)
 
 
-# the default bus: this project's private embedded bus (drivers/local_bus.py), on a
+# the default bus: this project's private embedded bus (drivers/transports/local_bus.py), on a
 # channel of the bench's own (docs/bus.md)
 DEFAULT_BUS = {"interface": "sma_local"}
 TYPE_NAMES = {float: "float", int: "int", str: "str", bool: "bool", list: "list", dict: "table",
@@ -288,7 +288,7 @@ def from_dict(raw: dict, path: str = "<config>", file: str | None = None) -> Ben
                           f"must be below thermal.temp_limit_K ({sections['thermal'].temp_limit_K})")
     if scen.kind == "sine" and not scen.freq_Hz > 0:
         raise ConfigError(path, "scenario.freq_Hz", "must be > 0 for kind = \"sine\"")
-    from drivers.bus import BusConfig
+    from drivers.transports.bus import BusConfig
     # merged: a bench without [bus] that gets --set bus.channel=... (as the rig child of
     # sma-hil run does) stays on the default bus
     bus = BusConfig.from_table(raw.get("bus", {}), path, default=DEFAULT_BUS)

@@ -30,7 +30,7 @@ import sys
 import threading
 import time
 
-from drivers.bus import open_bus, recv, send_frame
+from drivers.transports.bus import open_bus, recv, send_frame
 from drivers.errors import SmaHilError, TransportError
 from drivers.protocol import load_protocol
 from firmware_model.dbc_facts import CYCLE_S, OperatorAction, ReferenceMode

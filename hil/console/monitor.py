@@ -1,5 +1,5 @@
 """What the console sees on the bus: every frame checked and decoded with the protocol
-(drivers/protocol.py), and the figures of the live view.  Pure bookkeeping: frames and
+(drivers/protocol/dbc.py), and the figures of the live view.  Pure bookkeeping: frames and
 receive times in, no clock, no I/O (``hil.console.agent`` feeds it from the bus).
 
 - the rig's reports (angle), its status (state, fault, wire temperatures, heater bits)

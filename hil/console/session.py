@@ -29,9 +29,9 @@ import threading
 from collections import deque
 from pathlib import Path
 
-from drivers.bus import claim, open_bus
+from drivers.transports.bus import claim, open_bus
 from drivers.errors import SmaHilError, TransportError
-from drivers.local_dir import pid_alive
+from drivers.transports.local_dir import pid_alive
 from hil.runtime.rigproc import RigProcess, RunDir
 
 BUS_REFERENCE = 'reference.source="bus"'

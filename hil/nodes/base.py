@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from drivers.bus import frame_sender
+from drivers.transports.bus import frame_sender
 from drivers.errors import ProtocolError, TransportError, UnknownIdError
 
 SEND_TIMEOUT_S = 0.005

@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from drivers.gen_frames import fingerprint
+from drivers.tools.gen_frames import fingerprint
 from firmware_model import dbc_frames, frames, supervisor as sv
 from firmware_model.jit import entry_point
 from firmware_model.dbc_facts import (CYCLE_S, ControllerFault, ControllerState,

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import can
 
-from drivers.e2e import p02_crc
+from drivers.protocol.e2e import p02_crc
 from drivers.errors import ConfigError, TransportError, UnknownIdError
 
 BUS_KINDS = {

@@ -14,7 +14,7 @@ import itertools
 import os
 import signal
 
-from drivers.bus import queued_probe, recv
+from drivers.transports.bus import queued_probe, recv
 from firmware_model.dbc_facts import ControllerFault
 from drivers.errors import TransportError
 from hil.runtime.clock import SimClock
@@ -62,7 +62,7 @@ def listen(node, bus, clock, until_ns: int, until_fresh: bool = False) -> None:
 def take_queued(node, bus, clock, until_ns: int | None = None) -> bool:
     """Whatever is already queued, without waiting; never past ``until_ns`` (a flood the
     node cannot keep up with must not stop the loop): False if that bound ended it.  A
-    loop that drains every tick asks the bus's ``drivers.bus.queued_probe`` first, itself
+    loop that drains every tick asks the bus's ``drivers.transports.bus.queued_probe`` first, itself
     (cheaper than a recv when nothing is queued, and than this call)."""
     msg = recv(bus, 0.0)
     while msg is not None:

@@ -18,7 +18,7 @@ Lifecycle rules:
 Run directories (``sma-hil-run-*``) live in a parent of the user's own, never in a
 directory other users can write: ``$XDG_RUNTIME_DIR/sma-hil-runs`` when that is the
 user's, else ``<temp dir>/sma-hil-runs-<uid>``, created 0700 and checked like the bus's
-directory (``drivers.local_dir``: a real directory, the user's, no group or other
+directory (``drivers.transports.local_dir``: a real directory, the user's, no group or other
 bits).  Each holds an ``owner.pid``; a later run removes those whose owner is dead
 (:func:`sweep_stale`), reading nothing but a short regular file of the user's own
 (``O_NOFOLLOW | O_NONBLOCK``, at most ``PID_FILE_MAX`` bytes, a pid in 1..``PID_MAX``)
@@ -40,7 +40,7 @@ import tempfile
 import time
 
 from drivers.errors import TransportError, TransportTimeout
-from drivers.local_dir import pid_alive, private_dir_problem
+from drivers.transports.local_dir import pid_alive, private_dir_problem
 from hil.runtime.libc import libc
 
 PREFIX = "sma-hil-run-"

@@ -22,7 +22,7 @@ import time
 
 import can
 
-from drivers.bus import send_frame
+from drivers.transports.bus import send_frame
 from drivers.errors import SmaHilError
 from drivers.protocol import load_protocol
 from hil.bench import benches, config as bench_config

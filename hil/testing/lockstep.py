@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import uuid
 
-from drivers.bus import BusConfig, open_bus
+from drivers.transports.bus import BusConfig, open_bus
 from hil.nodes.controller import ControllerNode
 from hil.nodes.faults import FaultClock, FaultyBus
 from hil.nodes.rig import RigNode

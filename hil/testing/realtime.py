@@ -11,7 +11,7 @@
   records every frame (``hil.testing.signals``) and writes the trace.
 
 Channel: on ``sma_local`` (the default) each bench claims a private channel
-(``drivers.bus.claim``); the monitor opens it first, exclusively, so nothing else is on
+(``drivers.transports.bus.claim``); the monitor opens it first, exclusively, so nothing else is on
 it, and the children join it.  Other interfaces are what the bench file says (a shared
 SocketCAN interface is shared: run benches on it one at a time).  ``sma_serial`` is a
 point-to-point link with no room for a monitor: refused.
@@ -26,7 +26,7 @@ import sys
 import threading
 import time
 
-from drivers.bus import claim, open_bus
+from drivers.transports.bus import claim, open_bus
 from drivers.errors import ConfigError
 from hil.runtime.rigproc import RigProcess, RunDir
 from hil.testing.bench import Bench

@@ -4,12 +4,12 @@
 
 Two contracts, checked on any input:
 
-* :func:`check_frame` -- a frame (ID, bytes) into a :class:`~drivers.protocol.Dispatcher`
+* :func:`check_frame` -- a frame (ID, bytes) into a :class:`~drivers.protocol.dbc.Dispatcher`
   either raises a :class:`~drivers.errors.ProtocolError` or yields values that (a) carry a
   correct CRC and (b) re-encode to exactly the received bytes, reserved bits aside.  So
   the decoder never invents, alters or clips a value; nothing else is ever raised.
 * :func:`check_stream` -- a byte stream, in arbitrary chunks, into a
-  :class:`~drivers.cobs.Deframer` only ever raises ``FramingError`` and yields only
+  :class:`~drivers.transports.cobs.Deframer` only ever raises ``FramingError`` and yields only
   frames whose exact wire encoding, delimited, is in the stream.
 """
 from __future__ import annotations
@@ -17,8 +17,8 @@ from __future__ import annotations
 import sys
 from typing import Any, Iterable
 
-from drivers.cobs import Deframer, encode_frame
-from drivers.e2e import p02_crc
+from drivers.transports.cobs import Deframer, encode_frame
+from drivers.protocol.e2e import p02_crc
 from drivers.errors import FramingError, ProtocolError
 
 

@@ -219,7 +219,7 @@ def compare(k: int, st: Step, py: Outcome, c: Outcome, cpr: int, lsb: dict) -> N
                                      f"\n  Python {a.hex(' ')}\n  C      {b.hex(' ')}")
             _near_boundary(where, name, sig, st, py, c, cpr)
             lsb[(name, sig)] = lsb.get((name, sig), 0) + 1
-        from drivers.e2e import p02_crc
+        from drivers.protocol.e2e import p02_crc
         assert b[0] == p02_crc(b, PROTO.by_id(fid).e2e.data_id), f"{where}: C frame's CRC"
 
 

@@ -169,7 +169,7 @@ def e2e_checks():
     s = Script()
     bad = s.ctl.status(CS.ARMED)                           # ControllerStatus padded to 8 bytes,
     pad = bytearray(bad[2] + b"\0" * 4)                    # its CRC right for 8
-    from drivers.e2e import p02_crc
+    from drivers.protocol.e2e import p02_crc
     pad[0] = p02_crc(pad, PROTO.codec("ControllerStatus").e2e.data_id)
     s.frame((bad[0], False, bytes(pad)))
     k_pad = s.tick()

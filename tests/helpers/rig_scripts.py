@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import random
 
-from drivers.e2e import p02_crc
+from drivers.protocol.e2e import p02_crc
 from firmware_model.dbc_facts import ControllerState as CS
 from tests.helpers.rig_oracle import PROTO, Step
 

@@ -14,8 +14,8 @@ import time
 
 import pytest
 
-from drivers.bus import open_bus
-from drivers.e2e import p02_crc
+from drivers.transports.bus import open_bus
+from drivers.protocol.e2e import p02_crc
 from drivers.protocol import load_protocol
 from hil.bench import config
 from hil.runtime.clock import MonotonicClock

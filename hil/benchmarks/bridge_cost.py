@@ -1,12 +1,12 @@
 """Where the bridge's own cost goes (docs/realtime.md, "The bridge's own cost").
 
-    python scripts/bridge_cost.py stages [--seconds 5]   # per-stage probes in the real loop
-    python scripts/bridge_cost.py pairs [--rounds 5]     # compiled frames off / on, alternating
-    python scripts/bridge_cost.py cold-start             # a ControllerNode on an empty numba cache
-    python scripts/bridge_cost.py dispatch [--calls 3000] # a compiled call, dispatched or not
-    python scripts/bridge_cost.py hot                    # the report -> command path, hot and cold
-    python scripts/bridge_cost.py floor                  # a responder that does no work at all
-    python scripts/bridge_cost.py blocks [--count 3]     # each bridge block's first round trips
+    python -m hil.benchmarks.bridge_cost stages [--seconds 5]   # per-stage probes in the real loop
+    python -m hil.benchmarks.bridge_cost pairs [--rounds 5]     # compiled frames off / on, alternating
+    python -m hil.benchmarks.bridge_cost cold-start             # a ControllerNode on an empty numba cache
+    python -m hil.benchmarks.bridge_cost dispatch [--calls 3000] # a compiled call, dispatched or not
+    python -m hil.benchmarks.bridge_cost hot                    # the report -> command path, hot and cold
+    python -m hil.benchmarks.bridge_cost floor                  # a responder that does no work at all
+    python -m hil.benchmarks.bridge_cost blocks [--count 3]     # each bridge block's first round trips
 
 ``stages`` runs the bridge phase of ``sma-hil latency`` with clock probes around the
 report's handling, the tick, the compiled call and sma_local's socket call (a proxy of
@@ -43,19 +43,15 @@ import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from drivers import local_bus as lb                      # noqa: E402
-from drivers.bus import claim                            # noqa: E402
-from firmware_model import dbc_frames, frames            # noqa: E402
-from hil.app import latency                              # noqa: E402
-from hil.bench import benches, config                    # noqa: E402
-from hil.nodes import controller as ctl                  # noqa: E402
+from drivers.transports import local_bus as lb
+from drivers.transports.bus import claim
+from firmware_model import dbc_frames, frames
+from hil.app import latency
+from hil.bench import benches, config
+from hil.nodes import controller as ctl
 
 BENCH = "virtual_rig"
 
@@ -167,9 +163,9 @@ def pairs(rounds: int) -> None:
 
 
 def cold_start() -> None:
-    code = ("import time, can; from hil.bench import config; from drivers.protocol import "
+    code = ("import time, can; from hil.bench import config; from drivers.protocol.dbc import "
             "load_protocol; from hil.nodes.controller import ControllerNode; "
-            f"cfg = config.load({str(ROOT / 'bench_configs' / 'virtual_rig.toml')!r}); "
+            f"cfg = config.load({benches.resolve('virtual_rig')!r}); "
             "b = can.Bus(interface='virtual', channel='cold'); t = time.perf_counter(); "
             "n = ControllerNode(cfg, load_protocol(), b); "
             "print(f'{time.perf_counter() - t:.2f} s, compiled frames: {n._fast is not None}'); "
@@ -177,7 +173,7 @@ def cold_start() -> None:
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         for what in ("empty cache", "from that cache"):
-            r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env,
+            r = subprocess.run([sys.executable, "-c", code], env=env,
                                capture_output=True, text=True, check=True)
             print(f"ControllerNode, {what}: {r.stdout.strip()}")
 
@@ -301,7 +297,7 @@ def _bare_responder(sock, n: int, busy: bool) -> None:
 
 def floor(reports: int = 3000) -> None:
     import socket
-    from drivers.local_wire import RECORD_SIZE
+    from drivers.transports.local_wire import RECORD_SIZE
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(80))   # inherited by the child
         rt = "SCHED_FIFO 80"

@@ -4,11 +4,11 @@ Registered as the ``can.interface`` entry point ``sma_serial`` (pyproject.toml),
 ``can.Bus(interface="sma_serial", channel="/dev/ttyACM0", baudrate=1_000_000)`` works
 like any other backend and the controller and rig never know which wire they are on.
 ``channel`` is anything ``serial.serial_for_url`` opens: a device path, a pty path,
-``loop://``, ``socket://host:port``.  Framing is in :mod:`drivers.cobs`.
+``loop://``, ``socket://host:port``.  Framing is in :mod:`drivers.transports.cobs`.
 
 Like every python-can backend this raises python-can's errors
 (``CanInitializationError``, ``CanOperationError``, ``CanTimeoutError``);
-:mod:`drivers.bus` translates all backends' errors into the project's own at one place.
+:mod:`drivers.transports.bus` translates all backends' errors into the project's own at one place.
 Bad packets on the wire are never raised: they are dropped, counted in
 ``bus.deframer.counts`` and the stream resynchronises at the next 0x00.
 
@@ -24,8 +24,8 @@ from typing import Any
 import can
 import serial
 
-from .cobs import Deframer, encode_frame
-from .errors import FramingError
+from drivers.transports.cobs import Deframer, encode_frame
+from drivers.errors import FramingError
 
 DEFAULT_BAUDRATE = 1_000_000  # 115200 baud cannot carry one 15-byte frame per ms
 DEFAULT_WRITE_TIMEOUT = 0.1

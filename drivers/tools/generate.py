@@ -1,12 +1,12 @@
-"""The command line of a module generated from the DBC (``drivers.gen_facts``,
-``drivers.gen_frames``): write it, or with ``--check`` say whether it is up to date."""
+"""The command line of a module generated from the DBC (``drivers.tools.gen_facts``,
+``drivers.tools.gen_frames``): write it, or with ``--check`` say whether it is up to date."""
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 from typing import Callable
 
-from .protocol import Protocol, load_protocol
+from drivers.protocol import Protocol, load_protocol
 
 
 def main(argv, prog: str, doc: str, target: Path, render: Callable[[Protocol], str]) -> int:

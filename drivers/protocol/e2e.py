@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any, Iterable
 
-from .errors import CounterError, CrcError, RangeError
+from drivers.errors import CounterError, CrcError, RangeError
 
 CRC8H2F_POLY = 0x2F
 COUNTER_MODULO = 16

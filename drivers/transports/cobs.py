@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-from .errors import FramingError
+from drivers.errors import FramingError
 
 MAX_DATA = 8
 MAX_RAW = 2 + 1 + MAX_DATA + 2

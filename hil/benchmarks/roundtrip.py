@@ -1,7 +1,7 @@
 """Round trips through an echo peer in another process: the bus's own floor.
 
-One implementation for every benchmark that needs it (``drivers.bench_protocol``,
-``drivers.bench_local_bus``, ``sma-hil latency``): start ``drivers.echo`` on a bus
+One implementation for every benchmark that needs it (``hil.benchmarks.protocol``,
+``hil.benchmarks.local_bus``, ``sma-hil latency``): start ``drivers.transports.echo`` on a bus
 table, wait until it answers, then send a raw frame at a fixed rate on an absolute grid
 (late ticks are skipped, never bursted) and time each echo.  ``REPLY_OFFSET``: the echo
 answers on ID + 0x400, since some buses hand a sender its own frames back.
@@ -18,8 +18,8 @@ import time
 import can
 import numpy as np
 
-from .echo import REPLY_OFFSET
-from .errors import TransportError
+from drivers.transports.echo import REPLY_OFFSET
+from drivers.errors import TransportError
 
 RAW_ID = 0x010
 UDP_GROUP = "239.74.163.2"
@@ -38,8 +38,8 @@ def udp_loopback_table() -> dict:
 
 
 def start_peer(table: dict, seconds: float) -> subprocess.Popen:
-    """``drivers.echo`` on ``table`` for ``seconds``; returns once its bus is open."""
-    child = subprocess.Popen([sys.executable, "-m", "drivers.echo", "--bus", json.dumps(table),
+    """``drivers.transports.echo`` on ``table`` for ``seconds``; returns once its bus is open."""
+    child = subprocess.Popen([sys.executable, "-m", "drivers.transports.echo", "--bus", json.dumps(table),
                               "--seconds", str(seconds), "--peer"], stdout=subprocess.PIPE,
                              text=True)
     ready, _, _ = select.select([child.stdout], [], [], 20.0)

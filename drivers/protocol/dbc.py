@@ -20,9 +20,9 @@ from typing import Any, Iterable, Mapping
 import can
 import cantools
 
-from .codec import Codec
-from .e2e import DEFAULT_COUNTER_TOLERANCE, E2EReceiver, E2ESender, E2ESpec, RxCounts
-from .errors import ConfigError, UnknownIdError
+from drivers.protocol.codec import Codec
+from drivers.protocol.e2e import DEFAULT_COUNTER_TOLERANCE, E2EReceiver, E2ESender, E2ESpec, RxCounts
+from drivers.errors import ConfigError, UnknownIdError
 
 DEFAULT_DBC = "sma_rig.dbc"
 

@@ -5,11 +5,11 @@ step and encode its command in one compiled call (``firmware_model.frames``).
 The firmware cannot read a DBC (no files, no cantools on an MCU), so its codec is
 generated into a plain module, the way a firmware build generates C from a DBC;
 ``tests/test_frames.py`` fails when the checked-in module and the DBC disagree, and holds
-every generated function against :mod:`drivers.codec` (itself held against cantools).
+every generated function against :mod:`drivers.protocol.codec` (itself held against cantools).
 Regenerate after editing the DBC::
 
-    python -m drivers.gen_frames            # rewrites firmware_model/dbc_frames.py
-    python -m drivers.gen_frames --check    # exit 1 if it is out of date
+    python -m drivers.tools.gen_frames            # rewrites firmware_model/dbc_frames.py
+    python -m drivers.tools.gen_frames --check    # exit 1 if it is out of date
 
 Per message ``M`` (names and indices from the DBC, nothing written by hand):
 
@@ -22,7 +22,7 @@ Per message ``M`` (names and indices from the DBC, nothing written by hand):
   byte as given: ``firmware_model.frames`` fills it); returns -1, or the index of the first
   value outside its range (NaN included), ``out`` then untouched.
 
-The arithmetic is :mod:`drivers.codec`'s (``round(v / scale)``, ``raw * scale``, the same
+The arithmetic is :mod:`drivers.protocol.codec`'s (``round(v / scale)``, ``raw * scale``, the same
 range bounds with cantools' slack), so the values are bit-identical.  Supported: Intel
 byte order, identity and linear conversions, signals of at most 56 bits; anything else is
 a ``ConfigError`` naming the signal (the compiled form would need a 64-bit word plan).
@@ -35,17 +35,17 @@ from pathlib import Path
 
 import cantools.database.conversion as conv
 
-from . import generate
-from .codegen import physical_expr, raw_expr
-from .errors import ConfigError
-from .protocol import Protocol
+from drivers.tools import generate
+from drivers.protocol.codegen import physical_expr, raw_expr
+from drivers.errors import ConfigError
+from drivers.protocol import Protocol
 
-TARGET = Path(__file__).resolve().parent.parent / "firmware_model" / "dbc_frames.py"
+TARGET = Path(__file__).resolve().parents[2] / "firmware_model" / "dbc_frames.py"
 MAX_BITS = 56     # a signal's bits plus its offset in its first byte stay inside an int64
 
-HEADER = ('"""Generated from drivers/sma_rig.dbc by ``python -m drivers.gen_frames``: do not '
+HEADER = ('"""Generated from drivers/sma_rig.dbc by ``python -m drivers.tools.gen_frames``: do not '
           'edit\n(tests/test_frames.py fails when the two disagree; what is here and why: '
-          'drivers/gen_frames.py).\n"""\nimport numpy as np\n\n'
+          'drivers/tools/gen_frames.py).\n"""\nimport numpy as np\n\n'
           'from firmware_model.jit import njit\n')
 
 
@@ -57,13 +57,13 @@ def _check(name: str, codec) -> None:
     for s in codec.layouts:
         where = f"BO_ {name}.{s.name}"
         if s.big_endian:
-            raise ConfigError("drivers/gen_frames.py", where, "Motorola byte order: the "
+            raise ConfigError("drivers/tools/gen_frames.py", where, "Motorola byte order: the "
                               "compiled codec supports Intel signals only")
         if s.kind not in (conv.IdentityConversion, conv.LinearConversion):
-            raise ConfigError("drivers/gen_frames.py", where, f"{s.kind.__name__}: the "
+            raise ConfigError("drivers/tools/gen_frames.py", where, f"{s.kind.__name__}: the "
                               "compiled codec supports identity and linear conversions")
         if s.length + s.shift % 8 > MAX_BITS:
-            raise ConfigError("drivers/gen_frames.py", where, f"{s.length} bits at bit "
+            raise ConfigError("drivers/tools/gen_frames.py", where, f"{s.length} bits at bit "
                               f"{s.shift}: the compiled codec takes at most {MAX_BITS}")
 
 
@@ -116,7 +116,7 @@ def _encoder(name: str, codec) -> list[str]:
 
 def fingerprint(proto: Protocol) -> str:
     """What the generated module was made from (every message's ID, length, DataID and
-    :mod:`drivers.codec` source): a node compares it with ``dbc_frames.FINGERPRINT`` and
+    :mod:`drivers.protocol.codec` source): a node compares it with ``dbc_frames.FINGERPRINT`` and
     uses the compiled frames only for the DBC they were generated from."""
     h = hashlib.sha1()
     for name, c in proto.messages.items():
@@ -125,7 +125,7 @@ def fingerprint(proto: Protocol) -> str:
 
 
 def source(name: str, codec) -> str:
-    """The two functions of one message (a :class:`drivers.codec.Codec`), ``@njit`` each."""
+    """The two functions of one message (a :class:`drivers.protocol.codec.Codec`), ``@njit`` each."""
     _check(name, codec)
     return "\n".join(_decoder(name, codec) + _encoder(name, codec)) + "\n"
 
@@ -143,7 +143,7 @@ def render(proto: Protocol) -> str:
 
 
 def main(argv=None) -> int:
-    return generate.main(argv, "drivers.gen_frames", __doc__, TARGET, render)
+    return generate.main(argv, "drivers.tools.gen_frames", __doc__, TARGET, render)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Where one campaign sample's time goes, in one process (no Dask): what a worker does
 per sample, piece by piece, so what remains after a faster simulator is visible.
 
-    .venv/bin/python benchmarks/campaign_sample_cost.py [BENCH] [--n 200]
+    .venv/bin/python -m hil.benchmarks.campaign_sample_cost [BENCH] [--n 200]
 
 Rows: config.load (read + parse + validate) against the campaign's load from an already
 parsed file; the design (build.bench) with the affine-bounds cache cold and warm; the

@@ -1,6 +1,6 @@
 """Benchmark: codec µs per frame next to cantools', and the round trip across processes.
 
-    python -m drivers.bench_protocol [--seconds 3] [--json out.json]
+    python -m hil.benchmarks.protocol [--seconds 3] [--json out.json]
 
 1. Codec: for every message, encode and decode of the same random in-range frames by the
    generated codec and by cantools (``encode(strict=True)``, ``decode(decode_choices=False)``,
@@ -10,7 +10,7 @@
 2. Round trip across two processes on ``--interface`` (default ``sma_udp_loopback``:
    udp_multicast's datagrams on loopback only; ``udp_multicast`` runs the stock bus with
    ``hop_limit = 0`` so that no frame leaves the host; ``sma_local``): this process pings a
-   ``drivers.echo`` child at ``--rate-hz`` on an absolute time grid, alternating tick by
+   ``drivers.transports.echo`` child at ``--rate-hz`` on an absolute time grid, alternating tick by
    tick between a raw python-can echo (a frame sent back as received) and the protocol
    path (E2E EncoderReport -> checked, answered by an E2E HeaterCommand echoing its
    seq -> checked here).  Alternation exposes both to the same machine noise.  Plain
@@ -30,11 +30,11 @@ from typing import Any
 import can
 import numpy as np
 
-from .bus import BusConfig, open_bus, recv, send_frame
-from .echo import REPLY_OFFSET
-from .roundtrip import RAW_ID, free_udp_port, paced, ping, start_peer, stop_peer, summary_us, wait_answered
-from .errors import ProtocolError, TransportError
-from .protocol import Protocol, load_protocol
+from drivers.transports.bus import BusConfig, open_bus, recv, send_frame
+from drivers.transports.echo import REPLY_OFFSET
+from hil.benchmarks.roundtrip import RAW_ID, free_udp_port, paced, ping, start_peer, stop_peer, summary_us, wait_answered
+from drivers.errors import ProtocolError, TransportError
+from drivers.protocol import Protocol, load_protocol
 
 
 
@@ -115,7 +115,7 @@ def bench_codec(proto: Protocol, frames: int, repeats: int) -> dict[str, dict[st
 def bench_roundtrip(proto: Protocol, args: argparse.Namespace) -> dict[str, Any]:
     port = args.port or free_udp_port()
     if args.interface == "sma_local":
-        from .local_dir import unique_channel
+        from drivers.transports.local_dir import unique_channel
         table: dict[str, Any] = {"interface": "sma_local", "channel": unique_channel("bench"),
                                  "kwargs": {}}
     else:   # stock udp_multicast: TTL 0 keeps its frames off the LAN (docs/bus.md)
@@ -205,7 +205,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m drivers.bench_protocol",
+    parser = argparse.ArgumentParser(prog="python -m hil.benchmarks.protocol",
                                      description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     add_arguments(parser)

@@ -75,7 +75,7 @@ def runtime_dir() -> tuple[str, str]:
 
 class RefusedDirectory(can.CanInitializationError):
     """A runtime or channel directory refused by the checks above: the environment is
-    wrong (another user's, a link, open to others), not the bus; ``drivers.bus`` makes it
+    wrong (another user's, a link, open to others), not the bus; ``drivers.transports.bus`` makes it
     a ConfigError (exit status 2)."""
 
 

@@ -1,7 +1,7 @@
 """Fast per-message encode/decode, generated at load time from a cantools message.
 
 cantools reads the DBC; this module describes each signal's place and scaling
-(:class:`SignalLayout`) and :mod:`drivers.codegen` turns those into three small Python
+(:class:`SignalLayout`) and :mod:`drivers.protocol.codegen` turns those into three small Python
 functions, ``compile``d once: encode, decode, decode with range check.  Nothing here is
 written per message: change the DBC and the functions change with it.
 
@@ -26,8 +26,8 @@ from typing import Any, Callable
 
 import cantools.database.conversion as conv
 
-from .codegen import generate
-from .errors import ConfigError, RangeError, WrongLengthError
+from drivers.protocol.codegen import generate
+from drivers.errors import ConfigError, RangeError, WrongLengthError
 
 # Same slack cantools grants on strict encode, in units of the signal's scale.
 RANGE_SLACK = 1e-6

@@ -1,6 +1,6 @@
 """Does a bus send anything off the host?  Packets counted by the kernel, per interface.
 
-    python -m drivers.udp_leak_check [--bus sma_udp_loopback|udp_multicast|sma_local|idle]
+    python -m drivers.transports.udp_leak_check [--bus sma_udp_loopback|udp_multicast|sma_local|idle]
                                      [--seconds 4] [--rate-hz 1000] [--hop-limit 1]
                                      [--netns] [--json]
 
@@ -44,7 +44,7 @@ def tx_packets() -> dict[str, int]:
 
 def _buses(kind: str, hop_limit: int) -> tuple[can.BusABC, can.BusABC]:
     if kind == "sma_local":
-        from .local_dir import unique_channel
+        from drivers.transports.local_dir import unique_channel
         name = unique_channel("leak")
         return (can.Bus(interface="sma_local", channel=name),
                 can.Bus(interface="sma_local", channel=name))
@@ -83,7 +83,7 @@ def measure(kind: str, seconds: float, rate_hz: float, hop_limit: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m drivers.udp_leak_check", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m drivers.transports.udp_leak_check", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--bus", default="sma_udp_loopback",
                    choices=["sma_udp_loopback", "udp_multicast", "sma_local", "idle"])
@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", action="store_true", help="print one JSON line")
     args = p.parse_args(argv)
     if args.netns:
-        inner = [sys.executable, "-m", "drivers.udp_leak_check", "--bus", args.bus,
+        inner = [sys.executable, "-m", "drivers.transports.udp_leak_check", "--bus", args.bus,
                  "--seconds", str(args.seconds), "--rate-hz", str(args.rate_hz),
                  "--hop-limit", str(args.hop_limit)] + (["--json"] if args.json else [])
         cmd = ["unshare", "-n", "sh", "-c", f"{NETNS_SETUP} && exec {shlex.join(inner)}"]

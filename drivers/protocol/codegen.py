@@ -1,6 +1,6 @@
 """Python source for one message's encode/decode, generated from its signal layouts.
 
-Used by :mod:`drivers.codec`; nothing here knows any particular message.  Two plans:
+Used by :mod:`drivers.protocol.codec`; nothing here knows any particular message.  Two plans:
 
 * **struct plan** (Intel byte order, i.e. every message of the project DBC): one
   precompiled ``struct`` call packs or unpacks the payload.  A byte-aligned signal of
@@ -11,7 +11,7 @@ Used by :mod:`drivers.codec`; nothing here knows any particular message.  Two pl
 * **word plan** (any message with Motorola signals): the payload as one little- and one
   big-endian integer, fields cut out with shift and mask.
 
-Both apply the exact arithmetic of cantools' conversions (see :mod:`drivers.codec`).
+Both apply the exact arithmetic of cantools' conversions (see :mod:`drivers.protocol.codec`).
 """
 from __future__ import annotations
 

@@ -1,8 +1,8 @@
 """Benchmark: sma_local against loopback UDP multicast, round trip across two processes.
 
-    python -m drivers.bench_local_bus [--seconds 3] [--rate-hz 1000] [--passes 10] [--json PATH]
+    python -m hil.benchmarks.local_bus [--seconds 3] [--rate-hz 1000] [--passes 10] [--json PATH]
 
-1. Round trip: one ``drivers.echo`` child per bus kind (``sma_local`` on a unique channel,
+1. Round trip: one ``drivers.transports.echo`` child per bus kind (``sma_local`` on a unique channel,
    ``sma_udp_loopback`` on a free port; the same echo code on both).  Ticks on an absolute
    ``--rate-hz`` grid alternate between the two kinds, so both see the same machine noise;
    each tick sends one raw frame and waits for its echo (``bus.recv`` with a timeout, no
@@ -24,8 +24,8 @@ from typing import Any
 import can
 import numpy as np
 
-from .local_dir import unique_channel
-from .roundtrip import (paced, ping, start_peer, stop_peer, summary_us, udp_loopback_table,
+from drivers.transports.local_dir import unique_channel
+from hil.benchmarks.roundtrip import (paced, ping, start_peer, stop_peer, summary_us, udp_loopback_table,
                         wait_answered)
 
 KINDS = ("sma_local", "sma_udp_loopback")
@@ -113,7 +113,7 @@ def _time_sends(tx: can.BusABC, rx: list[can.BusABC], repeats: int) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m drivers.bench_local_bus", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m hil.benchmarks.local_bus", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=3.0, help="round-trip run (default 3)")
     p.add_argument("--rate-hz", type=float, default=1000.0, help="tick rate (default 1000)")

@@ -11,18 +11,18 @@ cantools on an MCU), so the facts are generated into a plain module it imports, 
 firmware build would generate a header; ``tests/test_protocol_facts.py`` fails when the
 checked-in module and the DBC disagree.  Regenerate after editing the DBC::
 
-    python -m drivers.gen_facts            # rewrites firmware_model/dbc_facts.py
-    python -m drivers.gen_facts --check    # exit 1 if it is out of date
+    python -m drivers.tools.gen_facts            # rewrites firmware_model/dbc_facts.py
+    python -m drivers.tools.gen_facts --check    # exit 1 if it is out of date
 """
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
-from . import generate
-from .protocol import Protocol
+from drivers.tools import generate
+from drivers.protocol import Protocol
 
-TARGET = Path(__file__).resolve().parent.parent / "firmware_model" / "dbc_facts.py"
+TARGET = Path(__file__).resolve().parents[2] / "firmware_model" / "dbc_facts.py"
 # readable class names for the value tables (any other table gets Message + Signal)
 ENUM_NAMES = {("ControllerStatus", "state"): "ControllerState",
               ("ControllerStatus", "fault_code"): "ControllerFault",
@@ -31,9 +31,9 @@ ENUM_NAMES = {("ControllerStatus", "state"): "ControllerState",
               ("Reference", "mode"): "ReferenceMode",
               ("OperatorCommand", "command"): "OperatorAction"}
 
-HEADER = ('"""Generated from drivers/sma_rig.dbc by ``python -m drivers.gen_facts``: do not '
+HEADER = ('"""Generated from drivers/sma_rig.dbc by ``python -m drivers.tools.gen_facts``: do not '
           'edit\n(tests/test_protocol_facts.py fails when the two disagree; what is here: '
-          'drivers/gen_facts.py).\n"""\nfrom enum import IntEnum\n')
+          'drivers/tools/gen_facts.py).\n"""\nfrom enum import IntEnum\n')
 
 
 def _camel(name: str) -> str:
@@ -67,7 +67,7 @@ def render(proto: Protocol) -> str:
 
 
 def main(argv=None) -> int:
-    return generate.main(argv, "drivers.gen_facts", __doc__, TARGET, render)
+    return generate.main(argv, "drivers.tools.gen_facts", __doc__, TARGET, render)
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ group; runs ``sma-hil campaign SPEC --scheduler ...`` and ``sma-hil campaign SPE
 --workers N``; compares the two Parquet files row for row (timing columns excluded);
 prints both wall times; tears every group down (also on failure or Ctrl-C).
 
-    .venv/bin/python benchmarks/campaign_cluster_vs_local.py \
+    .venv/bin/python -m hil.benchmarks.campaign_cluster_vs_local \
         paper_10k --samples 1000 --workers 2 --out /tmp/cmp
 
 Exit status 0 when the rows are identical, 1 when they differ.

@@ -1,6 +1,6 @@
 """``sma_udp_loopback``: python-can's ``udp_multicast`` datagrams, kept on this host.
 
-Kept for the latency comparison with :mod:`drivers.local_bus` and for anyone who wants
+Kept for the latency comparison with :mod:`drivers.transports.local_bus` and for anyone who wants
 the multicast wire (``can.Bus(interface="sma_udp_loopback", channel="239.74.163.2",
 port=43113)``).  What python-can 4.6.1's ``udp_multicast`` does (its
 ``GeneralPurposeUdpMulticastBus._create_socket``) and what this bus does instead:

@@ -1,6 +1,6 @@
 """Echo peer for contract tests and the round-trip benchmark, on any configured bus.
 
-    python -m drivers.echo --bus '{"interface": "udp_multicast", "channel": "239.74.163.2",
+    python -m drivers.transports.echo --bus '{"interface": "udp_multicast", "channel": "239.74.163.2",
                                    "kwargs": {"port": 43113}}' --seconds 30
 
 * A frame with an ID below ``RAW_LIMIT`` comes back unchanged but for ``ID + REPLY_OFFSET``:
@@ -25,9 +25,9 @@ import time
 
 import can
 
-from .bus import BusConfig, open_bus, recv, send_frame
-from .errors import ProtocolError
-from .protocol import load_protocol
+from drivers.transports.bus import BusConfig, open_bus, recv, send_frame
+from drivers.errors import ProtocolError
+from drivers.protocol import load_protocol
 
 RAW_LIMIT = 0x100
 REPLY_OFFSET = 0x400
@@ -66,7 +66,7 @@ def serve(bus: can.BusABC, seconds: float,
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m drivers.echo", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m drivers.transports.echo", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--bus", required=True, help="the [bus] table as JSON")
     parser.add_argument("--seconds", type=float, default=30.0, help="lifetime (default 30)")

@@ -29,8 +29,8 @@ from typing import Any, Mapping
 import can
 import serial
 
-from .errors import ConfigError, TransportError, TransportTimeout
-from .local_dir import RefusedDirectory
+from drivers.errors import ConfigError, TransportError, TransportTimeout
+from drivers.transports.local_dir import RefusedDirectory
 
 TOP_KEYS = ("interface", "channel", "bitrate", "kwargs")
 # Backends whose **kwargs only reach BusABC (which ignores them): validate strictly.
@@ -137,7 +137,7 @@ def claim(cfg: BusConfig, join: bool = False) -> tuple[BusConfig, list[str]]:
     interfaces are what the file says."""
     if cfg.interface != "sma_local":
         return cfg, []
-    from .local_dir import unique_channel
+    from drivers.transports.local_dir import unique_channel
     channel = cfg.channel if cfg.channel is not None else unique_channel("bench")
     exclusive = dict(cfg.kwargs).get("exclusive", not join)
     return (cfg.replaced(channel, exclusive=exclusive),
@@ -152,7 +152,7 @@ def _check_backend_values(iface: str, channel: Any, extra: Mapping[str, Any],
         if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
             raise ConfigError(where, "bus.kwargs.port", f"{port!r}: allowed 1..65535")
     if iface == "sma_local":
-        from .local_dir import CHANNEL_RULE, check_channel
+        from drivers.transports.local_dir import CHANNEL_RULE, check_channel
         try:
             if channel is not None:        # None: a private channel, chosen by the launcher
                 check_channel(channel)

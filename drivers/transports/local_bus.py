@@ -8,7 +8,7 @@ between benches (issue 10; docs/bus.md has the whole design and the figures).  G
 * **Nothing leaves the host**: only ``AF_UNIX`` sockets, never an ``AF_INET``/``AF_INET6``
   one, and never the abstract namespace (it has no permission check).
 * **Only the same uid**: each bus listens on ``<pid>-<n>.sock`` in a channel directory of
-  the per-user 0700 runtime directory (:mod:`drivers.local_dir`), which no other uid can
+  the per-user 0700 runtime directory (:mod:`drivers.transports.local_dir`), which no other uid can
   even traverse.  Root can, so each connection's ``SO_PEERCRED`` uid is checked once, when
   it is made (no cost per frame): a foreign one is closed, counted in ``peers_refused``.
 * **A sender never blocks on a peer**: the members form a mesh of ``SOCK_SEQPACKET``
@@ -21,7 +21,7 @@ between benches (issue 10; docs/bus.md has the whole design and the figures).  G
   (doubled by the kernel to 212992 B) holds ~278 frames per peer (measured), for at most
   ``MAX_PEERS`` peers.  Nothing is buffered in user space: a flood cannot grow memory.
 * **Garbage is counted, never raised**: a record that is not exactly what
-  :func:`drivers.local_wire.encode_frame` makes is dropped and counted in
+  :func:`drivers.transports.local_wire.encode_frame` makes is dropped and counted in
   ``rx_errors[reason]`` (``rx_malformed``: their sum).
 * **Dead peers cost nothing**: a gone peer (EOF, ``EPIPE``) is forgotten; its socket file,
   if left (SIGKILL), refuses connections and is unlinked by the first member to notice or
@@ -50,8 +50,8 @@ from typing import Any
 
 import can
 
-from .local_dir import MEMBER, ChannelDir, list_channels
-from .local_wire import (BAD, FRAME, HELLO, KIND_HELLO, MAGIC, RECORD, RECORD_SIZE, VERSION,
+from drivers.transports.local_dir import MEMBER, ChannelDir, list_channels
+from drivers.transports.local_wire import (BAD, FRAME, HELLO, KIND_HELLO, MAGIC, RECORD, RECORD_SIZE, VERSION,
                          encode_data, encode_frame, parse_record)
 
 SNDBUF_REQUEST = 106_496
@@ -146,7 +146,7 @@ class LocalBus(can.BusABC):
             pids = ", ".join(str(p) for p in sorted(set(live)))
             raise can.CanInitializationError(
                 f"{self._where} is in use by pid {pids}; exclusive=True refuses a channel "
-                "with live members: use another channel (drivers.local_dir.unique_channel())")
+                "with live members: use another channel (drivers.transports.local_dir.unique_channel())")
         self._listener = socket.socket(socket.AF_UNIX,
                                        socket.SOCK_SEQPACKET | socket.SOCK_CLOEXEC)
         self._listener.setblocking(False)
@@ -234,7 +234,7 @@ class LocalBus(can.BusABC):
 
     def send_data(self, frame_id: int, data: bytes) -> None:
         """``send`` of a classic 11-bit data frame given as its ID and payload, without a
-        ``can.Message`` (a node's hot path: ``drivers.bus.send_frame`` uses it)."""
+        ``can.Message`` (a node's hot path: ``drivers.transports.bus.send_frame`` uses it)."""
         if self._closed:
             raise can.CanOperationError(f"{self._where}: the bus is shut down")
         self._send_record(encode_data(frame_id, data))

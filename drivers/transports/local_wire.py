@@ -1,4 +1,4 @@
-"""The wire format of ``sma_local`` (:mod:`drivers.local_bus`): one record per message.
+"""The wire format of ``sma_local`` (:mod:`drivers.transports.local_bus`): one record per message.
 
 Each record is one ``SOCK_SEQPACKET`` packet of exactly 16 bytes, little-endian::
 
