@@ -13,8 +13,9 @@ Per ``update`` (one fixed-dt tick):
 for the run's series.  Faults detected outside the firmware (the rig latched, the loop
 overran) are latched with ``trip(code)``.  Like its parts: no clock, no I/O.
 
-Compiled: the tick is :func:`firmware_update`, one compiled call over the parts' arrays
-(``arrays()``) when the law is the paper's (``SlidingModeLaw``); any other law (a
+Compiled: the tick is one compiled call over the parts' arrays (``arrays()``) when the
+law declares a compiled form (``firmware_model/law.py``: its ``COMPILED_TICK``, the
+whole tick with its step, as the paper's ``SlidingModeLaw`` does); any other law (a
 Python object with the ControlLaw protocol) steps in Python and the rest of the tick,
 :func:`firmware_supervise`, is compiled all the same.  ``NUMBA_DISABLE_JIT=1`` runs both
 as Python (firmware_model/jit.py).
@@ -25,7 +26,7 @@ import math
 
 import numpy as np
 
-from firmware_model import layout, reference as rf, sliding_mode as sm, supervisor as sv
+from firmware_model import layout, reference as rf, supervisor as sv
 from firmware_model.jit import njit, py
 from firmware_model.law import ControlLaw
 from firmware_model.reference import Reference
@@ -60,28 +61,25 @@ def firmware_supervise(r, f, i, w, fresh, age, e2e, theta, omega, temp_pos, temp
     return i[sv.STATE], f[sv.DUTY_POS], f[sv.DUTY_NEG]
 
 
-@njit
-def firmware_update(s, r, f, i, w, fresh, age, e2e, theta, omega, temp_pos, temp_neg):
-    """The whole tick with the paper's law (state ``s``)."""
-    st = i[sv.STATE]
-    if fresh and (st == ARMED or st == RUNNING):
-        sm.law_step(s, theta, omega, r[rf.THETA_D], r[rf.THETA_D_DOT], r[rf.THETA_D_DDOT])
-        w[REQ_POS], w[REQ_NEG] = s[sm.DUTY_POS], s[sm.DUTY_NEG]
-    return firmware_supervise(r, f, i, w, fresh, age, e2e, theta, omega, temp_pos, temp_neg)
+def compiled_tick_of(law):
+    """The compiled whole tick ``law``'s own class declares (``COMPILED_TICK``), or None:
+    not inherited, so a subclass that changes ``step`` in Python steps in Python."""
+    return type(law).__dict__.get("COMPILED_TICK")
 
 
 class Firmware:
-    __slots__ = ("law", "supervisor", "reference", "w", "compiled", "_telemetry",
-                 "telemetry_index")
+    __slots__ = ("law", "supervisor", "reference", "w", "compiled_tick", "compiled",
+                 "_telemetry", "telemetry_index")
 
     def __init__(self, law: ControlLaw, supervisor: Supervisor, reference: Reference):
         self.law, self.supervisor, self.reference = law, supervisor, reference
         self._telemetry = tuple(law.TELEMETRY.items())
-        # exactly the paper's law: a subclass may override step() in Python
-        self.compiled = type(law) is sm.SlidingModeLaw
+        # declared by the law's own class: a subclass may override step() in Python
+        self.compiled_tick = compiled_tick_of(law)
+        self.compiled = self.compiled_tick is not None
         # the compiled law's telemetry: indices into its state array, in column order (the
         # offline loop copies them per tick; telemetry_values reads them in one go)
-        self.telemetry_index = np.array([sm.FIELD[a] for _, a in self._telemetry]
+        self.telemetry_index = np.array([type(law).STATE_FIELDS[a] for _, a in self._telemetry]
                                         if self.compiled else [], dtype=np.int64)
         self.w = layout.array(SIZE)
         self.reset()
@@ -92,7 +90,7 @@ class Firmware:
         numba's cache, or compiled) is loaded now, not in a real-time loop's first tick."""
         s, r, f, i, w = (None if a is None else a.copy() for a in self.arrays())
         if self.compiled:
-            firmware_update(s, r, f, i, w, False, 0, 0, 0.0, 0.0, math.nan, math.nan)
+            self.compiled_tick(s, r, f, i, w, False, 0, 0, 0.0, 0.0, math.nan, math.nan)
         else:
             firmware_supervise(r, f, i, w, False, 0, 0, 0.0, 0.0, math.nan, math.nan)
 
@@ -158,8 +156,8 @@ class Firmware:
         Returns (state, duty_pos, duty_neg) as the tick left them."""
         sup, r, w = self.supervisor, self.reference.r, self.w
         if self.compiled:
-            return firmware_update(self.law.s, r, sup.f, sup.i, w, fresh, age, e2e, theta,
-                                   omega, tp, tn)
+            return self.compiled_tick(self.law.s, r, sup.f, sup.i, w, fresh, age, e2e, theta,
+                                      omega, tp, tn)
         st = int(sup.i[sv.STATE])         # an int: numpy compares with an IntEnum slowly
         if fresh and (st == ARMED or st == RUNNING):
             law = self.law

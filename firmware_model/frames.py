@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from firmware_model import dbc_frames as db
-from firmware_model.firmware import firmware_update
+from firmware_model.sliding_mode import firmware_tick
 from firmware_model.jit import njit
 
 
@@ -35,6 +35,10 @@ def _crc8_table(poly: int) -> np.ndarray:
         table[byte] = crc
     return table
 
+
+# the compiled tick ``command_out`` runs: a firmware whose law declares this one
+# (``Firmware.compiled_tick``) can take this path
+TICK = firmware_tick
 
 CRC8H2F = _crc8_table(0x2F)         # AUTOSAR Crc_CalculateCRC8H2F's polynomial
 
@@ -83,8 +87,8 @@ def command_out(s, r, f, i, w, rx, tx, counter, fresh, age, e2e, temp_pos, temp_
     into ``tx`` with ``counter`` and the CRC.  Returns the state after the tick, or -1 if a
     duty could not be encoded (then ``tx`` is untouched and the caller's checked encode
     says why)."""
-    st, duty_pos, duty_neg = firmware_update(s, r, f, i, w, fresh, age, e2e, rx[RX_ANGLE],
-                                             rx[RX_RATE], temp_pos, temp_neg)
+    st, duty_pos, duty_neg = firmware_tick(s, r, f, i, w, fresh, age, e2e, rx[RX_ANGLE],
+                                           rx[RX_RATE], temp_pos, temp_neg)
     if db.encode_HeaterCommand(tx, 0.0, float(counter), rx[RX_SEQ], duty_pos, duty_neg) >= 0:
         return -1
     tx[0] = p02_crc(tx, db.HeaterCommand_LEN, db.HeaterCommand_DATA_ID)

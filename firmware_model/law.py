@@ -12,6 +12,15 @@ returns a mapping of whatever the law wants to show in logs (not called per tick
 The paper's law (``firmware_model.sliding_mode.SlidingModeLaw``) is one; a user's law
 is any class with these members, registered through the ``sma_hil.control_laws`` entry
 point (docs/api.md).
+
+A compiled form is a capability a law declares, on its own class (a subclass that
+changes ``step`` in Python does not inherit it): ``COMPILED_TICK``, a compiled function
+``(s, r, f, i, w, fresh, age, e2e, theta, omega, temp_pos, temp_neg) -> (state,
+duty_pos, duty_neg)`` that runs the firmware's whole tick with the law's step on its
+state array ``s`` (then ``firmware_model.firmware.firmware_supervise``), and
+``STATE_FIELDS``, each telemetry attribute's index in ``s``.  The firmware then ticks
+in one compiled call, and the paths compiled around that very tick (the bridge's
+frames, ``firmware_model.frames.TICK``; the offline loop) take it.
 """
 from __future__ import annotations
 

@@ -10,7 +10,7 @@ the positive wire does):
                                Euler, corner f_d), the encoder's difference being noisy
     ff  = g_ff * hold(theta_d) optional feed-forward: the duty that holds theta_d at rest
                                (a table made at configure time from the plant model,
-                               hil/bench/baselines.py), signed like theta_d
+                               hil/bench/builtin.py), signed like theta_d
     v   = p + i + d + ff       signed duty: v > 0 heats the positive wire, v < 0 the
                                negative one, |v| saturated to 1; never both
     i  += k_i e dt             anti-windup by conditional integration: not while v is

@@ -31,7 +31,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from firmware_model import layout
+from firmware_model import layout, reference as rf, supervisor as sv
+from firmware_model.firmware import REQ_NEG, REQ_POS, firmware_supervise
 from firmware_model.jit import njit
 from firmware_model.law import check_gains
 
@@ -113,11 +114,25 @@ def law_step(s, theta, omega, theta_d, theta_d_dot, theta_d_ddot):
         s[DUTY_NEG] = 0.0
 
 
+@njit
+def firmware_tick(s, r, f, i, w, fresh, age, e2e, theta, omega, temp_pos, temp_neg):
+    """The firmware's whole tick with this law (state ``s``): its step on a fresh sample
+    while ARMED or RUNNING, then the supervisor (``firmware_supervise``)."""
+    st = i[sv.STATE]
+    if fresh and (st == sv.ARMED or st == sv.RUNNING):
+        law_step(s, theta, omega, r[rf.THETA_D], r[rf.THETA_D_DOT], r[rf.THETA_D_DDOT])
+        w[REQ_POS], w[REQ_NEG] = s[DUTY_POS], s[DUTY_NEG]
+    return firmware_supervise(r, f, i, w, fresh, age, e2e, theta, omega, temp_pos, temp_neg)
+
+
 class SlidingModeLaw:
     """The paper's law, registered as ``controller.law = "paper"`` (a ControlLaw)."""
 
     # recorded per step (column -> attribute): sliding variable, C1 and C2 outputs
     TELEMETRY = {"z_rad_s": "z", "u": "u", "w_W": "w"}
+    # its compiled form (firmware_model/law.py): the whole tick, and where its fields are
+    COMPILED_TICK = firmware_tick
+    STATE_FIELDS = FIELD
     __slots__ = ("g", "s")
 
     def __init__(self, gains: ControllerGains):

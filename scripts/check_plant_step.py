@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 from drivers.errors import ConfigError  # noqa: E402
 from hil.app.compare import cases, law_overrides  # noqa: E402
-from hil.bench import build, config  # noqa: E402
+from hil.bench import build, checks, config  # noqa: E402
 
 DEFAULT = ["paper_setpoint", "paper_sine_10hz", "paper_sine_10hz_fast_wire"]
 TOL = {"rise_time_s": "tick", "settling_time_s": "tick", "overshoot_pct": 0.5,
@@ -64,7 +64,7 @@ def main(argv=None) -> int:
             for dt in steps:
                 cfg = config.load(c.bench, list(c.overrides) + law + args.set
                                   + [f"sim.plant_dt_s={dt!r}"])
-                build.plant_substeps(cfg)               # the step must divide the period
+                checks.check_offline(cfg)               # the step must divide the period
                 cfgs[c.scenario, dt] = cfg
             base = cfgs[c.scenario, steps[0]]
             for sign in (1, -1):

@@ -155,7 +155,7 @@ def library(bench_files) -> list[dict]:
     out = []
     for f in bench_files:
         cfg = config.load(f)
-        c, b = cfg.controller, build.bench(config.load(f))
+        c, b = cfg.controller, build.law_design(config.load(f))
         z = saturation_z(eps=b.gains.epsilon_rad_s, U_over_b1=b.design.U_over_b1, kp=c.kp_W,
                          p_max=cfg.heater.max_power_W)
         out.append({"lambda_per_s": c.lambda_per_s, "band_deg": math.degrees(z / c.lambda_per_s),

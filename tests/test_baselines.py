@@ -6,7 +6,7 @@ import pytest
 
 from firmware_model.pid import PidGains, PidLaw, table_lookup
 from firmware_model.relay_vsc import RelayGains, RelayVscLaw
-from hil.bench import baselines, build, config
+from hil.bench import build, builtin, config
 from hil.physics.plant import Plant
 
 DT = 1e-3
@@ -81,7 +81,7 @@ def rig():
 def test_hold_table_duty_holds_its_angle_on_the_plant(rig, deg):
     """The feed-forward table against the simulated plant: heat the positive wire from
     cold at the table's duty; at rest the flap sits at the table's angle."""
-    table = baselines.hold_table(rig)
+    table = builtin.hold_table(rig)
     duty = table_lookup(table, math.radians(deg))
     plant = Plant(build.plant_params(rig), build.hysteresis(rig), 5e-5)
     plant.advance(duty * rig.heater.max_power_W, 0.0, 0.0, 40000)     # 2 s = 30/a
@@ -89,7 +89,7 @@ def test_hold_table_duty_holds_its_angle_on_the_plant(rig, deg):
 
 
 def test_pid_feed_forward_follows_the_reference_sign(rig):
-    table = baselines.hold_table(rig)
+    table = builtin.hold_table(rig)
     law = pid(kp_per_rad=0.0, ff_gain=0.5, hold_table=table)
     law.step(0.0, 0.0, math.radians(8.0), 0.0, 0.0)
     assert law.duty_pos == pytest.approx(0.5 * table_lookup(table, math.radians(8.0)))

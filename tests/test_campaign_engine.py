@@ -105,7 +105,7 @@ def test_the_bounds_cache_returns_the_uncached_bounds_and_follows_its_weights_fi
 def test_the_design_is_the_same_with_the_cache():
     cfg = config.load(benches.resolve("paper_setpoint"), [])
     build._FACTS.clear()
-    cold, warm = build.bench(cfg), build.bench(cfg)
+    cold, warm = build.law_design(cfg), build.law_design(cfg)
     assert dataclasses.asdict(cold.design) == dataclasses.asdict(warm.design)
 
 

@@ -57,3 +57,29 @@ def test_an_unknown_law_names_the_registered_ones(tmp_path):
         config_with = config.load(benches.resolve("paper_setpoint"), ['controller.law="nope"'])
         from hil.bench import build
         build.firmware(config_with)
+
+
+def test_the_builtins_need_no_package_metadata(monkeypatch):
+    # registered in code: with no entry point installed at all, they are still there,
+    # and a package's entry point cannot take one of their names
+    monkeypatch.setattr(registry, "_entry_points", lambda group: ())
+    assert sorted(registry.available(registry.LAWS)) == ["paper", "pid", "relay"]
+    assert sorted(registry.available(registry.PLANTS)) == ["kp_pulley"]
+    from importlib.metadata import EntryPoint
+    taken = EntryPoint("paper", "tests.test_contracts:BothWires", registry.LAWS)
+    monkeypatch.setattr(registry, "_entry_points", lambda group: (taken,))
+    assert registry.available(registry.LAWS)["paper"].value == "hil.bench.builtin:paper_law"
+
+
+def test_a_compiled_form_is_declared_by_the_law_not_inherited():
+    from firmware_model.firmware import compiled_tick_of
+    from firmware_model.sliding_mode import SlidingModeLaw, firmware_tick
+    from hil.bench import build
+
+    class InPython(SlidingModeLaw):          # steps as the paper's, in Python
+        __slots__ = ()
+    gains = build.law_design(CFG).gains
+    assert compiled_tick_of(SlidingModeLaw(gains)) is firmware_tick
+    assert compiled_tick_of(InPython(gains)) is None
+    assert build.firmware(CFG).compiled and not build.firmware(
+        config.load(benches.resolve("paper_setpoint"), ["controller.law=\"pid\""])).compiled

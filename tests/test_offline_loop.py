@@ -115,7 +115,7 @@ def test_a_rig_off_its_model_is_simulated_with_the_firmware_of_the_model():
     rig = offline.rig_of(cfg)
     assert rig.thermal.cooling_rate_per_s == 1.05 * cfg.thermal.cooling_rate_per_s
     assert rig.plant.stiffness_N_per_m == 0.97 * cfg.plant.stiffness_N_per_m
-    assert res.bench.gains == nominal.bench.gains         # designed for the bench's rig
+    assert res.law_design.gains == nominal.law_design.gains         # designed for the bench's rig
     assert rig.heater.max_power_W == 0.97 * cfg.heater.max_power_W
     assert np.array_equal(res.series["power_pos_W"], res.series["duty_pos"] * rig.heater.max_power_W)
     n_delay = round(cfg.sim.actuation_delay_s / cfg.sim.plant_dt_s)

@@ -41,7 +41,7 @@ def test_aiding_disturbance_deflects_the_flap_as_the_physics_says(setpoint):
     wire to cool through its hysteresis gap (tens of ms) or the cold one to heat into
     its band (tens of ms), while the flap settles in ~2 ms: so the flap must deflect
     by nearly the open-loop 6 N / (k_s r) (docs/model.md, 'What the physics allows')."""
-    cfg = setpoint.bench.cfg
+    cfg = config.load(CONFIGS / "paper_setpoint.toml")
     static_deg = math.degrees(6.0 / (cfg.plant.stiffness_N_per_m * cfg.plant.pulley_radius_m))
     aiding = setpoint.metrics["disturbance_peaks"][1]["peak_deg"]
     assert 0.8 * static_deg < aiding < 1.2 * static_deg
@@ -72,4 +72,4 @@ def test_every_preset_loads_and_designs():
     for path in sorted(CONFIGS.glob("*.toml")):
         cfg = config.load(path)
         if cfg.scenario is not None:
-            build.bench(cfg)
+            build.law_design(cfg)

@@ -5,6 +5,8 @@ from pathlib import Path
 
 import pytest
 
+from drivers.errors import ConfigError
+
 from firmware_model.bus_reference import LATCH, RAMP, BusReference
 from firmware_model.reference import Reference
 from hil.app import cli
@@ -29,10 +31,9 @@ def test_bad_reference_values_are_one_line_naming_the_key(capsys, sets, key, say
     assert len(err.splitlines()) == 1 and key in err and says in err, err
 
 
-def test_a_bus_reference_beyond_n1_is_refused_by_the_design_check():
-    cfg = config.load(BENCH, ['reference.source="bus"', "reference.max_angle_deg=25.0"])
-    with pytest.raises(Exception, match="reference bound M1 = 25"):
-        build.bench(cfg)
+def test_a_bus_reference_beyond_n1_is_refused_at_load():
+    with pytest.raises(ConfigError, match="reference bound M1 = 25"):
+        config.load(BENCH, ['reference.source="bus"', "reference.max_angle_deg=25.0"])
 
 
 def test_the_section_builds_the_reference_the_source_says():

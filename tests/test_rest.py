@@ -22,7 +22,7 @@ COUNT_RAD = 2 * math.pi / REST.sensor.counts_per_rev
 
 
 def law():
-    return SlidingModeLaw(build.bench(REST).gains)
+    return SlidingModeLaw(build.law_design(REST).gains)
 
 
 @pytest.mark.parametrize("theta, omega", [(0.05, 0.0), (-0.05, 0.0), (0.0, 30.0),

@@ -66,9 +66,9 @@ def test_paper_rig_presets_carry_the_committed_tuning():
 
 @pytest.mark.parametrize("law", ["pid", "relay"])
 def test_baseline_defaults_are_the_committed_tuning(law):
-    from hil.bench import baselines
+    from hil.bench import builtin
     data = json.loads((ROOT / "docs" / "data" / f"tune_{law}.json").read_text())
     assert data["held"] and not data["best"]["violations"]       # every variant, every member
-    defaults = baselines.PID_DEFAULTS if law == "pid" else baselines.RELAY_DEFAULTS
+    defaults = builtin.PID_DEFAULTS if law == "pid" else builtin.RELAY_DEFAULTS
     for key, v in data["best"]["params"].items():
         assert defaults[key.removeprefix("controller.params.")] == pytest.approx(v, rel=6e-4), key

@@ -35,11 +35,11 @@ def _overrides(args) -> list[str]:
 
 
 def _load(args, realtime: bool = False):
-    from hil.bench import benches, config
+    from hil.bench import benches, checks, config
     bench = benches.resolve(args.bench)
     cfg = config.load(bench, _overrides(args))
     if realtime:
-        config.check_realtime(cfg)
+        checks.check_realtime(cfg)
         _check_bus_dir(cfg)
     return bench, cfg
 
@@ -133,7 +133,7 @@ def cmd_console(args) -> int:
     args.set = [*(args.set or ()), 'reference.source="bus"']   # the console's controller
     bench, cfg = _load(args, realtime=True)
     from hil.bench import build
-    build.bench(cfg)                          # the design's checks: before any process starts
+    build.law_design(cfg)                          # the design's checks: before any process starts
     from hil.console import command           # imports textual; says how to install it
     return command.run(args, cfg, bench)
 

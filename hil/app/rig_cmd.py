@@ -25,9 +25,10 @@ from hil.app.run import loop_clock, rt_settings
 
 
 def cmd_rig(args, cfg, bench: str) -> int:
-    from hil.nodes.faults import BUS_KINDS, FaultClock, FaultyBus, check_injectable
+    from hil.bench.checks import injectable_faults
+    from hil.nodes.faults import BUS_KINDS, FaultClock, FaultyBus
     from hil.nodes.rig import RigNode
-    faults = check_injectable(cfg, args.fault)
+    faults = injectable_faults(cfg, args.fault)
     if args.parent_pid is not None and not die_with_parent(args.parent_pid):
         _orphan_cleanup(args)
         return vd.EXIT_NOT_HELD

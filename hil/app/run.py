@@ -54,9 +54,9 @@ def loop_clock(cfg) -> MonotonicClock:
 def cmd_run(args, cfg, bench: str) -> int:
     """``cfg``, the outputs and every option were validated by the CLI (exit 2 there)."""
     from hil.nodes.controller import ControllerNode
-    from hil.nodes.faults import check_injectable
+    from hil.bench.checks import injectable_faults
     expect = vd.expected_fault(args.expect_fault)
-    check_injectable(cfg, args.fault)
+    injectable_faults(cfg, args.fault)
     parent = getattr(args, "parent_pid", None)      # a child of the pytest plugin's bench
     if parent is not None and not die_with_parent(parent):
         return vd.EXIT_NOT_HELD

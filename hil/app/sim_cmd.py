@@ -56,11 +56,11 @@ def cmd_sim(args, cfg, bench: str) -> int:
     res = sim.simulate(cfg)
     m = dict(res.metrics)
     v = sim_verdict(cfg, m, expect)
-    d = res.bench.design
+    d = res.law_design.design
     lines = summary.verdict_lines(v.as_dict())
     lines.append(f"bench     {bench}: {cfg.description}" if cfg.description else f"bench     {bench}")
     if d is not None:                      # the paper's law: its design, eqs. (20)-(35)
-        g = res.bench.gains
+        g = res.law_design.gains
         lines.append(f"design    U/b1 {d.U_over_b1:.4g}, eps {g.epsilon_rad_s:.4g} rad/s, (31) "
                      f"{'satisfied' if not d.violations else 'VIOLATED'}, ultimate bound (35) "
                      f"{d.ultimate_bound:.4g}" + (f"; {len(d.violations) + len(d.notes)} notes "
@@ -84,7 +84,7 @@ def cmd_sim(args, cfg, bench: str) -> int:
         m[key] = enum(m[key]).name
     out = dict(m, bench=bench, verdict=v.as_dict(),
                design=None if d is None else dataclasses.asdict(d),
-               affine_bounds=None if d is None else dataclasses.asdict(res.bench.bounds))
+               affine_bounds=None if d is None else dataclasses.asdict(res.law_design.bounds))
 
     def plot():
         from hil.app import plot

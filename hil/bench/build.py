@@ -2,13 +2,11 @@
 
 The offline simulator, the virtual rig and the real-time bridge all build their plant,
 sensor, reference and firmware here, so the same file means the same rig everywhere.
-The law and the plant come from the registry (``controller.law``, ``plant.model``);
-the paper's law and this project's plant are registered like a user's would be
-(pyproject.toml), through :func:`paper_law` and :func:`kp_pulley_plant`.
+The law and the plant come from the registry (``controller.law``, ``plant.model``),
+this project's exactly as a user's (``hil.bench.registry``, ``hil.bench.builtin``).
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 from dataclasses import dataclass
@@ -17,16 +15,15 @@ from pathlib import Path
 from drivers.errors import ConfigError
 from firmware_model.bus_reference import LATCH, RAMP, BusReference
 from firmware_model.dbc_facts import CYCLE_S, RANGE
-from firmware_model.design import (RELAY_QUANTA, Assumption2, Design, design, epsilon_for_band,
-                                   rate_bound, saturation_z)
+from firmware_model.design import Design, rate_bound
 from firmware_model.firmware import Firmware
 from firmware_model.reference import SETPOINT, SINE, Reference
-from firmware_model.sliding_mode import ControllerGains, SlidingModeLaw
+from firmware_model.sliding_mode import ControllerGains
 from firmware_model.supervisor import Supervisor, SupervisorLimits
 from hil.bench import registry
 from hil.bench.config import BenchConfig
 from hil.physics.hysteresis import AffineBounds, KPHysteresis
-from hil.physics.plant import Plant, PlantParams
+from hil.physics.plant import PlantParams
 from hil.physics.sensor import Encoder
 
 
@@ -140,13 +137,8 @@ def controller_dt(cfg: BenchConfig) -> float:
 
 
 def plant_substeps(cfg: BenchConfig) -> int:
-    """Plant steps per controller period; the period must be a whole number of them."""
-    n = controller_dt(cfg) / cfg.sim.plant_dt_s
-    if abs(n - round(n)) > 1e-6 * n or round(n) < 1:
-        raise ConfigError(cfg.path, "sim.plant_dt_s",
-                          f"must divide the controller period {controller_dt(cfg):g} s "
-                          f"into a whole number of steps (got {n:.4g})")
-    return int(round(n))
+    """Plant steps per controller period (a whole number: ``checks``)."""
+    return int(round(controller_dt(cfg) / cfg.sim.plant_dt_s))
 
 
 def reference(cfg: BenchConfig) -> Reference | BusReference:
@@ -183,96 +175,26 @@ def _ticks_within(seconds: float, dt: float) -> int:
 
 
 @dataclass(frozen=True)
-class Bench:
-    """The validated bench, and the paper law's design when that is the law (else None)."""
-    cfg: BenchConfig
-    params: PlantParams
-    bounds: AffineBounds | None
-    design: Design | None
-    gains: ControllerGains | None
+class LawDesign:
+    """What the law's declared design (``registry``: ``design(cfg)``) made of the bench:
+    the operator's bounds, the design's figures and the gains; all None for a law that
+    declares none."""
+    bounds: AffineBounds | None = None
+    design: Design | None = None
+    gains: ControllerGains | None = None
 
 
-PAPER_KEYS = ("lambda_per_s", "kp_W", "kd_W_s")
+def law_design(cfg: BenchConfig) -> LawDesign:
+    """The bench's law designed, if the law declares a design; every check it makes on
+    the bench (its own keys, its conditions) raises the one-line ConfigError."""
+    make = registry.factory(registry.LAWS, cfg.controller.law, cfg.path, "controller.law")
+    design_of = getattr(make, "design", None)
+    return LawDesign() if design_of is None else design_of(cfg)
 
 
-def bench(cfg: BenchConfig) -> Bench:
-    """Validate the combination and, for the paper's law, design it (eqs. 20-21, 31, 35)."""
-    prm = plant_params(cfg)
-    c = cfg.controller
-    M1 = reference(cfg).bounds()[0]
-    if M1 > math.radians(c.max_angle_deg):
-        raise ConfigError(cfg.path, "controller.max_angle_deg",
-                          f"N1 = {c.max_angle_deg} deg is below the reference bound M1 = "
-                          f"{math.degrees(M1):.3g} deg")
-    if c.law != "paper":
-        return Bench(cfg, prm, None, None, None)
-    for key in PAPER_KEYS:
-        if getattr(c, key) is None:
-            raise ConfigError(cfg.path, f"controller.{key}",
-                              'missing; required by controller.law = "paper"')
-    if (c.epsilon_rad_s is None) == (c.proportional_band_deg is None):
-        raise ConfigError(cfg.path, "controller.epsilon_rad_s", "give exactly one of "
-                          "epsilon_rad_s and proportional_band_deg (the rule that sizes it)")
-    ab = affine_bounds(cfg)
-    M1, M2, M3 = reference(cfg).bounds()
-
-    def design_with(eps: float) -> Design:
-        return design(
-            b1=prm.b1, alpha_M=prm.alpha * (1 + c.friction_uncertainty), beta=prm.beta,
-            eta=prm.eta, F_d=prm.cold_resistance_force_N,
-            Gamma_Nm=prm.pulley_radius_m * c.disturbance_bound_N, J=prm.inertia_kg_m2,
-            lam=c.lambda_per_s, eps=eps,
-            bounds=Assumption2(M1, M2, M3, math.radians(c.max_angle_deg), max_rate_rad_s(cfg)),
-            mu_margin=c.mu_margin, kp=c.kp_W, kd=c.kd_W_s, a=prm.cooling_rate_per_s,
-            b2=prm.heating_gain_K_per_J, K_m=ab.K_m, K_M=ab.K_M, xi_M=ab.xi_M,
-            U=None if c.U == "design" else float(c.U))
-
-    eps = c.epsilon_rad_s
-    if eps is None:                # U/b1 does not depend on eps: design once for it
-        try:
-            eps = epsilon_for_band(lam=c.lambda_per_s, U_over_b1=design_with(1.0).U_over_b1,
-                                   kp=c.kp_W, p_max=cfg.heater.max_power_W,
-                                   band_rad=math.radians(c.proportional_band_deg))
-        except ValueError as err:
-            raise ConfigError(cfg.path, "controller.proportional_band_deg", str(err)) from err
-    d = design_with(eps)
-    z_sat = saturation_z(eps=eps, U_over_b1=d.U_over_b1, kp=c.kp_W, p_max=cfg.heater.max_power_W)
-    quanta = z_sat / rate_quantum(cfg)
-    if quanta < RELAY_QUANTA:
-        d = dataclasses.replace(d, notes=d.notes + (
-            f"the heater saturates at |z| = {z_sat:.3g} rad/s, {quanta:.2g} rate quanta: below "
-            f"{RELAY_QUANTA}, the law is a relay (docs/model.md, 'Boundary layer')",))
-    if d.violations and not c.allow_condition_31_violation:
-        raise ConfigError(cfg.path, "controller.kd_W_s" if d.violations[0].startswith("k_d")
-                          else "controller.kp_W",
-                          d.violations[0] + " (set controller.allow_condition_31_violation = true"
-                          " to run anyway)")
-    gains = ControllerGains(controller_dt(cfg), c.lambda_per_s, eps, d.U_over_b1,
-                            c.kp_W, c.kd_W_s, c.deriv_cutoff_Hz, cfg.heater.max_power_W)
-    return Bench(cfg, prm, ab, d, gains)
-
-
-# -- the registered pieces ----------------------------------------------------------------
-def paper_law(ctx: registry.LawContext) -> SlidingModeLaw:
-    """Entry point ``paper``: C1 in series with C2, designed from the bench."""
-    if ctx.params:
-        raise ValueError(f"takes no [controller.params] (its keys are in [controller]); "
-                         f"got {', '.join(ctx.params)}")
-    b = ctx.bench if ctx.bench is not None else bench(ctx.cfg)
-    return SlidingModeLaw(b.gains)
-
-
-def kp_pulley_plant(ctx: registry.PlantContext) -> Plant:
-    """Entry point ``kp_pulley``: the pulley of eq. (2), two wires with KP hysteresis."""
-    if ctx.params:
-        raise ValueError(f"takes no [plant.params] (its keys are in [plant]); got "
-                         f"{', '.join(ctx.params)}")
-    return Plant(plant_params(ctx.cfg), hysteresis(ctx.cfg), ctx.dt_s)
-
-
-def law(cfg: BenchConfig, b: Bench | None = None):
+def law(cfg: BenchConfig, design: LawDesign | None = None):
     ctx = registry.LawContext(cfg, controller_dt(cfg), cfg.heater.max_power_W,
-                              dict(cfg.controller.params), b)
+                              dict(cfg.controller.params), design)
     return registry.make(registry.LAWS, cfg.controller.law, ctx, cfg.path, "controller.law")
 
 
@@ -298,7 +220,7 @@ def supervisor(cfg: BenchConfig) -> Supervisor:
         temp_limit_K=th.temp_limit_K, max_duty_slew_per_s=cfg.safety.max_duty_slew_per_s))
 
 
-def firmware(cfg: BenchConfig, b: Bench | None = None) -> Firmware:
+def firmware(cfg: BenchConfig, design: LawDesign | None = None) -> Firmware:
     """The firmware of this bench: its law, its reference, the supervisor; booted (IDLE)."""
-    return Firmware(law(cfg, b), supervisor(cfg), reference(cfg))
+    return Firmware(law(cfg, design), supervisor(cfg), reference(cfg))
 

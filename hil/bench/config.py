@@ -4,21 +4,20 @@ Every key carries its unit in its name.  Unknown keys, wrong types, values out o
 range and missing files raise ``ConfigError(file, key, what is allowed)``; the CLI
 prints that one line and exits 2.  Section schemas are the dataclasses of
 ``hil.bench.schema``; a field's metadata gives its range or choices, so the checks live
-next to the keys.  Values fine alone but wrong together are checked here too.
+next to the keys.  Values fine alone but wrong together are checked by the one pass
+that follows every load (``hil.bench.checks``).
 """
 from __future__ import annotations
 
 import dataclasses
 import math
-import os
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from drivers.errors import ConfigError
-from firmware_model.dbc_facts import RANGE
-from hil.bench import schema, toml_bounds
+from hil.bench import checks, schema, toml_bounds
 from hil.bench.schema import (ControllerSection, HeaterSection, HysteresisSection,  # noqa: F401
                               PlantSection, ReferenceSection, RigSection, RunnerSection,
                               SafetySection, ScenarioSection, SensorSection, SimSection,
@@ -75,6 +74,19 @@ def _accepts(kinds, v) -> bool:
     return False
 
 
+def _in_range(v, md) -> bool:
+    lo, hi = md.get("lo"), md.get("hi")
+    return math.isfinite(v) and not (lo is not None and (v < lo or (md["lo_open"] and v == lo))) \
+        and not (hi is not None and v > hi)
+
+
+def _range_text(md) -> str:
+    lo, hi = md.get("lo"), md.get("hi")
+    if hi is None:
+        return f"{'>' if md.get('lo_open') else '>='} {lo:g}"
+    return f"in {'(' if md.get('lo_open') else '['}{lo:g}, {hi:g}]"
+
+
 def _check(path: str, section: str, cls, table: dict):
     if not isinstance(table, dict):
         raise ConfigError(path, section, "must be a table ([%s])" % section)
@@ -88,23 +100,19 @@ def _check(path: str, section: str, cls, table: dict):
                 raise ConfigError(path, key, "missing; this key has no default")
             continue
         v = table[name]
-        if name == "U" and cls is schema.ControllerSection:
-            if not (v == "design" or (_accepts((float,), v) and 0 < v <= U_MAX)):
-                raise ConfigError(path, key, f"must be \"design\" or a finite number in "
-                                  f"(0, {U_MAX:g}], got {v!r}")
-        elif name == "max_rate_deg_s" and cls is schema.ControllerSection:
-            if not (v == "rig" or (_accepts((float,), v) and math.isfinite(v) and v > 0)):
-                raise ConfigError(path, key, "must be \"rig\" (the bound the rig's mechanics "
-                                  f"allow, docs/model.md) or a number > 0 [deg/s], got {v!r}")
+        if md.get("word"):                 # a number in range, or the one word allowed
+            word, meaning = md["word"]
+            if not (v == word or (_accepts((float,), v) and _in_range(v, md))):
+                raise ConfigError(path, key, f"must be \"{word}\" ({meaning}) or a finite "
+                                  f"number {_range_text(md)}, got {v!r}")
         elif not _accepts(kinds[name], v):
             allowed = " or ".join(TYPE_NAMES[k] for k in kinds[name] if k is not type(None))
             raise ConfigError(path, key, f"must be of type {allowed}, got {type(v).__name__} {v!r}")
         elif isinstance(v, (int, float)) and not isinstance(v, bool):
-            lo, hi = md.get("lo"), md.get("hi")
-            if not math.isfinite(v) or (lo is not None and (v < lo or (md["lo_open"] and v == lo))) \
-                    or (hi is not None and v > hi):
+            if not _in_range(v, md):
                 lo_s = "(" if md.get("lo_open") else "["
-                raise ConfigError(path, key, f"{v!r} out of range; allowed {lo_s}{lo}, {hi}]")
+                raise ConfigError(path, key, f"{v!r} out of range; allowed "
+                                  f"{lo_s}{md.get('lo')}, {md.get('hi')}]")
             if float in kinds[name]:
                 v = float(v)
         elif md.get("choices") and v not in md["choices"]:
@@ -113,7 +121,6 @@ def _check(path: str, section: str, cls, table: dict):
     return cls(**values)
 
 
-U_MAX = 1e6                  # U/b1 beyond this saturates every duty: a units error
 DISTURBANCE_MAX_X_KC = 10.0  # |f_a| <= 10 k_c: beyond, no pair of wires could ever resist it
 
 
@@ -141,7 +148,7 @@ def _check_disturbance(path: str, rows, kc_N: float) -> list:
 
 def _check_acceptance(path: str, table) -> dict:
     """``[acceptance]``: bounds on the run's figures, ``<figure>_max`` or ``<figure>_min``."""
-    from hil.measure.metrics import SCALARS
+    from hil.measure.metrics import SCALARS          # (numpy: not for every import)
     if not isinstance(table, dict):
         raise ConfigError(path, "acceptance", "must be a table ([acceptance])")
     allowed = [f"{n}_{s}" for n in SCALARS for s in ("max", "min")]
@@ -154,68 +161,6 @@ def _check_acceptance(path: str, table) -> dict:
             raise ConfigError(path, f"acceptance.{key}", f"must be a finite number, got {v!r}")
         out[key] = float(v)
     return out
-
-
-# what the EncoderReport can carry (drivers/sma_rig.dbc): bounds beyond it would be unseeable
-REPORT_ANGLE_MAX_DEG = math.degrees(RANGE["EncoderReport.angle"][1])
-REPORT_RATE_MAX_DEG_S = math.degrees(RANGE["EncoderReport.rate"][1])
-
-
-def _check_combinations(path: str, s: dict) -> None:
-    """Values each fine alone but wrong together."""
-    c, rig, run = s["controller"], s["rig"], s["runner"]
-    if run.watchdog_s < 2.0 / c.rate_Hz:
-        raise ConfigError(path, "runner.watchdog_s", f"{run.watchdog_s} s is shorter than two "
-                          f"controller periods ({2.0 / c.rate_Hz:g} s): one late report would trip it")
-    if rig.command_timeout_s < 2.0 / rig.rate_Hz:
-        raise ConfigError(path, "rig.command_timeout_s", f"{rig.command_timeout_s} s is shorter "
-                          f"than two rig periods ({2.0 / rig.rate_Hz:g} s)")
-    if rig.max_command_age_s < 1.0 / rig.rate_Hz:
-        raise ConfigError(path, "rig.max_command_age_s", f"{rig.max_command_age_s} s is shorter "
-                          f"than one rig period ({1.0 / rig.rate_Hz:g} s): every command would be stale")
-    if c.max_angle_deg > REPORT_ANGLE_MAX_DEG:
-        raise ConfigError(path, "controller.max_angle_deg", f"N1 = {c.max_angle_deg} deg exceeds what "
-                          f"an EncoderReport carries ({REPORT_ANGLE_MAX_DEG:.1f} deg)")
-    # strictly inside: a reading the rig clipped to the report's range must trip
-    if c.max_rate_deg_s != "rig" and not c.max_rate_deg_s < REPORT_RATE_MAX_DEG_S:
-        raise ConfigError(path, "controller.max_rate_deg_s", f"N2 = {c.max_rate_deg_s} deg/s is not "
-                          f"below what an EncoderReport carries ({REPORT_RATE_MAX_DEG_S:.0f} deg/s)")
-    ref = s["reference"]
-    if abs(ref.safe_angle_deg) > ref.max_angle_deg:
-        raise ConfigError(path, "reference.safe_angle_deg", f"{ref.safe_angle_deg} deg is beyond "
-                          f"reference.max_angle_deg ({ref.max_angle_deg} deg)")
-    if ref.ramp_deg_s > ref.max_rate_deg_s:
-        raise ConfigError(path, "reference.ramp_deg_s", f"{ref.ramp_deg_s} deg/s exceeds "
-                          f"reference.max_rate_deg_s ({ref.max_rate_deg_s} deg/s)")
-    if ref.timeout_s < 2.0 / c.rate_Hz:
-        raise ConfigError(path, "reference.timeout_s", f"{ref.timeout_s} s is shorter than two "
-                          f"controller periods ({2.0 / c.rate_Hz:g} s)")
-    if s["scenario"].kind == "setpoint" and abs(s["scenario"].setpoint_deg) > c.max_angle_deg:
-        raise ConfigError(path, "scenario.setpoint_deg", f"{s['scenario'].setpoint_deg} deg is "
-                          f"beyond N1 = controller.max_angle_deg ({c.max_angle_deg} deg)")
-
-
-def check_realtime(cfg: BenchConfig) -> None:
-    """What a real-time run (``run``, ``rig``) needs beyond an offline one."""
-    if cfg.rig.rate_Hz != cfg.controller.rate_Hz:
-        raise ConfigError(cfg.path, "rig.rate_Hz", f"{cfg.rig.rate_Hz:g} Hz: must equal "
-                          f"controller.rate_Hz ({cfg.controller.rate_Hz:g} Hz) in real time: "
-                          "the controller answers every encoder report")
-    _check_cpus(cfg)
-
-
-def _check_cpus(cfg: BenchConfig) -> None:
-    """``runner.cpu`` and ``runner.rig_cpu``: -1 (not pinned), or a CPU this process may
-    run on (its affinity mask: the machine's CPUs, less what a cgroup or taskset took)."""
-    try:
-        usable = sorted(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return                              # no affinity on this system: nothing pinned
-    for key in ("cpu", "rig_cpu"):
-        v = getattr(cfg.runner, key)
-        if v >= 0 and v not in usable:
-            raise ConfigError(cfg.path, f"runner.{key}", f"CPU {v} is not one this process "
-                              f"may run on ({', '.join(map(str, usable))}); -1 pins nothing")
 
 
 def read_toml(path: str | Path) -> dict:
@@ -278,17 +223,7 @@ def from_dict(raw: dict, path: str = "<config>", file: str | None = None) -> Ben
     sections["scenario"] = dataclasses.replace(
         scen, disturbance=_check_disturbance(path, scen.disturbance,
                                              sections["plant"].contraction_force_N))
-    h = sections["hysteresis"]
-    if not h.t_max_K > h.t_min_K:
-        raise ConfigError(path, "hysteresis.t_max_K", f"must exceed hysteresis.t_min_K ({h.t_min_K})")
-    _check_combinations(path, sections)
-    sf = sections["safety"]
-    if not sf.derate_start_K < sections["thermal"].temp_limit_K:
-        raise ConfigError(path, "safety.derate_start_K",
-                          f"must be below thermal.temp_limit_K ({sections['thermal'].temp_limit_K})")
-    if scen.kind == "sine" and not scen.freq_Hz > 0:
-        raise ConfigError(path, "scenario.freq_Hz", "must be > 0 for kind = \"sine\"")
-    from drivers.transports.bus import BusConfig
+    from drivers.transports.bus import BusConfig     # (python-can: likewise)
     # merged: a bench without [bus] that gets --set bus.channel=... (as the rig child of
     # sma-hil run does) stays on the default bus
     bus = BusConfig.from_table(raw.get("bus", {}), path, default=DEFAULT_BUS)
@@ -299,5 +234,8 @@ def from_dict(raw: dict, path: str = "<config>", file: str | None = None) -> Ben
     faults = raw.get("faults", [])
     if not isinstance(faults, list):
         raise ConfigError(path, "faults", "must be an array of tables ([[faults]])")
-    return BenchConfig(path=path, file=file or path, description=desc, bus=bus, faults=from_tables(faults, path),
-                       acceptance=_check_acceptance(path, raw.get("acceptance", {})), **sections)
+    cfg = BenchConfig(path=path, file=file or path, description=desc, bus=bus,
+                      faults=from_tables(faults, path),
+                      acceptance=_check_acceptance(path, raw.get("acceptance", {})), **sections)
+    checks.check(cfg)                      # what ties the keys together: the one pass
+    return cfg

@@ -24,12 +24,15 @@ from firmware_model.dbc_facts import RX_TIMEOUT_S
 MISSING = dataclasses.MISSING
 
 
-def spec(default=MISSING, *, lo=None, hi=None, lo_open=False, choices=None, doc=""):
+def spec(default=MISSING, *, lo=None, hi=None, lo_open=False, choices=None, word=None,
+         doc=""):
+    """A key: its default, its range [lo, hi] (``lo_open``: lo excluded) or ``choices``,
+    and ``word``: (the one string allowed instead of a number, what it means)."""
     if isinstance(default, (dict, list)):
         kind = type(default)
         return field(default_factory=lambda: kind(default), metadata={"doc": doc})
     return field(default=default, metadata={"lo": lo, "hi": hi, "lo_open": lo_open,
-                                            "choices": choices, "doc": doc})
+                                            "choices": choices, "word": word, "doc": doc})
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -84,8 +87,10 @@ class ControllerSection:
     params: dict = spec({}, doc="the law's own parameters ([controller.params])")
     rate_Hz: float = spec(1000.0, lo=1, hi=1e5)
     max_angle_deg: float = spec(17.0, lo=0, lo_open=True, hi=180, doc="N1")
-    max_rate_deg_s: float | str = spec("rig", doc='N2: "rig" (the largest rate the rig\'s '
-                                       'mechanics allow, docs/model.md) or a number [deg/s]')
+    max_rate_deg_s: float | str = spec(
+        "rig", lo=0, lo_open=True, word=("rig", "the bound the rig's mechanics allow, docs/model.md"),
+        doc='N2: "rig" (the largest rate the rig\'s mechanics allow, docs/model.md) or a '
+            'number [deg/s]')
     # the paper's law (controller.law = "paper"): required by it, unused by other laws
     lambda_per_s: float | None = spec(None, lo=0, lo_open=True, hi=1e5)
     epsilon_rad_s: float | None = spec(None, lo=0, lo_open=True, hi=1e5,
@@ -93,7 +98,8 @@ class ControllerSection:
     proportional_band_deg: float | None = spec(
         None, lo=0, lo_open=True, hi=90, doc="sizes epsilon: the position error at rest at which "
         "the heater reaches full power (docs/model.md)")
-    U: float | str = spec("design", doc='"design" (eqs. 20-21) or a number in (0, 1e6]')
+    U: float | str = spec("design", lo=0, lo_open=True, hi=1e6, word=("design", "eqs. 20-21"),
+                          doc='"design" (eqs. 20-21) or a number in (0, 1e6]')
     mu_margin: float = spec(0.1, lo=0, hi=1e3)
     kp_W: float | None = spec(None, lo=0, hi=1e6)
     kd_W_s: float | None = spec(None, lo=0, hi=1e6)

@@ -4,7 +4,7 @@ per sample, piece by piece, so what remains after a faster simulator is visible.
     .venv/bin/python -m hil.benchmarks.campaign_sample_cost [BENCH] [--n 200]
 
 Rows: config.load (read + parse + validate) against the campaign's load from an already
-parsed file; the design (build.bench) with the affine-bounds cache cold and warm; the
+parsed file; the design (build.law_design) with the affine-bounds cache cold and warm; the
 pieces of sim.simulate outside its loop; the loop itself; the verdict.  Medians in ms.
 """
 from __future__ import annotations
@@ -42,8 +42,8 @@ def main() -> None:
     rows = {
         "config.load (read, parse, validate)": med(lambda: config.load(path, sets), a.n),
         "campaign load (parsed once per batch)": med(lambda: engine.load_sample(bench_file, raw, sets), a.n),
-        "design, bounds cache cold": med(lambda: (build._FACTS.clear(), build.bench(cfg)), max(10, a.n // 10)),
-        "design, bounds cache warm": med(lambda: build.bench(cfg), a.n),
+        "design, bounds cache cold": med(lambda: (build._FACTS.clear(), build.law_design(cfg)), max(10, a.n // 10)),
+        "design, bounds cache warm": med(lambda: build.law_design(cfg), a.n),
         "plant + encoder + supervisor": med(lambda: (build.plant(cfg), build.encoder(cfg, 1e-3),
                                                      build.supervisor(cfg)), a.n),
         "series buffer (DEFAULT_CAPACITY rows)": med(lambda: SeriesBuffer(sim.COLUMNS), a.n),

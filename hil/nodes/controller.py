@@ -62,8 +62,7 @@ class ControllerNode(NodeBase):
                          **(self.RECEIVES_BUS_REFERENCE if cfg.reference.source == "bus" else {})}
         super().__init__(protocol, bus, cfg.runner.counter_tolerance, trace)
         self.cfg = cfg
-        self.bench = build.bench(cfg)
-        self.fw = build.firmware(cfg, self.bench)
+        self.fw = build.firmware(cfg, build.law_design(cfg))
         self._sup_i = self.fw.supervisor.i     # the supervisor's integers (its state)
         rate = cfg.controller.rate_Hz
         self.period_ns = int(round(1e9 / rate))
@@ -96,7 +95,8 @@ class ControllerNode(NodeBase):
         the frames were generated from, and no subclass taking reports its own way.  Both
         calls run once here, on copies, so their machine code is loaded now and not on the
         first report."""
-        if not self.fw.compiled or fingerprint(protocol) != dbc_frames.FINGERPRINT \
+        if self.fw.compiled_tick is not frames.TICK \
+                or fingerprint(protocol) != dbc_frames.FINGERPRINT \
                 or type(self).on_EncoderReport is not ControllerNode.on_EncoderReport:
             return
         self._tx_buf = np.zeros(dbc_frames.HeaterCommand_LEN, dtype=np.uint8)

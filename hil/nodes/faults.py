@@ -126,16 +126,6 @@ def parse(text: str, where: str = "--fault") -> Fault:
                           "[:to_rig|to_controller][=magnitude]") from err
 
 
-def check_injectable(cfg, specs) -> tuple[Fault, ...]:
-    """The bench's [[faults]] and ``--fault`` specs, which a rig can inject."""
-    faults = tuple(cfg.faults) + tuple(parse(f) for f in specs or ())
-    for f in faults:
-        if f.kind in PROCESS_KINDS:
-            raise ConfigError(cfg.path, f.kind, "process faults are run by `sma-hil faults`, "
-                              "not injected into a rig")
-    return faults
-
-
 def from_tables(rows, path: str) -> tuple[Fault, ...]:
     out = []
     for i, row in enumerate(rows):

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 
-from drivers.errors import ConfigError
 from hil.bench import build
 from hil.bench.config import BenchConfig
 from hil.nodes.faults import RigFaults
@@ -22,9 +21,8 @@ class SimulatedRig:
     def __init__(self, cfg: BenchConfig, period_ns: int, faults=()):
         self.plant = build.plant(cfg)
         self.plant_dt_ns = int(round(cfg.sim.plant_dt_s * 1e9))
-        if period_ns % self.plant_dt_ns:
-            raise ConfigError(cfg.path, "sim.plant_dt_s", f"must divide the rig period "
-                              f"{period_ns} ns")
+        if period_ns % self.plant_dt_ns:        # checks.check_realtime says so to a user
+            raise ValueError(f"the rig period {period_ns} ns is not whole plant steps")
         self.period_ns = period_ns
         self.enc = build.encoder(cfg, period_ns * 1e-9)
         self.p_max = cfg.heater.max_power_W

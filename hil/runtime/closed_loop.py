@@ -23,11 +23,14 @@ the loop as it was when the delay could not exceed one period, step for step.
 """
 from __future__ import annotations
 
-from firmware_model import firmware as fwm, supervisor as sv
+from firmware_model import firmware as fwm, sliding_mode as sm, supervisor as sv
 from hil.measure.series import series_offer
 from hil.physics import aero, plant as pl, sensor
 from hil.physics.jit import njit, overload, py
 
+# the compiled tick of the compiled form: a firmware whose law declares it
+# (``Firmware.compiled_tick``) runs as its arrays
+FIRMWARE_TICK = sm.firmware_tick
 # the firmware's outputs per tick, in ``out``: duties, the reference used, telemetry
 OUT_DUTY_POS, OUT_DUTY_NEG, OUT_THETA_D, OUT_TELEMETRY = range(4)
 # a series row: these columns, written below in this order, then the law's telemetry
@@ -46,11 +49,11 @@ def fw_tick(fw, theta, omega, temp_pos, temp_neg, out, tele):
 
 @overload(fw_tick)
 def _fw_tick_arrays(fw, theta, omega, temp_pos, temp_neg, out, tele):
-    """Compiled form: ``fw`` is ``Firmware.arrays()`` of the paper's law, ``tele`` the
-    indices of its telemetry fields."""
+    """Compiled form: ``fw`` is ``Firmware.arrays()`` of a law whose compiled tick is
+    ``FIRMWARE_TICK`` (the paper's), ``tele`` the indices of its telemetry fields."""
     def impl(fw, theta, omega, temp_pos, temp_neg, out, tele):
         s, r, f, i, w = fw
-        fwm.firmware_update(s, r, f, i, w, True, 0, 0, theta, omega, temp_pos, temp_neg)
+        FIRMWARE_TICK(s, r, f, i, w, True, 0, 0, theta, omega, temp_pos, temp_neg)
         out[OUT_DUTY_POS], out[OUT_DUTY_NEG] = f[sv.DUTY_POS], f[sv.DUTY_NEG]
         out[OUT_THETA_D] = w[fwm.THETA_D]
         for c in range(tele.shape[0]):

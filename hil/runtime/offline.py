@@ -25,8 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.errors import ConfigError
-from hil.bench import build
+from hil.bench import build, checks
 from hil.bench.config import BenchConfig
 from hil.measure.metrics import tracking_metrics
 from hil.measure.series import DEFAULT_CAPACITY, SeriesBuffer
@@ -44,18 +43,13 @@ COLUMNS = cl.COLUMNS              # the series' columns before the law's telemet
 class SimResult:
     series: dict
     metrics: dict
-    bench: build.Bench
+    law_design: build.LawDesign
 
 
 def delay_substeps(cfg: BenchConfig) -> int:
     """``sim.actuation_delay_s`` as a whole number of plant steps (any number of
-    controller periods: the loop queues the commands in flight)."""
-    d = cfg.sim.actuation_delay_s / cfg.sim.plant_dt_s
-    if abs(d - round(d)) > 1e-6 * max(d, 1.0):
-        raise ConfigError(cfg.path, "sim.actuation_delay_s",
-                          f"must be a whole number of plant steps (sim.plant_dt_s = "
-                          f"{cfg.sim.plant_dt_s:g} s; got {d:.4g} steps)")
-    return int(round(d))
+    controller periods: the loop queues the commands in flight; ``checks.check_offline``)."""
+    return int(round(cfg.sim.actuation_delay_s / cfg.sim.plant_dt_s))
 
 
 def rig_of(cfg: BenchConfig) -> BenchConfig:
@@ -79,7 +73,8 @@ def rig_of(cfg: BenchConfig) -> BenchConfig:
 
 def simulate(cfg: BenchConfig, duration_s: float | None = None,
              series_capacity: int = DEFAULT_CAPACITY) -> SimResult:
-    b = build.bench(cfg)
+    checks.check_offline(cfg)
+    b = build.law_design(cfg)
     rig = rig_of(cfg)
     plant = build.plant(rig)
     fw = build.firmware(cfg, b)
@@ -94,7 +89,8 @@ def simulate(cfg: BenchConfig, duration_s: float | None = None,
     # without touching 16.8 MB of pages for a 0.3 s run (most of a campaign sample's cost
     # beside the loop when two workers share the memory bus)
     buf = SeriesBuffer(COLUMNS + fw.telemetry_columns(), min(series_capacity, max(2, n + n % 2)))
-    compiled = fw.compiled and type(plant) is Plant and cl.run_ticks is not py(cl.run_ticks)
+    compiled = (fw.compiled_tick is cl.FIRMWARE_TICK and type(plant) is Plant
+                and cl.run_ticks is not py(cl.run_ticks))
     tele = fw.telemetry_index
     run, fw_arg, plant_arg = ((cl.run_ticks, fw.arrays(), plant.arrays()) if compiled
                               else (py(cl.run_ticks), fw, plant))
@@ -124,7 +120,7 @@ def simulate(cfg: BenchConfig, duration_s: float | None = None,
     return SimResult(s, metrics, b)
 
 
-def figures(cfg: BenchConfig, b: build.Bench, s: dict, sim_time: float, row_dt: float,
+def figures(cfg: BenchConfig, b: build.LawDesign, s: dict, sim_time: float, row_dt: float,
             wall_s: float) -> dict:
     sc = cfg.scenario
     m = tracking_metrics(s["t_s"], s["theta_rad"], s["theta_d_rad"], kind=sc.kind,

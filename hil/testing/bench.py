@@ -25,8 +25,8 @@ import can
 from drivers.transports.bus import send_frame
 from drivers.errors import SmaHilError
 from drivers.protocol import load_protocol
-from hil.bench import benches, config as bench_config
-from hil.nodes.faults import PROCESS_KINDS, Fault, check_injectable, parse
+from hil.bench import benches, checks, config as bench_config
+from hil.nodes.faults import PROCESS_KINDS, Fault, parse
 from hil.testing.signals import SignalStore, TraceFile
 from hil.testing.spec import BenchSpec, InjectedFault, check_spec
 
@@ -72,8 +72,8 @@ class Bench:
         self.spec = spec
         self.bench_path = benches.resolve(spec.bench)
         cfg = bench_config.load(self.bench_path, spec.overrides)
-        bench_config.check_realtime(cfg)         # both modes answer every report
-        check_injectable(cfg, ())
+        checks.check_realtime(cfg)               # both modes answer every report
+        checks.injectable_faults(cfg)
         self.config = cfg
         self.controller = spec.controller
         self.virtual_rig = spec.rig == "virtual"
