@@ -55,23 +55,15 @@ def _timed(fn, seconds: float) -> tuple[float, float]:
 
 def lockstep_speed(seconds: float = 5.0) -> tuple[float, float, float, float, float]:
     """A lock-step bench's speed (wall, CPU), the bare nodes' stepped by
-    hil.runtime.loops.run_lockstep (the baseline: wall, CPU), the trace's bytes per s."""
-    import uuid
-    import can
+    hil.runtime.lockstep (the baseline: wall, CPU), the trace's bytes per s."""
     from drivers.protocol import load_protocol
-    from hil.bench import benches, config
-    from hil.nodes.controller import ControllerNode
-    from hil.nodes.rig import RigNode
-    from hil.runtime.loops import run_lockstep
+    from hil.bench import assembly, benches, config
     from hil.testing.lockstep import LockstepBench
     from hil.testing.spec import BenchSpec
     cfg, proto = config.load(benches.resolve(None)), load_protocol()
-    channel = uuid.uuid4().hex
-    rb, cb = (can.Bus(interface="virtual", channel=channel) for _ in range(2))
-    rig, ctl = RigNode(cfg, proto, rb), ControllerNode(cfg, proto, cb)
-    bare = _timed(lambda s: run_lockstep(rig, ctl, rb, cb, s), seconds)
-    rb.shutdown()
-    cb.shutdown()
+    ls = assembly.lockstep(cfg, proto)
+    bare = _timed(ls.run, seconds)
+    ls.close()
     with tempfile.TemporaryDirectory(prefix="sma-bench-plugin-") as d:
         b = LockstepBench(BenchSpec(mode="lockstep", trace_path=f"{d}/t.log"))
         bench = _timed(b.run_for, seconds)

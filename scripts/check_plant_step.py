@@ -53,7 +53,7 @@ def main(argv=None) -> int:
     ap.add_argument("--law", help="run this registered law (its defaults) instead of the bench's")
     ap.add_argument("--perturb", type=float, default=1e-3, help="relative (default %(default)s)")
     args = ap.parse_args(argv)
-    from hil.runtime import offline
+    from hil.bench import assembly
     try:
         steps = sorted({float(x) for x in args.steps.split(",")}, reverse=True)
         cfgs, names = {}, []
@@ -79,7 +79,7 @@ def main(argv=None) -> int:
         return 2
     lines, moved = [], []
     for b in names:
-        figs = {x: offline.simulate(cfgs[b, x]).metrics for x in steps + [1, -1]}
+        figs = {x: assembly.simulate(cfgs[b, x]).metrics for x in steps + [1, -1]}
         tick = build.controller_dt(cfgs[b, steps[0]])
         lines.append(f"{b}  (controller period {tick * 1e3:g} ms)")
         for k, tol in TOL.items():

@@ -137,7 +137,7 @@ def variant_sets(cfg, factors: dict) -> list[str]:
 
 def _member_figures(args):
     law, v, i, k = args
-    from hil.runtime import offline
+    from hil.bench import assembly
     global _FAMILY
     if _FAMILY is None:
         raise RuntimeError("worker not initialised")
@@ -146,7 +146,7 @@ def _member_figures(args):
         sets = overrides(law, v)
         if VARIANTS[k][1]:
             sets += variant_sets(m.load(sets), VARIANTS[k][1])
-        r = offline.simulate(m.load(sets))
+        r = assembly.simulate(m.load(sets))
     except ConfigError as err:
         return {"invalid": f"{err.key}: {err.problem}"}
     met = r.metrics

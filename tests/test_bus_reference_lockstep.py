@@ -13,10 +13,10 @@ import pytest
 from drivers.protocol import load_protocol
 from firmware_model import supervisor as sv
 from firmware_model.dbc_facts import OperatorAction, ReferenceMode
+from hil.bench import assembly
 from hil.bench import config
-from hil.nodes.controller import ControllerNode
-from hil.nodes.rig import ARMED, DISARMED, F_CTRL_FAULT, LATCHED_OFF, RigNode
-from hil.runtime.loops import drain, lockstep_period
+from hil.nodes.rig import ARMED, DISARMED, F_CTRL_FAULT, LATCHED_OFF
+from hil.runtime.lockstep import drain, lockstep_period
 
 BENCH = Path(__file__).resolve().parent.parent / "bench_configs" / "virtual_rig.toml"
 PROTO = load_protocol()
@@ -51,7 +51,8 @@ class Bench:
         ch = uuid.uuid4().hex
         self.buses = [can.Bus(interface="virtual", channel=ch) for _ in range(4)]
         rb, cb, ob, mb = self.buses
-        self.rig, self.ctl = RigNode(c, PROTO, rb), ControllerNode(c, PROTO, cb)
+        self.rig = assembly.rig_node(c, PROTO, assembly.send_port(rb))
+        self.ctl = assembly.controller_node(c, PROTO, assembly.send_port(cb))
         self.outer, self.mon, self.cfg = Outer(ob), mb, c
         self.t = 0
         self.log = []                # (t, frame id, data): every frame, in bus order

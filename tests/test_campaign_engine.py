@@ -35,7 +35,7 @@ def test_a_refused_value_has_the_same_error_as_config_load():
 def test_a_sample_that_ran_carries_its_figures_and_verdict():
     bench_file, raw = engine.parse_bench("paper_setpoint")
     row = engine.run_sample(bench_file, raw, SETS)
-    from hil.runtime import offline as sim
+    from hil.bench import assembly as sim
     ref = sim.simulate(config.load(bench_file, SETS)).metrics
     assert row["status"] == "ok" and row["error"] is None
     for k in SCALARS:

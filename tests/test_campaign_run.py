@@ -187,15 +187,15 @@ def test_a_sample_that_raises_is_recorded_and_the_campaign_exits_1(tmp_path, mon
     # No valid bench makes the simulator raise (validation is there for that), so the
     # raise is injected: workers as threads of this process run the patched sample.
     from distributed import LocalCluster
-    from hil.runtime import offline
-    real = offline.simulate
+    from hil.bench import assembly
+    real = assembly.simulate
 
     def simulate(cfg, *a, **kw):
         if cfg.controller.kp_W == 2.0:
             raise RuntimeError("injected")
         return real(cfg, *a, **kw)
 
-    monkeypatch.setattr(offline, "simulate", simulate)
+    monkeypatch.setattr(assembly, "simulate", simulate)
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
                       dashboard_address=None) as cluster:
         rc, cols, s, out = campaign(tmp_path, GRID, "--scheduler", cluster.scheduler_address)

@@ -58,7 +58,8 @@ class RigBus:
 
 
 class Node:
-    """What run_controller drives: records report sent -> answered (the rig's latency)."""
+    """What run_controller drives (hil.runtime.loops.ControllerLoopNode): records report
+    sent -> answered (the rig's latency); its whole tick is the command's part."""
 
     period_ns = P
 
@@ -82,6 +83,15 @@ class Node:
             self.fresh = False
         else:
             self.missed += 1
+
+    def command(self, now_ns):
+        self.tick(now_ns)
+
+    def finish(self, now_ns):
+        pass
+
+    def trip(self, code):
+        pass
 
     def shutdown(self):
         pass

@@ -155,13 +155,13 @@ def test_a_family_may_take_another_familys_scenarios(tmp_path):
 def test_the_rig_and_the_laws_are_antisymmetric(law):
     """A set-point and its mirror give mirrored runs, bit for bit: the tuning runs only
     one of each pair (scripts/tune_family.py, mirrors)."""
-    from hil.runtime import offline
+    from hil.bench import assembly
     runs = []
     for sp in (5.0, -5.0):
         cfg = config.load(PAPER, [f'controller.law="{law}"', "controller.params={}",
                                   f"scenario.setpoint_deg={sp}", "scenario.disturbance=[]",
                                   "scenario.duration_s=0.12"])
-        runs.append(offline.simulate(cfg).series)
+        runs.append(assembly.simulate(cfg).series)
     for k in ("theta_rad", "temp_pos_K", "duty_pos"):
         other = {"theta_rad": "theta_rad", "temp_pos_K": "temp_neg_K", "duty_pos": "duty_neg"}[k]
         sign = -1.0 if k == "theta_rad" else 1.0

@@ -48,9 +48,9 @@ def test_compiled_and_python_forms_agree_exactly(tmp_path):
 
 def test_the_built_in_law_and_plant_run_compiled_any_other_in_python():
     from hil.bench import config
-    from hil.runtime import offline
-    paper = offline.simulate(config.load(ROOT / "bench_configs" / "paper_setpoint.toml"), 0.01)
-    other = offline.simulate(config.load(ROOT / "examples" / "example_law" / "example_pd.toml"),
+    from hil.bench import assembly
+    paper = assembly.simulate(config.load(ROOT / "bench_configs" / "paper_setpoint.toml"), 0.01)
+    other = assembly.simulate(config.load(ROOT / "examples" / "example_law" / "example_pd.toml"),
                              0.01)
     assert paper.metrics["compiled_loop"] is True
     assert other.metrics["compiled_loop"] is False

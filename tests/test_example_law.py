@@ -10,10 +10,8 @@ import can
 
 from drivers.protocol import load_protocol
 from hil.bench import config
-from hil.nodes.controller import ControllerNode
-from hil.nodes.rig import RigNode
-from hil.runtime import offline
-from hil.runtime.loops import run_lockstep
+from hil.bench import assembly
+from hil.runtime.lockstep import run_lockstep
 from tests.helpers.stalls import rerun_on_stall
 
 BENCH = Path(__file__).resolve().parent.parent / "examples" / "example_law" / "example_pd.toml"
@@ -21,7 +19,7 @@ CFG = config.load(BENCH)
 
 
 def test_offline():
-    m = offline.simulate(CFG).metrics
+    m = assembly.simulate(CFG).metrics
     assert m["supervisor_first_fault"] == 0
     assert m["rise_time_s"] is not None and m["steady_state_error_deg"] < 1.5
 
@@ -30,7 +28,8 @@ def test_lockstep_and_its_telemetry():
     ch = uuid.uuid4().hex
     rb, cb = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
     try:
-        rig, ctl = RigNode(CFG, load_protocol(), rb), ControllerNode(CFG, load_protocol(), cb)
+        rig = assembly.rig_node(CFG, load_protocol(), assembly.send_port(rb))
+        ctl = assembly.controller_node(CFG, load_protocol(), assembly.send_port(cb))
         run_lockstep(rig, ctl, rb, cb, 0.3)
     finally:
         rb.shutdown()

@@ -8,8 +8,8 @@ from hypothesis import given, settings, strategies as st
 
 from drivers.protocol import load_protocol
 from firmware_model.dbc_facts import RigState
+from hil.bench import assembly
 from hil.bench import config
-from hil.nodes.controller import ControllerNode
 
 CFG = config.load(Path(__file__).resolve().parent.parent / "bench_configs" / "virtual_rig.toml")
 PROTO = load_protocol()
@@ -49,7 +49,7 @@ frame = st.one_of(
 @settings(max_examples=60, deadline=None)
 def test_no_sequence_of_frames_makes_the_node_unsafe(ticks):
     bus = CaptureBus()
-    node = ControllerNode(CFG, PROTO, bus, series_capacity=1000)
+    node = assembly.controller_node(CFG, PROTO, assembly.send_port(bus), series_capacity=1000)
     node.arm()
     last_valid_report_tick = None
     for k, frames in enumerate(ticks):
@@ -90,7 +90,7 @@ def test_no_sequence_of_frames_makes_the_node_unsafe(ticks):
 
 def test_the_property_is_not_vacuous_a_clean_sequence_heats():
     bus = CaptureBus()
-    node = ControllerNode(CFG, PROTO, bus, series_capacity=1000)
+    node = assembly.controller_node(CFG, PROTO, assembly.send_port(bus), series_capacity=1000)
     node.arm()
     for k in range(5):
         now = k * 1_000_000

@@ -22,10 +22,9 @@ from drivers.errors import ConfigError, ProtocolError, RangeError
 from drivers.protocol import load_protocol
 from firmware_model import dbc_frames, frames
 from firmware_model.jit import entry_point
+from hil.bench import assembly
 from hil.bench import build, config
-from hil.nodes.controller import ControllerNode
-from hil.nodes.rig import RigNode
-from hil.runtime.loops import run_lockstep
+from hil.runtime.lockstep import run_lockstep
 
 ROOT = Path(__file__).resolve().parents[1]
 PROTO = load_protocol()
@@ -236,8 +235,8 @@ def _lockstep(compiled: bool, duration_s: float = 0.4):
     ch = uuid.uuid4().hex
     rb, cb, spy = (can.Bus(interface="virtual", channel=ch) for _ in range(3))
     try:
-        rig = RigNode(cfg, PROTO, rb)
-        ctl = ControllerNode(cfg, PROTO, cb, compiled_frames=compiled)
+        rig = assembly.rig_node(cfg, PROTO, assembly.send_port(rb))
+        ctl = assembly.controller_node(cfg, PROTO, assembly.send_port(cb), compiled_frames=compiled)
         run_lockstep(rig, ctl, rb, cb, duration_s)
         sent = []
         while (m := spy.recv(0)) is not None:
@@ -263,7 +262,7 @@ def test_a_bad_report_on_the_compiled_path_is_counted_as_the_checked_path_counts
     ch = uuid.uuid4().hex
     cb = can.Bus(interface="virtual", channel=ch)
     try:
-        ctl = ControllerNode(cfg, PROTO, cb)
+        ctl = assembly.controller_node(cfg, PROTO, assembly.send_port(cb))
         snd = PROTO.sender("EncoderReport")
 
         def report(data):
@@ -289,7 +288,8 @@ def test_the_controller_calls_both_frames_without_the_dispatch_and_a_bytes_paylo
     decoded the same."""
     cb = can.Bus(interface="virtual", channel=uuid.uuid4().hex)
     try:
-        ctl = ControllerNode(config.load(ROOT / "bench_configs" / "virtual_rig.toml"), PROTO, cb)
+        ctl = assembly.controller_node(config.load(ROOT / "bench_configs" / "virtual_rig.toml"),
+                                       PROTO, assembly.send_port(cb))
         for fn, held in ((frames.report_in, ctl._report_in), (frames.command_out, ctl._command_out)):
             assert held is not fn and type(held).__name__ == "builtin_function_or_method"
         snd = PROTO.sender("EncoderReport")

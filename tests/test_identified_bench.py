@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from hil.bench import build, config
-from hil.runtime import offline as sim
+from hil.bench import assembly as sim
 from hil.physics.hysteresis import KPHysteresis
 
 BENCH = Path(__file__).resolve().parent.parent / "bench_configs"

@@ -10,13 +10,12 @@ import pytest
 
 from drivers.protocol import load_protocol
 from hil.bench import config
-from hil.runtime import offline as sim
+from hil.bench import assembly
 from firmware_model import supervisor as sv
 from firmware_model.supervisor import FAULT
-from hil.nodes.controller import ControllerNode
-from hil.runtime.loops import drain, lockstep_period, run_lockstep
+from hil.runtime.lockstep import drain, lockstep_period, run_lockstep
 from hil.measure.metrics import tracking_metrics
-from hil.nodes.rig import ARMED, DISARMED, F_BOTH_DUTIES, F_CMD_TIMEOUT, F_NONE, LATCHED_OFF, RigNode
+from hil.nodes.rig import ARMED, DISARMED, F_BOTH_DUTIES, F_CMD_TIMEOUT, F_NONE, LATCHED_OFF
 
 CFG = config.load(Path(__file__).resolve().parent.parent / "bench_configs" / "virtual_rig.toml")
 PROTO = load_protocol()
@@ -27,7 +26,8 @@ MS = 1_000_000
 def pair():
     ch = uuid.uuid4().hex
     rb, cb = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
-    rig, ctl = RigNode(CFG, PROTO, rb), ControllerNode(CFG, PROTO, cb)
+    rig = assembly.rig_node(CFG, PROTO, assembly.send_port(rb))
+    ctl = assembly.controller_node(CFG, PROTO, assembly.send_port(cb))
     yield rig, ctl, rb, cb
     rb.shutdown()
     cb.shutdown()
@@ -47,7 +47,7 @@ def test_closed_loop_reaches_the_setpoint_and_agrees_with_the_offline_sim(pair):
     rig, ctl, rb, cb = pair
     run_lockstep(rig, ctl, rb, cb, CFG.scenario.duration_s)
     m = metrics(rig, ctl)
-    off = sim.simulate(CFG).metrics
+    off = assembly.simulate(CFG).metrics
     # the bench adds 0.2 ms of transport per period; 10 ms is the issue's tolerance
     assert abs(m["rise_time_s"] - off["rise_time_s"]) <= 0.010
     assert m["steady_state_error_deg"] < 0.5 and off["steady_state_error_deg"] < 0.5
@@ -61,7 +61,8 @@ def test_lockstep_is_deterministic():
     for _ in range(2):
         ch = uuid.uuid4().hex
         rb, cb = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
-        rig, ctl = RigNode(CFG, PROTO, rb), ControllerNode(CFG, PROTO, cb)
+        rig = assembly.rig_node(CFG, PROTO, assembly.send_port(rb))
+        ctl = assembly.controller_node(CFG, PROTO, assembly.send_port(cb))
         run_lockstep(rig, ctl, rb, cb, 0.1)
         runs.append(rig.series_dict())
         rb.shutdown(); cb.shutdown()
@@ -152,7 +153,8 @@ def _run_with_a_third_node(frames, duration_s=0.3):
     """A lock-step run where a third node sends ``frames`` every rig period."""
     ch = uuid.uuid4().hex
     rb, cb, ob = (can.Bus(interface="virtual", channel=ch) for _ in range(3))
-    rig, ctl = RigNode(CFG, PROTO, rb), ControllerNode(CFG, PROTO, cb)
+    rig = assembly.rig_node(CFG, PROTO, assembly.send_port(rb))
+    ctl = assembly.controller_node(CFG, PROTO, assembly.send_port(cb))
     rig_tick = rig.tick
 
     def tick(now_ns):

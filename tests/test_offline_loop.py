@@ -12,7 +12,7 @@ import pytest
 from hil.bench import build, config
 from hil.measure.series import SeriesBuffer
 from hil.physics import aero
-from hil.runtime import offline
+from hil.bench import assembly
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "bench_configs" / "paper_setpoint.toml"
@@ -41,8 +41,8 @@ def test_series_buffer_keeps_the_ticks_of_the_rule(n, capacity):
 @pytest.mark.parametrize("capacity", [8, 64, 300])
 def test_the_compiled_loop_decimates_by_the_same_rule(capacity):
     cfg = config.load(BENCH)
-    full = offline.simulate(cfg)
-    small = offline.simulate(cfg, series_capacity=capacity)
+    full = assembly.simulate(cfg)
+    small = assembly.simulate(cfg, series_capacity=capacity)
     n = len(full.series["t_s"])
     idx = kept_ticks(n, capacity)
     assert small.metrics["series_stride"] == (idx[1] if len(idx) > 1 else 1)
@@ -73,11 +73,11 @@ def _replay(cfg, series, n_delay: int) -> np.ndarray:
 @pytest.mark.parametrize("delay_s", [0.0, 2e-4, 1e-3, 2.35e-3, 5e-3])
 def test_actuation_delay_holds_the_previous_duties_that_long(delay_s):
     cfg = config.load(BENCH, [f"sim.actuation_delay_s={delay_s!r}"])
-    res = offline.simulate(cfg)
+    res = assembly.simulate(cfg)
     assert np.array_equal(_replay(cfg, res.series, round(delay_s / cfg.sim.plant_dt_s)),
                           res.series["theta_rad"])
     if delay_s:      # and it is not the undelayed loop
-        undelayed = offline.simulate(config.load(BENCH, ["sim.actuation_delay_s=0.0"])).series["theta_rad"]
+        undelayed = assembly.simulate(config.load(BENCH, ["sim.actuation_delay_s=0.0"])).series["theta_rad"]
         assert np.abs(undelayed - res.series["theta_rad"]).max() > 1e-4
 
 
@@ -92,9 +92,9 @@ def test_a_delay_of_whole_periods_shifts_the_wires_heat_by_that_many_ticks(bench
     path = ROOT / "bench_configs" / f"{bench}.toml"
     sets = ["scenario.duration_s=0.06"]
     dt = build.controller_dt(config.load(path))
-    base = offline.simulate(config.load(path, sets + ["sim.actuation_delay_s=0.0"])).series
+    base = assembly.simulate(config.load(path, sets + ["sim.actuation_delay_s=0.0"])).series
     for k in periods:
-        d = offline.simulate(config.load(path, sets + [f"sim.actuation_delay_s={k * dt!r}"])).series
+        d = assembly.simulate(config.load(path, sets + [f"sim.actuation_delay_s={k * dt!r}"])).series
         same = (d["power_pos_W"] == base["power_pos_W"]) & (d["power_neg_W"] == base["power_neg_W"])
         m = min(int(np.argmin(same)) if not same.all() else len(same), len(same) - k - 1)
         assert m >= 20, f"only {m} ticks of equal commands: the check would say little"
@@ -110,9 +110,9 @@ def test_a_rig_off_its_model_is_simulated_with_the_firmware_of_the_model():
     sets = ["sim.rig_cooling_rate_factor=1.05", "sim.rig_stiffness_factor=0.97",
             "sim.rig_power_factor=0.97"]
     cfg = config.load(BENCH, sets)
-    nominal = offline.simulate(config.load(BENCH))
-    res = offline.simulate(cfg)
-    rig = offline.rig_of(cfg)
+    nominal = assembly.simulate(config.load(BENCH))
+    res = assembly.simulate(cfg)
+    rig = assembly.rig_of(cfg)
     assert rig.thermal.cooling_rate_per_s == 1.05 * cfg.thermal.cooling_rate_per_s
     assert rig.plant.stiffness_N_per_m == 0.97 * cfg.plant.stiffness_N_per_m
     assert res.law_design.gains == nominal.law_design.gains         # designed for the bench's rig
@@ -122,7 +122,7 @@ def test_a_rig_off_its_model_is_simulated_with_the_firmware_of_the_model():
     assert np.array_equal(_replay(rig, res.series, n_delay), res.series["theta_rad"])
     assert np.abs(res.series["theta_rad"] - nominal.series["theta_rad"]).max() > 1e-4
     same = config.load(BENCH, ["sim.rig_power_factor=1.0"])
-    assert offline.rig_of(same) is same
+    assert assembly.rig_of(same) is same
 
 
 @pytest.mark.parametrize("value, why", [("3e-5", "whole number of plant steps"),

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from hil.bench import config
-from hil.runtime import offline as sim
+from hil.bench import assembly as sim
 
 CONFIGS = Path(__file__).resolve().parent.parent / "bench_configs"
 

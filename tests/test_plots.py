@@ -14,12 +14,12 @@ from hil.app import plot
 from hil.app.latency import latency_figure
 from hil.bench import benches, config
 from hil.campaign import plots as cplots
-from hil.runtime import offline
+from hil.bench import assembly
 
 
 @pytest.fixture(scope="module")
 def setpoint():
-    return offline.simulate(config.load(benches.resolve("paper_setpoint"))).series
+    return assembly.simulate(config.load(benches.resolve("paper_setpoint"))).series
 
 
 def drawn(fig):
@@ -66,7 +66,7 @@ def test_run_figure_legends_outside_windows_shaded_latency_marked(setpoint):
 
 
 def test_a_sine_gets_its_error_panel_and_no_empty_force_panel():
-    s = offline.simulate(config.load(benches.resolve("paper_sine_10hz"))).series
+    s = assembly.simulate(config.load(benches.resolve("paper_sine_10hz"))).series
     fig = plot.run_figure(s, "sine")
     names = [a.get_ylabel().split("\n")[0] for a in fig.axes]
     assert names == ["angle [deg]", "tracking", "heater power [W]", "wire temp. above"]
@@ -148,7 +148,7 @@ def test_refused_grid_cells_are_drawn_alike_in_every_panel():
 
 def test_compare_overlays_shade_the_windows_and_keep_the_legend_outside():
     from hil.app import compare
-    s = offline.simulate(config.load(benches.resolve("paper_setpoint"))).series
+    s = assembly.simulate(config.load(benches.resolve("paper_setpoint"))).series
     rows = [{"law": law, "_series": s} for law in ("paper", "pid")]
     fig = compare.overlay_figure("paper_setpoint", rows)
     assert [ln.get_label() for ln in fig.axes[0].get_lines()] == ["reference", "paper", "pid"]

@@ -96,7 +96,7 @@ def test_closed_loop_between_processes_reaches_the_setpoint_as_offline(bench, tm
     machine's latency, so the median of three runs is compared (shared, noisy machines)."""
     import statistics
     from hil.bench import config
-    from hil.runtime import offline as sim
+    from hil.bench import assembly as sim
     cfg, _ = bench
     runs = []
     for i in range(3):

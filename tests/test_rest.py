@@ -15,7 +15,7 @@ import pytest
 from firmware_model.sliding_mode import SlidingModeLaw
 from hil.app.sim_cmd import sim_verdict
 from hil.bench import benches, build, config
-from hil.runtime import offline as sim
+from hil.bench import assembly as sim
 
 REST = config.load(benches.resolve("paper_rest"))
 COUNT_RAD = 2 * math.pi / REST.sensor.counts_per_rev

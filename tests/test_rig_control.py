@@ -13,10 +13,10 @@ import pytest
 from drivers.transports.bus import claim
 from drivers.errors import ConfigError
 from drivers.protocol import load_protocol
+from hil.bench import assembly
 from hil.bench import config
 from hil.measure.timing_stats import HIST_REL_ERROR, LatencyRecorder
 from hil.nodes.faults import FaultClock, FaultyBus, parse
-from hil.nodes.rig import RigNode
 from hil.nodes.rig_control import LiveFaults, StdinControl
 from hil.runtime.clock import SimClock
 from hil.runtime.loops import StopFlag, run_rig
@@ -37,7 +37,7 @@ def rig():
     inner, listener = (can.Bus(interface="virtual", channel=ch) for _ in range(2))
     clock = FaultClock()
     bus = FaultyBus(inner, (), clock, PROTO)
-    node = RigNode(CFG, PROTO, bus, fault_clock=clock)
+    node = assembly.rig_node(CFG, PROTO, assembly.send_port(bus), fault_clock=clock)
     node.hw.start(0)
     yield node, LiveFaults(node, bus), bus, listener
     bus.shutdown()
@@ -92,7 +92,7 @@ def test_before_the_scenario_starts_a_fault_counts_from_its_start():
     inner = can.Bus(interface="virtual", channel=ch)
     clock = FaultClock()
     bus = FaultyBus(inner, (), clock, PROTO)
-    node = RigNode(CFG, PROTO, bus, fault_clock=clock)
+    node = assembly.rig_node(CFG, PROTO, assembly.send_port(bus), fault_clock=clock)
     try:
         n, start = LiveFaults(node, bus).add(parse("sensor_dropout@0.01+0.02"), 500 * MS)
         assert start is None                            # pending: no command applied yet
@@ -133,13 +133,16 @@ def test_the_control_channel_answers_each_line_and_ends_on_end_of_file(rig, tmp_
 
 
 def test_the_rig_loop_reads_its_control_channel_every_10_ms():
-    class Node:
+    class Node:                          # hil.runtime.loops.RigLoopNode
         period_ns = MS
 
         def handle(self, msg, now_ns):
             pass
 
-        def tick(self, now_ns):
+        def measure(self, now_ns, drained_ns=None):
+            pass
+
+        def publish(self, sent_ns):
             pass
 
     class Quiet:

@@ -7,9 +7,8 @@ import can
 
 from drivers.protocol import load_protocol
 from firmware_model.dbc_facts import ControllerState, RigFault, RigState
-from hil.bench import benches, config
+from hil.bench import assembly, benches, config
 from hil.nodes.faults import FaultClock, FaultyBus
-from hil.nodes.rig import RigNode
 from hil.runtime.clock import SimClock
 from hil.runtime.loops import StopFlag, run_rig
 
@@ -21,7 +20,8 @@ TIMEOUT_NS = int(CFG.rig.command_timeout_s * 1e9)
 
 def armed_rig():
     inner = can.Bus(interface="virtual", channel=uuid.uuid4().hex)
-    node = RigNode(CFG, PROTO, FaultyBus(inner, (), FaultClock(), PROTO))
+    node = assembly.rig_node(CFG, PROTO,
+                             assembly.send_port(FaultyBus(inner, (), FaultClock(), PROTO)))
     node.hw.start(0)
     node.mcu.controller_status(0, ControllerState.ARMED)
     assert node.mcu.command(MS, 0.0, 0.0, None)       # the last command (heaters off), at 1 ms

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hil.bench import benches, config
-from hil.runtime import offline
+from hil.bench import assembly
 from hil.testing.spec import BenchSpec
 from hil.testing.lockstep import LockstepBench
 
@@ -24,7 +24,7 @@ def lockstep(sma_bench_factory):
 def test_the_closed_loop_agrees_with_the_offline_simulation(lockstep):
     b = lockstep()
     b.run_for(CFG.scenario.duration_s + 0.002)
-    m, off = b.metrics(), offline.simulate(CFG).metrics
+    m, off = b.metrics(), assembly.simulate(CFG).metrics
     # the bench adds 0.2 ms of transport per period: the 10 ms tolerance
     # (tests/test_lockstep.py makes the same comparison from the rig's own series)
     assert abs(m["rise_time_s"] - off["rise_time_s"]) <= 0.010

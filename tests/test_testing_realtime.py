@@ -38,7 +38,7 @@ def test_a_bench_runs_on_a_private_channel_and_leaves_nothing_behind(sma_bench_f
     ch = b.bus_config["channel"]
     assert b.bus_config == {"interface": "sma_local", "channel": ch, "exclusive": False}
     channel_dir = Path(runtime_dir()[0], ch)
-    pids, work = [b.rig_proc.proc.pid, b.ctl_proc.pid], Path(b._work.path)
+    pids, work = [b.rig_proc.proc.pid, b.ctl_proc.pid], Path(b._work)
     assert channel_dir.is_dir() and work.is_dir() and all(map(running, pids))
     b.wait_for("ControllerStatus.state", "RUNNING", timeout_s=10.0)
     b.run_for(0.3)
@@ -74,7 +74,7 @@ import sys, time
 from hil.testing.spec import BenchSpec
 from hil.testing.realtime import RealtimeBench
 b = RealtimeBench(BenchSpec(overrides=tuple(sys.argv[1:])))
-print(b.rig_proc.proc.pid, b.ctl_proc.pid, b._work.path, flush=True)
+print(b.rig_proc.proc.pid, b.ctl_proc.pid, b._work, flush=True)
 time.sleep(120)
 """
 

@@ -38,8 +38,8 @@ def test_setpoint_settles_without_overshoot_beyond_10_pct(tmp_path, capsys, deg)
     first = capsys.readouterr().out.splitlines()[0]
     assert rc == 0 and first.startswith("HELD"), first
 
-    from hil.runtime import offline
-    r = offline.simulate(config.load(benches.resolve("paper_setpoint"), sets))
+    from hil.bench import assembly
+    r = assembly.simulate(config.load(benches.resolve("paper_setpoint"), sets))
     t, th = np.asarray(r.series["t_s"]), np.asarray(r.series["theta_rad"])
     target = math.radians(deg)
     frac = th / target                              # 1 at the target, from 0 at rest

@@ -66,10 +66,10 @@ def test_copy_makes_a_bench_that_loads_as_the_original_and_never_overwrites(tmp_
     assert weights.read_bytes() == (Path(src).parent / "data" / weights.name).read_bytes()
     mine, orig = config.load(dest), config.load(src)
     assert mine.hysteresis == orig.hysteresis
-    from hil.runtime import offline          # the weights are found from the copy: same run
+    from hil.bench import assembly          # the weights are found from the copy: same run
     from hil.measure.metrics import SCALARS
     short = ["scenario.duration_s=0.1"]
-    a, b = (offline.simulate(config.load(f, short)).metrics for f in (dest, src))
+    a, b = (assembly.simulate(config.load(f, short)).metrics for f in (dest, src))
     assert [a.get(k) for k in SCALARS] == [b.get(k) for k in SCALARS]
     # never overwrites: the bench file itself, or a data file that differs
     before = dest.read_bytes()

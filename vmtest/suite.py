@@ -60,10 +60,10 @@ say "pytest exit $(cat {results}/pytest.rc)"
 WARM = """
 import can
 from drivers.protocol import load_protocol
-from hil.bench import config
-from hil.nodes.rig import RigNode
+from hil.bench import assembly, config
 bus = can.Bus(interface="virtual", channel="numba-warm")
-RigNode(config.load("bench_configs/virtual_rig_vcan0.toml"), load_protocol(), bus)
+assembly.rig_node(config.load("bench_configs/virtual_rig_vcan0.toml"), load_protocol(),
+                  assembly.send_port(bus))
 bus.shutdown()
 """
 

@@ -67,8 +67,8 @@ def _replay(plant, powers, f_a, n_sub: int, steps: int) -> float:
 
 def run(args, cfg, bench: str) -> int:
     from hil.bench import build
-    from hil.runtime import offline
-    first = offline.simulate(cfg)                 # its duties drive the plant below
+    from hil.bench import assembly
+    first = assembly.simulate(cfg)                 # its duties drive the plant below
     s = first.series
     powers = np.column_stack([s["power_pos_W"], s["power_neg_W"]]).astype(float)
     f_a = s["force_a_N"].astype(float)
@@ -86,7 +86,7 @@ def run(args, cfg, bench: str) -> int:
         t_np.append(_numpy_baseline(kp, max(200, per_round // 10)))
     same = bool(np.array_equal(fast.kernels, full.kernels)
                 and np.allclose(fast.state, full.state, rtol=0.0, atol=1e-12))
-    loops = [first.metrics] + [offline.simulate(cfg).metrics for _ in range(LOOP_RUNS - 1)]
+    loops = [first.metrics] + [assembly.simulate(cfg).metrics for _ in range(LOOP_RUNS - 1)]
     rtf = sorted(m["real_time_factor"] for m in loops)
     step, step_full, base = (statistics.median(x) for x in (t_fast, t_full, t_np))
     v = vd.Verdict("plant benchmark")

@@ -104,10 +104,10 @@ def validate(case_list: list[Case], laws: list[str], extra: list[str]) -> None:
 
 
 def run_all(case_list: list[Case], laws: list[str], extra: list[str]) -> list[dict]:
-    from hil.runtime import offline
+    from hil.bench import assembly
     rows = []
     for c, law, sets, cfg in _runs(case_list, laws, extra):
-        res = offline.simulate(cfg)
+        res = assembly.simulate(cfg)
         m = res.metrics
         v = sim_verdict(cfg, m, None, f"{law} on {c.scenario}")    # as `sma-hil sim` judges it
         rows.append({"scenario": c.scenario, "law": law, "held": v.held, "reasons": v.reasons,

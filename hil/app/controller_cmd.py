@@ -20,17 +20,16 @@ import dataclasses
 import math
 import sys
 
-from drivers.transports.bus import claim, open_bus
 from drivers.protocol import load_protocol
 from firmware_model.dbc_facts import ControllerFault, ControllerState
 from hil.app import summary, verdict as vd
 from hil.app.live import LiveWriter
 from hil.app.report import deliver, write_json
-from hil.app.run import loop_clock, monitor_hint, rt_settings
+from hil.bench import assembly
 from hil.runtime.loops import StopFlag, run_controller
 from hil.runtime.rigproc import PARENT_DIED, die_with_parent, orphaned
-from hil.runtime.rtsetup import restore
 from hil.runtime.scheduler import ReportPaced
+from hil.runtime.session import Session
 
 
 def live_line(writer: LiveWriter, sched: ReportPaced):
@@ -52,34 +51,27 @@ def live_line(writer: LiveWriter, sched: ReportPaced):
 
 
 def cmd_controller(args, cfg, bench: str) -> int:
-    from hil.nodes.controller import ControllerNode
     if args.parent_pid is not None and not die_with_parent(args.parent_pid):
         return vd.EXIT_NOT_HELD
     proto = load_protocol()
-    bus_cfg, _ = claim(cfg.bus, join=args.join)
-    cfg = dataclasses.replace(cfg, bus=bus_cfg)
-    bus = open_bus(cfg.bus)
-    stop = StopFlag().install(*(() if args.parent_pid is None else (PARENT_DIED,)),
-                              child=args.parent_pid is not None)
-    try:
-        node = ControllerNode(cfg, proto, bus)
+    with Session(cfg.bus, join=args.join) as s:
+        cfg = dataclasses.replace(cfg, bus=s.bus_cfg)
+        s.open()
+        stop = StopFlag().install(*(() if args.parent_pid is None else (PARENT_DIED,)),
+                                  child=args.parent_pid is not None)
+        node = assembly.controller_node(cfg, proto, s.send)
         sched = ReportPaced(node.period_ns)
         print(f"READY controller on {cfg.bus.describe()}, reference from the "
               f"{cfg.reference.source}; IDLE until an OperatorCommand ARM", flush=True)
         live = LiveWriter(sys.stdout.fileno()) if args.live else None
         if not args.quiet:
-            print(f"sma-hil controller: {monitor_hint(cfg.bus)}", file=sys.stderr, flush=True)
-        rt = rt_settings(cfg, cfg.runner.cpu)
-        try:
-            run_controller(node, bus, loop_clock(cfg), stop, args.duration,
+            print(f"sma-hil controller: {s.monitor_hint()}", file=sys.stderr, flush=True)
+        with s.realtime(assembly.realtime(cfg, cfg.runner.cpu)):
+            run_controller(node, s.bus, assembly.loop_clock(cfg), stop, args.duration,
                            progress=None if live is None else live_line(live, sched),
                            watch=lambda: ("orphaned: the parent process died"
                                           if orphaned(args.parent_pid) else None),
                            first_report_s=args.rig_wait_s, arm=False, sched=sched)
-        finally:
-            restore(rt)
-    finally:
-        bus.shutdown()
     if stop.signal == PARENT_DIED or orphaned(args.parent_pid):
         return vd.EXIT_NOT_HELD           # nobody to report to
     st = node.stats()
@@ -89,7 +81,7 @@ def cmd_controller(args, cfg, bench: str) -> int:
     v.add("fault", st["controller_first_fault"] == "NONE", st["controller_first_fault"], "NONE",
           f"controller fault latched: {st['controller_first_fault']}")
     loop = sched.stats()
-    out = dict(st, bench=bench, bus=cfg.bus.describe(), ended=sched.ended, realtime=rt.describe(),
+    out = dict(st, bench=bench, bus=cfg.bus.describe(), ended=sched.ended, realtime=s.realtime_text(),
                loop={k: loop[k] for k in ("ticks", "skipped", "overruns", "lateness", "work",
                                           "response")},
                live_lines_dropped=None if live is None else live.dropped, verdict=v.as_dict())

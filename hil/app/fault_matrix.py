@@ -16,20 +16,17 @@ the rig's clock drifting) run real processes on the bench's bus (``hil.app.fault
 from __future__ import annotations
 
 import dataclasses
-import uuid
 from dataclasses import dataclass
 
-import can
 import numpy as np
 
 from drivers.protocol import load_protocol
 from firmware_model import supervisor as sv
-from hil.app import verdict as vd
-from hil.nodes.controller import ControllerNode
-from hil.nodes.faults import Fault, FaultClock, FaultyBus
-from hil.runtime.loops import run_lockstep
 from firmware_model.dbc_facts import ControllerFault, RigFault
-from hil.nodes.rig import LATCHED_OFF, RigNode
+from hil.app import verdict as vd
+from hil.bench import assembly
+from hil.nodes.faults import Fault
+from hil.nodes.rig import LATCHED_OFF
 
 START, RUN_S, LAT_NS = 0.2, 0.6, 100_000
 RECOVERY_S = 0.5
@@ -105,19 +102,14 @@ def _cfg(base):
 
 def run_lockstep_fault(base, fault: Fault, expected: str, expect: str) -> Row:
     cfg = _cfg(base)
-    proto = load_protocol()
-    ch = uuid.uuid4().hex
-    inner, cb = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
-    clock = FaultClock()
-    rb = FaultyBus(inner, [fault], clock, proto)
     rec = _Recorder()
-    rig = RigNode(cfg, proto, rb, faults=[fault], fault_clock=clock)
-    ctl = ControllerNode(cfg, proto, cb, trace=rec)
+    ls = assembly.lockstep(cfg, load_protocol(), faults=[fault], trace=rec)
+    rig, ctl = ls.rig, ls.ctl
     end = fault.start_s + fault.duration_s
     seen = {"rig_t": None, "ctl_t": None, "rearmed": None}
 
     def on_period(t):
-        ts = rig._t_s(t)
+        ts = rig.t_s(t)
         if seen["rig_t"] is None and rig.first_fault and ts >= 0:
             seen["rig_t"] = ts
         if seen["ctl_t"] is None and ctl.first_fault and ts >= 0:
@@ -130,16 +122,14 @@ def run_lockstep_fault(base, fault: Fault, expected: str, expect: str) -> Row:
             seen["rearmed"] = ts
         elif rig.state == LATCHED_OFF and ctl.state == sv.RUNNING and seen["rearmed"] is None \
                 and not rig.relay_open:
-            ctl.sup.disarm()                # the rig latched alone: re-arm through IDLE
+            ctl.fw.disarm()                 # the rig latched alone: re-arm through IDLE
             ctl.arm()
             seen["rearmed"] = ts
     try:
-        run_lockstep(rig, ctl, rb, cb, RUN_S + RECOVERY_S, LAT_NS, on_period=on_period,
-                     shutdown=False)
+        ls.run(RUN_S + RECOVERY_S, on_period=on_period, shutdown=False)
         return _row(cfg, fault, expected, expect, rig, ctl, rec, seen)
     finally:
-        rb.shutdown()
-        cb.shutdown()
+        ls.close()
 
 
 def _one_period_of_heat(cfg, fault) -> float:

@@ -37,20 +37,20 @@ import os
 import numpy as np
 
 from drivers.transports.bus import BusConfig, claim, open_bus
-from drivers.errors import ConfigError, SmaHilError
+from drivers.errors import ConfigError
 from drivers.protocol import load_protocol
 from hil.benchmarks.roundtrip import round_trips, start_peer, stop_peer, summary_us, udp_loopback_table, \
     wait_answered
 from firmware_model import dbc_frames
 from hil.app import report, summary, verdict as vd
-from hil.app.run import loop_clock, read_rig, rt_settings
+from hil.bench import assembly
 from hil.measure.cyclictest import run_cyclictest, unavailable_reason
 from hil.measure.timing_stats import LatencyRecorder, pooled_ratio_interval, safe_ratio
-from hil.nodes.controller import ControllerNode
 from hil.runtime.loops import StopFlag, run_controller
 from hil.runtime.scheduler import ReportPaced
-from hil.runtime.rigproc import RigProcess, RunDir
+from hil.runtime.rigproc import RigProcess
 from hil.runtime.rtsetup import restore, settle_memory
+from hil.runtime.session import Session
 
 MIN_SAMPLE_FRACTION = 0.9    # a measurement with fewer round trips than this is not valid
 GOAL_RATIO_P50, GOAL_RESPONSE_P50_US = 1.3, 15.0
@@ -88,7 +88,7 @@ def raw_echo(cfg, table: dict, seconds: float, stop=None) -> tuple[np.ndarray, i
     rt = None
     try:
         _same_rt_as_rig(cfg, child.pid)    # a fair floor: both ends scheduled as the bridge's
-        rt = rt_settings(cfg, cfg.runner.cpu)
+        rt = assembly.realtime(cfg, cfg.runner.cpu).apply()
         joined = dict(table, kwargs={**table.get("kwargs", {}),
                                      **({"exclusive": False} if table["interface"] == "sma_local" else {})})
         with open_bus(BusConfig.from_table(joined, "latency")) as bus:
@@ -148,55 +148,44 @@ class Bridge:
     controller_first_fault: str = "NONE"
     rig_first_fault: str | None = None
     died: str | None = None                  # a block's rig process died (or left no results)
-    node: ControllerNode | None = None       # the last block's controller
+    node: object = None                      # the last block's controller (ControllerNode)
 
     def faulted(self) -> bool:
         return self.controller_first_fault != "NONE" or self.rig_first_fault not in (None, "NONE")
 
 
 def bridge(cfg, path: str, seconds: float, extra=(), into: Bridge | None = None,
-           stop: StopFlag | None = None) -> Bridge:
+           stop: StopFlag | None = None, compiled_frames: bool = True) -> Bridge:
     """One block of the closed loop, ``seconds`` long, added to ``into`` (a new Bridge if
-    None): a rig process and a controller of its own, the loop's figures pooled."""
+    None): a rig process and a controller of its own, the loop's figures pooled
+    (``compiled_frames=False``: the checked Python path for every report, to compare)."""
     out = Bridge() if into is None else into
     proto = load_protocol()
-    with RunDir() as work:
-        bus = open_bus(cfg.bus)
-        rig = None
-        try:
-            node = ControllerNode(cfg, proto, bus)
-            clock = loop_clock(cfg)
-            _time_the_command_send(node, clock, out.send)
-            settle_memory()                # before the rig runs (hil/runtime/rtsetup.py)
-            rig = RigProcess(path, work, seconds + 5.0, extra)
-            rt = rt_settings(cfg, cfg.runner.cpu)
-            try:
-                out.sched = run_controller(node, bus, clock, stop or StopFlag(), seconds,
-                                           watch=rig.exit_reason, sched=out.sched)
-            finally:
-                restore(rt)
-        finally:
-            bus.shutdown()
-            if rig is not None:
-                rig.stop()
-        try:
-            if rig.died:
-                raise SmaHilError(rig.died)
-            stats, series = read_rig(work)
-        except SmaHilError as err:          # the verdict's, not a traceback's
-            out.died, out.node, out.rt_desc = str(err), node, rt.describe()
-            return out
-    out.round_trips_ns.append(series["latency_ns"])
-    out.rt_desc, out.node = rt.describe(), node
+    with Session(cfg.bus, claim=False) as s:        # the channel the benchmark claimed
+        s.open()
+        node = assembly.controller_node(cfg, proto, s.send, compiled_frames=compiled_frames)
+        clock = assembly.loop_clock(cfg)
+        _time_the_command_send(node, clock, out.send)
+        settle_memory()                # before the rig runs (hil/runtime/rtsetup.py)
+        s.start_rig(lambda work: RigProcess(path, work, seconds + 5.0, extra))
+        with s.realtime(assembly.realtime(cfg, cfg.runner.cpu)):
+            out.sched = run_controller(node, s.bus, clock, stop or StopFlag(), seconds,
+                                       watch=s.rig_exit_reason, sched=out.sched)
+    out.rt_desc, out.node = s.realtime_text(), node
+    if s.rig_died:                          # the verdict's, not a traceback's
+        out.died = s.rig_died
+        return out
+    out.round_trips_ns.append(s.rig_series["latency_ns"])
     if not out.faulted():                    # the first block's fault is the root
         out.controller_first_fault = node.stats()["controller_first_fault"]
-        out.rig_first_fault = stats.get("rig_first_fault")
+        out.rig_first_fault = s.rig_stats.get("rig_first_fault")
     return out
 
 
 def run(args, cfg, bench: str) -> int:
     stop = StopFlag().install()                     # an orderly stop from here on
-    bus_cfg, child_sets = claim(cfg.bus)            # a channel of this benchmark's own
+    bus_cfg, child_sets = claim(cfg.bus)            # a channel of this benchmark's own:
+                                                    # every block's session is on it
     cfg = dataclasses.replace(cfg, bus=bus_cfg)
     n = args.blocks                                 # blocks_for's, checked by the CLI
     table, echo_s, bridge_s = _table(cfg.bus), args.seconds / (n + 1), args.seconds / n

@@ -12,79 +12,73 @@ import sys
 
 import numpy as np
 
-from drivers.transports.bus import claim, open_bus
 from drivers.protocol import load_protocol
 from firmware_model.dbc_facts import RigFault, RigState
 from hil.app import summary, verdict as vd
-from hil.runtime.loops import Memory, StopFlag, run_rig
 from hil.app.outputs import replacing
 from hil.app.report import deliver, write_json
+from hil.bench import assembly
+from hil.runtime.loops import Memory, StopFlag, run_rig
 from hil.runtime.rigproc import PARENT_DIED, die_with_parent, orphaned, remove_run_dir
-from hil.runtime.rtsetup import restore
-from hil.app.run import loop_clock, rt_settings
+from hil.runtime.session import Session
 
 
 def cmd_rig(args, cfg, bench: str) -> int:
     from hil.bench.checks import injectable_faults
     from hil.nodes.faults import BUS_KINDS, FaultClock, FaultyBus
-    from hil.nodes.rig import RigNode
     faults = injectable_faults(cfg, args.fault)
     if args.parent_pid is not None and not die_with_parent(args.parent_pid):
         _orphan_cleanup(args)
         return vd.EXIT_NOT_HELD
     proto = load_protocol()
-    bus_cfg, _ = claim(cfg.bus, join=args.join)
-    cfg = dataclasses.replace(cfg, bus=bus_cfg)
-    bus, fault_clock = open_bus(cfg.bus), None
-    # faults injected while it runs (--control-stdin) need the bus wrapper from the start
-    if args.control_stdin or any(f.kind in BUS_KINDS for f in faults):
-        fault_clock = FaultClock()
-        bus = FaultyBus(bus, faults, fault_clock, proto)        # the rig's side of the wire
-    stop = StopFlag().install(*(() if args.parent_pid is None else (PARENT_DIED,)),
-                              child=args.parent_pid is not None)
-    node = RigNode(cfg, proto, bus, faults=faults, fault_clock=fault_clock)
-    control = None
-    if args.control_stdin:
-        from hil.nodes.rig_control import LiveFaults, StdinControl
-        control = StdinControl(LiveFaults(node, bus)).poll
-    clock = loop_clock(cfg)
-    if cfg.rig.clock_skew_ppm:
-        from hil.runtime.clock_skew import SkewedClock
-        clock = SkewedClock(clock, cfg.rig.clock_skew_ppm)
-    rt = rt_settings(cfg, cfg.runner.rig_cpu) if not args.no_rt else None
-    start_ns = clock.now_ns()
-    mem = Memory()
-    silence_ns = None if args.exit_when_silent is None else int(args.exit_when_silent * 1e9)
+    with Session(cfg.bus, join=args.join) as s:
+        cfg = dataclasses.replace(cfg, bus=s.bus_cfg)
+        s.open()
+        fault_clock = None
+        # faults injected while it runs (--control-stdin) need the bus wrapper from the start
+        if args.control_stdin or any(f.kind in BUS_KINDS for f in faults):
+            fault_clock = FaultClock()
+            s.wrap(lambda bus: FaultyBus(bus, faults, fault_clock, proto))  # the rig's side
+        stop = StopFlag().install(*(() if args.parent_pid is None else (PARENT_DIED,)),
+                                  child=args.parent_pid is not None)
+        node = assembly.rig_node(cfg, proto, s.send, faults=faults, fault_clock=fault_clock)
+        control = None
+        if args.control_stdin:
+            from hil.nodes.rig_control import LiveFaults, StdinControl
+            control = StdinControl(LiveFaults(node, s.bus)).poll
+        clock = assembly.loop_clock(cfg)
+        if cfg.rig.clock_skew_ppm:
+            from hil.runtime.clock_skew import SkewedClock
+            clock = SkewedClock(clock, cfg.rig.clock_skew_ppm)
+        with s.realtime(None if args.no_rt else assembly.realtime(cfg, cfg.runner.rig_cpu)) as rt:
+            start_ns = clock.now_ns()
+            mem = Memory()
+            silence_ns = None if args.exit_when_silent is None else int(args.exit_when_silent * 1e9)
 
-    live = None
-    if args.live:                   # the console's figures (hil.app.live: never blocks)
-        from hil.app.live import LiveWriter
-        live = LiveWriter(sys.stdout.fileno())
+            live = None
+            if args.live:                   # the console's figures (hil.app.live: never blocks)
+                from hil.app.live import LiveWriter
+                live = LiveWriter(sys.stdout.fileno())
 
-    def watch(now_ns):              # once a second
-        mem.sample()
-        if live is not None:
-            live.write({"state": RigState(node.state).name, "fault": RigFault(node.fault).name,
-                        "latency": live.window(node.latency), "commands_applied":
-                        node.mcu.commands_applied, "stale_commands": node.stale_commands})
-        if orphaned(args.parent_pid):
-            return "orphaned: the parent process died"
-        if silence_ns is not None:
-            heard = max(node.last_status_ns or 0, node.last_cmd_ns or 0, start_ns)
-            if now_ns - heard > silence_ns:
-                return f"the controller fell silent for {args.exit_when_silent:g} s"
-        return None
+            def watch(now_ns):              # once a second
+                mem.sample()
+                if live is not None:
+                    live.write({"state": RigState(node.state).name, "fault": RigFault(node.fault).name,
+                                "latency": live.window(node.latency), "commands_applied":
+                                node.mcu.commands_applied, "stale_commands": node.stale_commands})
+                if orphaned(args.parent_pid):
+                    return "orphaned: the parent process died"
+                if silence_ns is not None:
+                    heard = max(node.last_status_ns or 0, node.last_cmd_ns or 0, start_ns)
+                    if now_ns - heard > silence_ns:
+                        return f"the controller fell silent for {args.exit_when_silent:g} s"
+                return None
 
-    try:
-        def ready():
-            print(f"READY rig on {cfg.bus.describe()} at {cfg.rig.rate_Hz:g} Hz"
-                  f"{'; ' + rt.describe() if rt else ''}", flush=True)
-        sched = run_rig(node, bus, clock, stop, args.duration, on_start=ready, watch=watch,
-                        control=control)
-    finally:
-        if rt:
-            restore(rt)
-        bus.shutdown()
+            def ready():
+                print(f"READY rig on {cfg.bus.describe()} at {cfg.rig.rate_Hz:g} Hz"
+                      f"{'; ' + rt.describe() if rt else ''}", flush=True)
+            sched = run_rig(node, s.bus, clock, stop, args.duration, on_start=ready, watch=watch,
+                            control=control)
     if stop.signal == PARENT_DIED or orphaned(args.parent_pid):   # PDEATHSIG, or watch()
         _orphan_cleanup(args)             # nobody will read the results
         return vd.EXIT_NOT_HELD
@@ -95,7 +89,7 @@ def cmd_rig(args, cfg, bench: str) -> int:
     v.add("heater_on_while_not_armed", st["heater_on_while_not_armed"] == 0,
           st["heater_on_while_not_armed"], 0)
     out = dict(st, loop=sched.stats(), ended=sched.ended, memory=mem.summary(),
-               realtime=rt.describe() if rt else "off", verdict=v.as_dict())
+               realtime=s.realtime_text(), verdict=v.as_dict())
     lines = [] if args.quiet else summary.verdict_lines(out["verdict"]) + [
         f"rig       {bench} on {cfg.bus.describe()}; ended: {sched.ended}",
         f"state     {st['rig_state']} (first fault {st['rig_first_fault']}), commands "

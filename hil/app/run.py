@@ -11,49 +11,29 @@ exit status (``hil.app.verdict``).
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 
-from drivers.transports.bus import claim, open_bus
-from drivers.errors import ConfigError, SmaHilError, TransportError
+from drivers.errors import ConfigError, TransportError
 from drivers.protocol import load_protocol
 from hil.app import summary, verdict as vd
 from hil.app.report import deliver, plural, write_json
+from hil.bench import assembly
 from hil.measure import endurance
 from hil.measure.metrics import tracking_metrics
-from hil.runtime.clock import MonotonicClock
 from hil.runtime.loops import Memory, StopFlag, run_controller
 from hil.runtime.scheduler import ReportPaced
-from hil.runtime.rigproc import PARENT_DIED, RigProcess, RunDir, die_with_parent, orphaned
-from hil.runtime.rtsetup import apply_realtime, restore, settle_memory
+from hil.runtime.rigproc import PARENT_DIED, RigProcess, die_with_parent, orphaned
+from hil.runtime.rtsetup import settle_memory
+from hil.runtime.session import Session
 
 RIG_BACKSTOP_S = 60.0        # the child rig's own duration beyond the run's (a backstop)
 
 
-def monitor_hint(bus) -> str:
-    if bus.interface != "sma_local":
-        return f"on {bus.describe()}"
-    return (f"on sma_local channel {bus.channel!r}; attach a monitor with: python -m "
-            f"can.logger -i sma_local -c {bus.channel} -f run.log (docs/bus.md)")
-
-
-def rt_settings(cfg, cpu: int):
-    r = cfg.runner
-    return apply_realtime(priority=r.priority or None, cpu=None if cpu < 0 else cpu,
-                          lock_memory=r.lock_memory, disable_gc=True)
-
-
-def loop_clock(cfg) -> MonotonicClock:
-    return MonotonicClock(spin_margin_ns=int(cfg.runner.spin_us * 1000))
-
-
 def cmd_run(args, cfg, bench: str) -> int:
     """``cfg``, the outputs and every option were validated by the CLI (exit 2 there)."""
-    from hil.nodes.controller import ControllerNode
     from hil.bench.checks import injectable_faults
     expect = vd.expected_fault(args.expect_fault)
     injectable_faults(cfg, args.fault)
@@ -65,61 +45,50 @@ def cmd_run(args, cfg, bench: str) -> int:
                               child=parent is not None)
     proto = load_protocol()
     duration = cfg.scenario.duration_s
-    trace = rig = None
+    trace = None
     # a private channel by default; an external rig is on the channel already: join it
-    bus_cfg, child_sets = claim(cfg.bus, join=args.join or args.external_rig)
-    cfg = dataclasses.replace(cfg, bus=bus_cfg)
+    s = Session(cfg.bus, join=args.join or args.external_rig)
+    cfg = dataclasses.replace(cfg, bus=s.bus_cfg)
     # the rig sees the same bench: the same overrides and faults, on the same channel
     extra = [a for f in args.fault or () for a in ("--fault", f)] \
-        + [a for o in (*(args.set or ()), *child_sets) for a in ("--set", o)]
-    with RunDir() as work:
-        bus = open_bench_bus(cfg)
-        if not args.quiet:
-            print(f"sma-hil run: {monitor_hint(cfg.bus)}", file=sys.stderr, flush=True)
-        try:
+        + [a for o in (*(args.set or ()), *s.child_sets) for a in ("--set", o)]
+    try:
+        with s:
+            open_bench_bus(s, cfg)
+            if not args.quiet:
+                print(f"sma-hil run: {s.monitor_hint()}", file=sys.stderr, flush=True)
             if args.trace:
                 trace = _open_trace(args.trace, cfg)
             # the controller is built (the slow part: design, numba load) before the rig
             # starts, so the rig's run covers the whole loop
-            node = ControllerNode(cfg, proto, bus, trace=trace)
+            node = assembly.controller_node(cfg, proto, s.send, trace=trace)
             settle_memory()                # before the rig runs: it is slow (docs/realtime.md)
             if not args.external_rig:
-                rig = RigProcess(bench, work, duration + RIG_BACKSTOP_S, extra)
-            rt = rt_settings(cfg, cfg.runner.cpu)
+                s.start_rig(lambda work: RigProcess(bench, work, duration + RIG_BACKSTOP_S, extra))
             mem = Memory()
             sched = ReportPaced(node.period_ns)
             try:
-                run_controller(
-                    node, bus, loop_clock(cfg), stop, duration, memory=mem,
-                    progress=_progress if duration > 3.0 and not args.quiet else None,
-                    watch=_watch(rig, parent),
-                    first_report_s=args.rig_wait_s,
-                    on_wait=None if rig is not None or args.quiet else
-                    (lambda s: print(f"waiting up to {s:g} s for the rig's first report on "
-                                     f"{cfg.bus.describe()} ...", file=sys.stderr, flush=True)),
-                    sched=sched)
+                with s.realtime(assembly.realtime(cfg, cfg.runner.cpu)):
+                    run_controller(
+                        node, s.bus, assembly.loop_clock(cfg), stop, duration, memory=mem,
+                        progress=_progress if duration > 3.0 and not args.quiet else None,
+                        watch=_watch(s, parent), first_report_s=args.rig_wait_s,
+                        on_wait=None if s.rig is not None or args.quiet else
+                        (lambda w: print(f"waiting up to {w:g} s for the rig's first report on "
+                                         f"{cfg.bus.describe()} ...", file=sys.stderr, flush=True)),
+                        sched=sched)
             except TransportError as err:     # the bus failed under the loop: its verdict
                 sched.ended = f"the bus failed: {err}"
             finally:
-                restore(rt)
                 if duration > 3.0 and not args.quiet:
                     print(file=sys.stderr)          # end the progress line
-        finally:
-            bus.shutdown()
-            if trace is not None:
-                trace.close()
-            if rig is not None:
-                rig.stop()
-        died = rig.died if rig is not None else None
-        rig_stats, rig_series = {}, None
-        if rig is not None and not died:
-            try:
-                rig_stats, rig_series = read_rig(work)
-            except SmaHilError as err:      # the verdict says so; --json is written
-                died = str(err)
-    out = merge(cfg, node, sched, rt.describe(), rig_stats, rig_series, trace)
+    finally:
+        if trace is not None:
+            trace.close()
+    died = s.rig_died
+    out = merge(cfg, node, sched, s.realtime_text(), s.rig_stats, s.rig_series, trace)
     out["bench"], out["ended"], out["memory"] = bench, sched.ended, mem.summary()
-    out["rig_process"] = "external" if rig is None else "died" if died else "child"
+    out["rig_process"] = "external" if s.rig is None else "died" if died else "child"
     v = run_verdict(cfg, out, node, sched, expect, args, died, stop.signal)
     out["verdict"] = v.as_dict()
     out["outputs"] = [p for p in (args.json, args.plot, args.trace) if p]
@@ -132,18 +101,19 @@ def cmd_run(args, cfg, bench: str) -> int:
     if args.plot:
         def plot():
             from hil.app.plot import plot_run
-            plot_run(_plot_series(node, rig_series), args.plot, title=cfg.description or bench,
-                     latency_us=None if rig_series is None else rig_series["latency_ns"] / 1e3)
+            plot_run(_plot_series(node, s.rig_series, cfg.heater.max_power_W), args.plot,
+                     title=cfg.description or bench,
+                     latency_us=None if s.rig_series is None else s.rig_series["latency_ns"] / 1e3)
         writers.append(("--plot", args.plot, plot))
     # the verdict first, then the files (hil/app/report.py, deliver)
     return deliver(lines, writers, vd.exit_status(stop.signal, v))
 
 
-def open_bench_bus(cfg):
+def open_bench_bus(s: Session, cfg):
     """The bench's bus, before any work: one that cannot open (no such interface, a
     serial port that is not there) is the bench's, or the machine's, bad input (exit 2)."""
     try:
-        return open_bus(cfg.bus)
+        return s.open()
     except TransportError as err:
         hint = "" if cfg.bus.interface == "sma_local" else \
             f" (is it there and up? the bench file says how: {cfg.file})"
@@ -192,15 +162,15 @@ def run_verdict(cfg, out, node, sched, expect, args, died, signum) -> vd.Verdict
     return v
 
 
-def _watch(rig, parent_pid):
+def _watch(s: Session, parent_pid):
     """What ends the loop early: a dead rig child, or (``--parent-pid``) a dead parent."""
     if parent_pid is None:
-        return None if rig is None else rig.exit_reason
+        return None if s.rig is None else s.rig_exit_reason
 
     def watch():
         if orphaned(parent_pid):
             return "orphaned: the parent process died"
-        return None if rig is None else rig.exit_reason()
+        return s.rig_exit_reason()
     return watch
 
 
@@ -209,24 +179,12 @@ def _progress(second: int, node) -> None:
           f"steps {node.steps}  missed {node.missed_reports}", end="", file=sys.stderr, flush=True)
 
 
-def read_rig(work: str):
-    """The rig child's stats (rig.json) and series (rig.npz) from its run directory."""
-    try:
-        stats = json.loads(Path(work, "rig.json").read_text())
-        with np.load(Path(work, "rig.npz")) as z:
-            series = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as err:
-        raise SmaHilError(f"the virtual rig left no results ({err}); did it crash?") from err
-    return stats, series
-
-
-def _plot_series(node, rig_series) -> dict:
+def _plot_series(node, rig_series, p_max_W: float) -> dict:
     c = node.series_dict()
     if rig_series is None:        # an external (or dead) rig: only what the controller saw
         z = np.zeros_like(c["t_s"])
         return {"t_s": c["t_s"], "theta_rad": c["theta_meas_rad"], "theta_d_rad": c["theta_d_rad"],
-                "power_pos_W": c["duty_pos"] * node.cfg.heater.max_power_W,
-                "power_neg_W": c["duty_neg"] * node.cfg.heater.max_power_W,
+                "power_pos_W": c["duty_pos"] * p_max_W, "power_neg_W": c["duty_neg"] * p_max_W,
                 "temp_pos_K": z, "temp_neg_K": z, "force_a_N": z}
     r = {k: v for k, v in rig_series.items() if k != "latency_ns"}
     t_end = c["t_s"][-1] if len(c["t_s"]) else 0.0
@@ -238,7 +196,7 @@ def _plot_series(node, rig_series) -> dict:
 
 def merge(cfg, node, sched, rt_desc, rig_stats, rig_series, trace) -> dict:
     sc = cfg.scenario
-    s = _plot_series(node, rig_series)
+    s = _plot_series(node, rig_series, cfg.heater.max_power_W)
     m = tracking_metrics(s["t_s"], s["theta_rad"], s["theta_d_rad"], kind=sc.kind,
                          step_rad=math.radians(sc.setpoint_deg), freq_Hz=sc.freq_Hz,
                          amplitude_rad=math.radians(sc.amplitude_deg), disturbance=sc.disturbance)

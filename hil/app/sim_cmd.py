@@ -51,9 +51,9 @@ def hold_line(cfg, m: dict) -> str | None:
 
 
 def cmd_sim(args, cfg, bench: str) -> int:
-    from hil.runtime import offline as sim
+    from hil.bench import assembly
     expect = vd.expected_fault(args.expect_fault)
-    res = sim.simulate(cfg)
+    res = assembly.simulate(cfg)
     m = dict(res.metrics)
     v = sim_verdict(cfg, m, expect)
     d = res.law_design.design

@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
 import os
 import subprocess
 import sys
@@ -50,22 +49,19 @@ from drivers.transports import local_bus as lb
 from drivers.transports.bus import claim
 from firmware_model import dbc_frames, frames
 from hil.app import latency
-from hil.bench import benches, config
+from hil.bench import assembly, benches, config
 from hil.nodes import controller as ctl
 
 BENCH = "virtual_rig"
 
 
-def _bridge(seconds: float, node_factory=ctl.ControllerNode):
+def _bridge(seconds: float, compiled_frames: bool = True):
     path = benches.resolve(BENCH)
     cfg = config.load(path)
     bus_cfg, child_sets = claim(cfg.bus)
     cfg = dataclasses.replace(cfg, bus=bus_cfg)
-    latency.ControllerNode = node_factory
-    try:
-        return latency.bridge(cfg, str(path), seconds, [a for o in child_sets for a in ("--set", o)])
-    finally:
-        latency.ControllerNode = ctl.ControllerNode
+    return latency.bridge(cfg, str(path), seconds, [a for o in child_sets for a in ("--set", o)],
+                          compiled_frames=compiled_frames)
 
 
 def stages(seconds: float) -> None:
@@ -152,8 +148,7 @@ def pairs(rounds: int) -> None:
     own = {False: [], True: []}
     for _ in range(rounds):
         for compiled in (False, True):
-            factory = functools.partial(ctl.ControllerNode, compiled_frames=compiled)
-            br = _bridge(3.0, factory)
+            br = _bridge(3.0, compiled)
             assert (br.node._fast is not None) == compiled
             own[compiled].append(br.sched.stats()["response"]["p50_us"])
             print(f"compiled frames {'on ' if compiled else 'off'}: own cost p50 "
@@ -163,11 +158,11 @@ def pairs(rounds: int) -> None:
 
 
 def cold_start() -> None:
-    code = ("import time, can; from hil.bench import config; from drivers.protocol.dbc import "
-            "load_protocol; from hil.nodes.controller import ControllerNode; "
+    code = ("import time, can; from hil.bench import assembly, config; from drivers.protocol "
+            "import load_protocol; "
             f"cfg = config.load({benches.resolve('virtual_rig')!r}); "
             "b = can.Bus(interface='virtual', channel='cold'); t = time.perf_counter(); "
-            "n = ControllerNode(cfg, load_protocol(), b); "
+            "n = assembly.controller_node(cfg, load_protocol(), assembly.send_port(b)); "
             "print(f'{time.perf_counter() - t:.2f} s, compiled frames: {n._fast is not None}'); "
             "b.shutdown()")
     with tempfile.TemporaryDirectory() as cache:
@@ -185,7 +180,7 @@ def dispatch(calls: int) -> None:
     cfg = config.load(benches.resolve(BENCH))
     bus = can.Bus(interface="virtual", channel=f"dispatch-{os.getpid()}")
     try:
-        node = ctl.ControllerNode(cfg, load_protocol(), bus)
+        node = assembly.controller_node(cfg, load_protocol(), assembly.send_port(bus))
     finally:
         bus.shutdown()
     state = [a.copy() for a in node.fw.arrays()]
@@ -227,7 +222,8 @@ def hot(reports: int = 3000) -> None:
     try:
         bus.send_data(0x10, b"x")                         # linked both ways
         peer.recv(1.0)
-        node = ctl.ControllerNode(config.load(benches.resolve(BENCH)), proto, bus)
+        node = assembly.controller_node(config.load(benches.resolve(BENCH)), proto,
+                                        assembly.send_port(bus))
         node.arm()
         node.rig_state, node.rig_status_tick = int(RigState.ARMED), 0
         snd = proto.sender("EncoderReport")

@@ -5,7 +5,7 @@ per sample, piece by piece, so what remains after a faster simulator is visible.
 
 Rows: config.load (read + parse + validate) against the campaign's load from an already
 parsed file; the design (build.law_design) with the affine-bounds cache cold and warm; the
-pieces of sim.simulate outside its loop; the loop itself; the verdict.  Medians in ms.
+pieces of the simulation outside its loop; the loop itself; the verdict.  Medians in ms.
 """
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ import statistics
 import time
 
 from hil.bench import benches, build, config
-from hil.runtime import offline as sim
+from hil.bench import assembly
+from hil.runtime import offline
 from hil.campaign import engine
 from hil.measure.series import SeriesBuffer
 from hil.app.sim_cmd import sim_verdict
@@ -38,7 +39,7 @@ def main() -> None:
     sets = ["thermal.cooling_rate_per_s=14.5", "heater.max_power_W=5.2", "plant.contraction_force_N=24.0"]
     bench_file, raw = engine.parse_bench(a.bench)
     cfg = config.load(path, sets)
-    res = sim.simulate(cfg)                      # numba: load the compiled code once
+    res = assembly.simulate(cfg)                      # numba: load the compiled code once
     rows = {
         "config.load (read, parse, validate)": med(lambda: config.load(path, sets), a.n),
         "campaign load (parsed once per batch)": med(lambda: engine.load_sample(bench_file, raw, sets), a.n),
@@ -46,11 +47,11 @@ def main() -> None:
         "design, bounds cache warm": med(lambda: build.law_design(cfg), a.n),
         "plant + encoder + supervisor": med(lambda: (build.plant(cfg), build.encoder(cfg, 1e-3),
                                                      build.supervisor(cfg)), a.n),
-        "series buffer (DEFAULT_CAPACITY rows)": med(lambda: SeriesBuffer(sim.COLUMNS), a.n),
-        "simulate, whole (cache warm)": med(lambda: sim.simulate(cfg), a.n),
+        "series buffer (DEFAULT_CAPACITY rows)": med(lambda: SeriesBuffer(offline.COLUMNS), a.n),
+        "simulate, whole (cache warm)": med(lambda: assembly.simulate(cfg), a.n),
         "verdict": med(lambda: sim_verdict(cfg, res.metrics, None), a.n),
     }
-    loop = statistics.median(sim.simulate(cfg).metrics["wall_time_s"] for _ in range(20)) * 1e3
+    loop = statistics.median(assembly.simulate(cfg).metrics["wall_time_s"] for _ in range(20)) * 1e3
     rows["simulate's loop (metrics wall_time_s)"] = loop
     w = max(map(len, rows))
     print(f"one sample of {a.bench} ({cfg.scenario.duration_s:g} s simulated), medians of {a.n}:")

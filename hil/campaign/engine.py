@@ -65,7 +65,7 @@ def load_sample(bench_file: str, raw: dict, overrides):
 def run_sample(bench_file: str, raw: dict, overrides) -> dict:
     """One sample's result columns (the client adds index and parameters)."""
     from firmware_model.dbc_facts import ControllerFault
-    from hil.runtime import offline as sim
+    from hil.bench import assembly
     from hil.measure.metrics import SCALARS
     from hil.app.sim_cmd import sim_verdict
     row: dict = {"status": "ok", "error": None, "held": False, "reason": None,
@@ -76,7 +76,7 @@ def run_sample(bench_file: str, raw: dict, overrides) -> dict:
         cfg = load_sample(bench_file, raw, overrides)
         t1 = time.perf_counter()
         row["time_load_s"] = t1 - t0
-        res = sim.simulate(cfg)
+        res = assembly.simulate(cfg)
         row["time_simulate_s"] = time.perf_counter() - t1
         m = res.metrics
         v = sim_verdict(cfg, m, None)

@@ -35,8 +35,8 @@ def build(args, cfg, bench: str):
     """The session and its app, nothing started yet (the app's mount launches it)."""
     _textual()
     from hil.console.app import ConsoleApp
-    from hil.console.session import Session
-    session = Session(args, cfg, bench)
+    from hil.console.session import ConsoleSession
+    session = ConsoleSession(args, cfg, bench)
     return session, ConsoleApp(session, args.record_dir)
 
 

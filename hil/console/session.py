@@ -6,7 +6,7 @@ through reader threads that never block a child: the agent's and the controller'
 are written non-blocking on their side, and kept here in bounded queues.
 
 The children are started and stopped by one thread of their own, the launcher
-(:meth:`Session.launch`), alive from before the first child to after the last is waited
+(:meth:`ConsoleSession.launch`), alive from before the first child to after the last is waited
 for: Linux sends a child its parent-death signal when the *thread* that forked it ends,
 so children started from a short-lived worker thread would die with it.
 
@@ -29,10 +29,10 @@ import threading
 from collections import deque
 from pathlib import Path
 
-from drivers.transports.bus import claim, open_bus
 from drivers.errors import SmaHilError, TransportError
 from drivers.transports.local_dir import pid_alive
-from hil.runtime.rigproc import RigProcess, RunDir
+from hil.runtime.rigproc import RigProcess
+from hil.runtime.session import Session
 
 BUS_REFERENCE = 'reference.source="bus"'
 READY_WAIT_S = 60.0            # a cold numba cache on a loaded machine
@@ -129,16 +129,17 @@ class Child:
                     _close(f)
 
 
-class Session:
+class ConsoleSession:
     def __init__(self, args, cfg, bench: str):
         self.args, self.bench, self.external = args, bench, args.external_rig
-        bus_cfg, self.child_sets = claim(cfg.bus, join=self.external)
+        # the channel claimed, the rig process and the run directory: a session's
+        self._run = Session(cfg.bus, join=self.external)
+        bus_cfg, self.child_sets = self._run.bus_cfg, self._run.child_sets
         self.cfg = dataclasses.replace(cfg, bus=bus_cfg)
         self.channel = bus_cfg.channel
         sets = list(args.set or ())
         self.sets = sets if BUS_REFERENCE in sets else [*sets, BUS_REFERENCE]
         self.agent = self.controller = self.rig = self.rig_live = None
-        self._workdir = None
         self.workdir = None
         self.died: list[str] = []           # children that ended before stop()
         self.started = self.stopped = False
@@ -173,10 +174,10 @@ class Session:
         """All three children at once (the rig is the slowest to start), while this process
         holds the channel: they join it, and a bench on it already is refused here, before
         any child starts.  The hold ends once the agent and the controller are up."""
-        self._workdir = RunDir()
-        self.workdir = self._workdir.path
+        self.workdir = self._run.work()
         py, me = sys.executable, str(os.getpid())
-        hold = open_bus(self.cfg.bus) if self.cfg.bus.interface == "sma_local" else None
+        if self.cfg.bus.interface == "sma_local":
+            self._run.open()                  # held until the agent and the controller are up
         try:
             status("starting the bus agent, the controller"
                    + ("" if self.external else " and the virtual rig") + " ...")
@@ -189,8 +190,9 @@ class Session:
                 "--rig-wait-s", "1e6" if self.external else "60", "--parent-pid", me,
                 *_sets(self.sets + self.child_sets)], self.workdir)
             if not self.external:
-                self.rig = RigProcess(self.bench, self.workdir, RIG_DURATION_S,
-                                      ["--live", *_sets(self.sets + self.child_sets)])
+                rig_sets = ["--live", *_sets(self.sets + self.child_sets)]
+                self.rig = self._run.start_rig(
+                    lambda work: RigProcess(self.bench, work, RIG_DURATION_S, rig_sets))
                 self.rig_live = Latest(self.rig.proc.stdout, "rig-reader")
             ready = _json(self.agent.first_line(READY_WAIT_S)) or {}
             if ready.get("type") != "ready":
@@ -202,8 +204,7 @@ class Session:
                 raise TransportError(f"the controller did not start: {line.strip()}"
                                      f"{self.controller.tail()}")
         finally:
-            if hold is not None:
-                hold.shutdown()
+            self._run.release_bus()
         self.started = True
         status("running")
 
@@ -294,8 +295,7 @@ class Session:
                 self.rig.stop()
                 out["rig_rc"] = self.rig.proc.returncode
             out["controller_stats"] = _read_json(Path(self.workdir or ".", "controller.json"))
-            if self._workdir is not None:
-                self._workdir.__exit__(None, None, None)
+            self._run.close(read_results=False)       # the run directory removed
         out["left"] = [p for p in self.pids() if pid_alive(p)]   # zombies count
         return out
 

@@ -1,14 +1,12 @@
-"""What every node on the rig's bus shares: the ``BusNode`` protocol the loops drive, and
-``NodeBase`` with the receive prologue, dispatch, sending and counters.
+"""What every node on the rig's bus shares: ``NodeBase``, with the receive prologue,
+dispatch, sending and counters.
 
-The loops (``hil.runtime.loops``) rely on exactly this of a node:
-
-- ``period_ns``: its fixed period;
-- ``handle(msg, now_ns)``: one received frame; never raises for a bad frame;
-- ``tick(now_ns)``: its periodic work (the rig reports, the controller answers);
-- ``shutdown()``: its last frames (the controller's heaters-off);
-- the controller also: ``arm()``, ``send_status()``, ``fresh`` (a report arrived since
-  its last tick) and ``last_report_ns`` (when), which the loop aligns its grid to.
+A node owns no bus.  The session that opened the bus owns it (``hil.runtime.session``):
+its loop receives and hands each frame to ``handle``, and the node sends through the
+``send`` port it was given, ``send(frame_id, data)`` raising ``TransportError``
+(``drivers.transports.bus.frame_sender``: the backend's call, looked up once).  What a
+loop needs of a node is declared where the loop is, one Protocol per loop
+(``hil.runtime.loops``, ``hil.runtime.lockstep``).
 
 Receiving, in ``NodeBase.handle``: a node's own frames coming back (udp_multicast echoes
 a sender's frames) are dropped first; every other frame is counted and traced, checked
@@ -21,29 +19,21 @@ A node never reads a clock: callers pass ``now_ns``.
 """
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Callable
 
-from drivers.transports.bus import frame_sender
 from drivers.errors import ProtocolError, TransportError, UnknownIdError
 
-SEND_TIMEOUT_S = 0.005
-
-
-class BusNode(Protocol):
-    period_ns: int
-
-    def handle(self, msg, now_ns: int) -> None: ...
-    def tick(self, now_ns: int) -> None: ...
-    def shutdown(self) -> None: ...
+SEND_TIMEOUT_S = 0.005           # a node's port gives up on a full send queue after this
+SendPort = Callable[[int, bytes], None]
 
 
 class NodeBase:
     RECEIVES: dict[str, tuple[str, ...]] = {}   # message -> the signal order its handler unpacks
     SENDS: tuple[str, ...] = ()
 
-    def __init__(self, protocol, bus, counter_tolerance: int, trace=None):
-        self.bus, self.trace = bus, trace
-        self._send_frame = frame_sender(bus, SEND_TIMEOUT_S)
+    def __init__(self, protocol, send: SendPort, counter_tolerance: int, trace=None):
+        self.trace = trace
+        self._send_frame = send
         for name, order in self.RECEIVES.items():
             if protocol.codec(name).signals != order:
                 raise ValueError(f"{type(self).__name__}.on_{name} unpacks {order}, but the DBC "

@@ -23,6 +23,7 @@ staleness under ``on_stale = "latch"`` it trips as REFERENCE_TIMEOUT.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -31,8 +32,7 @@ from firmware_model import dbc_frames, frames, supervisor as sv
 from firmware_model.jit import entry_point
 from firmware_model.dbc_facts import (CYCLE_S, ControllerFault, ControllerState,
                                       OperatorAction, RigState)
-from hil.bench import build
-from hil.bench.config import BenchConfig
+from firmware_model.firmware import Firmware
 from hil.measure.series import DEFAULT_CAPACITY, SeriesBuffer
 from hil.nodes.base import NodeBase
 
@@ -45,6 +45,17 @@ _RIG_ARMED, _ARMED, _RUNNING, _FAULT = (int(RigState.ARMED), int(sv.ARMED), int(
 _STATE, _REPORT_ID, _COMMAND_ID = sv.STATE, dbc_frames.EncoderReport_ID, dbc_frames.HeaterCommand_ID
 
 
+@dataclass(frozen=True)
+class ControllerParts:
+    """What the bridge is made of, assembled from the bench (``hil.bench.assembly``)."""
+    firmware: Firmware            # booted (IDLE); its reference a BusReference with a bus one
+    rate_Hz: float                # controller.rate_Hz
+    counter_tolerance: int        # runner.counter_tolerance: lost frames tolerated (E2E)
+    rig_status_timeout_s: float   # safety.rig_status_timeout_s
+    reference_from_bus: bool      # reference.source = "bus": Reference frames feed it
+    law: str                      # controller.law, for the figures
+
+
 class ControllerNode(NodeBase):
     RECEIVES = {"EncoderReport": ("crc", "counter", "seq", "angle", "rate"),
                 "RigStatus": ("crc", "counter", "heater_pos_on", "heater_neg_on", "rig_state",
@@ -54,19 +65,19 @@ class ControllerNode(NodeBase):
     RECEIVES_BUS_REFERENCE = {"Reference": ("crc", "counter", "mode", "angle", "rate")}
     SENDS = ("HeaterCommand", "ControllerStatus")
 
-    def __init__(self, cfg: BenchConfig, protocol, bus, series_capacity: int = DEFAULT_CAPACITY,
+    def __init__(self, parts: ControllerParts, protocol, send, series_capacity: int = DEFAULT_CAPACITY,
                  trace=None, compiled_frames: bool = True):
         # what this node takes besides the rig's frames: a scenario-driven bridge does not
         # even check Reference frames (another bench's outer loop is none of its business)
         self.RECEIVES = {**self.RECEIVES, **self.RECEIVES_ALWAYS,
-                         **(self.RECEIVES_BUS_REFERENCE if cfg.reference.source == "bus" else {})}
-        super().__init__(protocol, bus, cfg.runner.counter_tolerance, trace)
-        self.cfg = cfg
-        self.fw = build.firmware(cfg, build.law_design(cfg))
+                         **(self.RECEIVES_BUS_REFERENCE if parts.reference_from_bus else {})}
+        super().__init__(protocol, send, parts.counter_tolerance, trace)
+        self.law = parts.law
+        self.fw = parts.firmware
         self._sup_i = self.fw.supervisor.i     # the supervisor's integers (its state)
-        rate = cfg.controller.rate_Hz
+        rate = parts.rate_Hz
         self.period_ns = int(round(1e9 / rate))
-        self.rig_timeout_ticks = max(1, int(round(cfg.safety.rig_status_timeout_s * rate)))
+        self.rig_timeout_ticks = max(1, int(round(parts.rig_status_timeout_s * rate)))
         self.status_every = max(1, int(round(CYCLE_S["ControllerStatus"] * rate)))
         self.series = SeriesBuffer(SERIES + self.fw.telemetry_columns(), series_capacity)
         self.fresh = False
@@ -81,7 +92,7 @@ class ControllerNode(NodeBase):
         self.missed_in_a_row = self.max_missed_in_a_row = 0
         self.watchdog_detect_ns = None
         self._handshake = False
-        self.bus_ref = self.fw.reference if cfg.reference.source == "bus" else None
+        self.bus_ref = self.fw.reference if parts.reference_from_bus else None
         self.reference_rx_tick = -AGE_NEVER     # the last valid Reference frame (refused or not)
         self.operator = {a.name: 0 for a in OperatorAction}    # commands taken, by name
         self.operator_refused = 0                               # ... that changed nothing
@@ -306,7 +317,7 @@ class ControllerNode(NodeBase):
             "controller_state": ControllerState(self.fw.state).name,
             "controller_fault": ControllerFault(self.fw.fault).name,
             "controller_first_fault": ControllerFault(self.fw.first_fault).name,
-            "law": self.cfg.controller.law,
+            "law": self.law,
             "controller_ticks": self.ticks, "firmware_steps": self.steps,
             "missed_reports": self.missed_reports,
             "max_missed_reports_in_a_row": self.max_missed_in_a_row,

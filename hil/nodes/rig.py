@@ -13,13 +13,14 @@ the bus wrapper (``FaultyBus``, whose time this node sets each period through it
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from firmware_model.dbc_facts import RANGE, ControllerState, RigFault, RigState
-from hil.bench.config import BenchConfig
 from hil.measure.series import DEFAULT_CAPACITY, SeriesBuffer
 from hil.measure.timing_stats import LatencyRecorder
 from hil.nodes.base import NodeBase
 from hil.nodes.rig_hw import SimulatedRig
-from hil.nodes.rig_mcu import RigLimits, RigMcu
+from hil.nodes.rig_mcu import RigMcu
 
 DISARMED, ARMED, LATCHED_OFF = RigState
 (F_NONE, F_CMD_TIMEOUT, F_BOTH_DUTIES, F_OVERTEMP, F_CTRL_STATUS_TIMEOUT,
@@ -31,24 +32,28 @@ RATE_LO, RATE_HI, _ = RANGE["EncoderReport.rate"]
 TEMP_LO, TEMP_HI, _ = RANGE["RigStatus.temp_pos"]
 
 
+@dataclass(frozen=True)
+class RigParts:
+    """What the virtual rig is made of, assembled from the bench (``hil.bench.assembly``)."""
+    mcu: RigMcu                   # the MCU's safety logic, with the bench's limits
+    hardware: SimulatedRig        # the plant behind the heaters, the encoder, the faults
+    rate_Hz: float                # rig.rate_Hz (the hardware's period is this one's)
+    counter_tolerance: int        # rig.counter_tolerance
+    status_period_s: float        # rig.status_period_s
+
+
 class RigNode(NodeBase):
     RECEIVES = {"HeaterCommand": ("crc", "counter", "echo", "duty_pos", "duty_neg"),
                 "ControllerStatus": ("crc", "counter", "state", "fault_code")}
     SENDS = ("EncoderReport", "RigStatus")
 
-    def __init__(self, cfg: BenchConfig, protocol, bus, series_capacity: int = DEFAULT_CAPACITY,
-                 faults=None, fault_clock=None):
-        super().__init__(protocol, bus, cfg.rig.counter_tolerance)
-        faults = cfg.faults if faults is None else faults
-        self.cfg = cfg
-        r = cfg.rig
-        self.period_ns = int(round(1e9 / r.rate_Hz))
-        self.mcu = RigMcu(RigLimits(int(r.command_timeout_s * 1e9),
-                                    int(r.ctrl_status_timeout_s * 1e9),
-                                    int(r.max_command_age_s * 1e9), cfg.thermal.temp_limit_K))
-        self.hw = SimulatedRig(cfg, self.period_ns, faults)
+    def __init__(self, parts: RigParts, protocol, send, series_capacity: int = DEFAULT_CAPACITY,
+                 fault_clock=None):
+        super().__init__(protocol, send, parts.counter_tolerance)
+        self.mcu, self.hw = parts.mcu, parts.hardware
+        self.period_ns = self.hw.period_ns
         self.fault_clock = fault_clock
-        self.status_every = max(1, int(round(r.status_period_s * r.rate_Hz)))
+        self.status_every = max(1, int(round(parts.status_period_s * parts.rate_Hz)))
         self.sent_at_ns = [0] * 256       # Python ints: the latency recorder takes ints
         self.latency = LatencyRecorder()
         self.series = SeriesBuffer(SERIES, series_capacity)
@@ -71,7 +76,8 @@ class RigNode(NodeBase):
     commands_applied = property(lambda self: self.mcu.commands_applied)
     rejected_cmds = property(lambda self: self.mcu.rejected_cmds)
 
-    def _t_s(self, now_ns: int) -> float:
+    def t_s(self, now_ns: int) -> float:
+        """Scenario time (the first applied command is 0); -1 before it started."""
         return self.hw.t_s(now_ns)
 
     def _advance(self, now_ns: int) -> None:

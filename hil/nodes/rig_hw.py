@@ -11,24 +11,28 @@ from __future__ import annotations
 
 import math
 
-from hil.bench import build
-from hil.bench.config import BenchConfig
 from hil.nodes.faults import RigFaults
 from hil.physics import aero
 
 
 class SimulatedRig:
-    def __init__(self, cfg: BenchConfig, period_ns: int, faults=()):
-        self.plant = build.plant(cfg)
-        self.plant_dt_ns = int(round(cfg.sim.plant_dt_s * 1e9))
+    """``plant``: any registered plant (docs/api.md), stepping ``plant_dt_ns``; ``encoder``
+    sampling every ``period_ns``; ``p_max_W``: a heater's power at duty 1;
+    ``disturbance``: [(start_s, end_s, force_N), ...] on scenario time; ``heat_per_K_W``:
+    the power that holds a wire 1 K hotter (a / b of eq. 3: the over-temperature fault's
+    scale); ``faults``: the rig faults injected (``hil.nodes.faults``)."""
+
+    def __init__(self, plant, encoder, period_ns: int, plant_dt_ns: int, p_max_W: float,
+                 disturbance, heat_per_K_W: float, faults=()):
+        self.plant = plant
+        self.plant_dt_ns = plant_dt_ns
         if period_ns % self.plant_dt_ns:        # checks.check_realtime says so to a user
             raise ValueError(f"the rig period {period_ns} ns is not whole plant steps")
         self.period_ns = period_ns
-        self.enc = build.encoder(cfg, period_ns * 1e-9)
-        self.p_max = cfg.heater.max_power_W
-        self.dist = aero.table(cfg.scenario.disturbance)
-        th = cfg.thermal
-        self.heat_per_K_W = th.cooling_rate_per_s / th.heating_gain_K_per_J
+        self.enc = encoder
+        self.p_max = p_max_W
+        self.dist = aero.table(disturbance)
+        self.heat_per_K_W = heat_per_K_W
         self.faults = RigFaults(faults)
         self.plant_ns = None          # time the plant has been advanced to
         self.start_ns = None          # scenario time zero

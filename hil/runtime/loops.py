@@ -1,5 +1,5 @@
-"""Who owns time: the real-time loops of the rig and the controller, and the lock-step
-runner that drives both nodes on a simulated clock (no sleeping) for deterministic tests.
+"""Who owns time: the real-time loops of the rig and the controller (the lock-step runner,
+both nodes on a simulated clock, is ``hil.runtime.lockstep``).
 
 Real time: the rig runs on an absolute grid (``hil.runtime.scheduler``): after its tick
 it listens until just before its next deadline, so a command is timestamped when it
@@ -7,21 +7,47 @@ arrives.  The controller runs on the rig's reports: it ticks the moment a report
 arrives and answers it, so a rig with its own oscillator, fast or slow, costs no
 latency (docs/realtime.md, "Clock drift"); a report that does not come is a tick at a
 staleness deadline (``ReportPaced``).
+
+Each loop receives on the bus its session owns and hands the frames to its node; the
+node sends through its port.  What a loop uses of its node is declared below, one
+Protocol per loop (:class:`RigLoopNode`, :class:`ControllerLoopNode`).
 """
 from __future__ import annotations
 
-import itertools
 import os
 import signal
+from typing import Protocol
 
 from drivers.transports.bus import queued_probe, recv
 from firmware_model.dbc_facts import ControllerFault
-from drivers.errors import TransportError
-from hil.runtime.clock import SimClock
 from hil.runtime.scheduler import PeriodicScheduler, ReportPaced
 
 MARGIN_NS = 100_000          # stop listening this long before the next deadline
 CONTROL_PERIOD_S = 0.01      # a rig's control channel is read at most this often
+
+
+class RigLoopNode(Protocol):
+    """What :func:`run_rig` uses of the rig's node."""
+    period_ns: int
+
+    def handle(self, msg, now_ns: int) -> None: ...     # one frame; never raises for a bad one
+    def measure(self, now_ns: int, drained_ns: int | None = None) -> None: ...  # sample, encode
+    def publish(self, sent_ns: int) -> None: ...        # send what ``measure`` made, status
+
+
+class ControllerLoopNode(Protocol):
+    """What :func:`run_controller` uses of the controller's node."""
+    period_ns: int
+    fresh: bool                    # a report arrived since the last tick
+    last_report_ns: int | None     # when (the loop aligns its staleness deadline to it)
+
+    def handle(self, msg, now_ns: int) -> None: ...
+    def arm(self) -> bool: ...
+    def send_status(self) -> None: ...
+    def command(self, now_ns: int) -> None: ...   # the tick up to the command sent (timed)
+    def finish(self, now_ns: int) -> None: ...    # the rest of the tick: status, series
+    def trip(self, code: int) -> None: ...        # latch a fault the loop saw (OVERRUN)
+    def shutdown(self) -> None: ...               # the last frames: heaters off
 
 
 class StopFlag:
@@ -47,7 +73,8 @@ class StopFlag:
         return self
 
 
-def listen(node, bus, clock, until_ns: int, until_fresh: bool = False) -> None:
+def listen(node: ControllerLoopNode | RigLoopNode, bus, clock, until_ns: int,
+           until_fresh: bool = False) -> None:
     """Hand frames to ``node`` as they arrive, until ``until_ns`` (or a fresh report)."""
     while not (until_fresh and node.fresh):
         left = until_ns - clock.now_ns()
@@ -74,7 +101,7 @@ def take_queued(node, bus, clock, until_ns: int | None = None) -> bool:
     return True
 
 
-def run_rig(node, bus, clock, stop: StopFlag, duration_s: float | None = None,
+def run_rig(node: RigLoopNode, bus, clock, stop: StopFlag, duration_s: float | None = None,
             on_start=None, watch=None, control=None) -> PeriodicScheduler:
     """The rig's loop until ``duration_s``, a signal, or ``watch(now)`` (called once a
     second) or ``control(now)`` (called every ``CONTROL_PERIOD_S``: a control channel,
@@ -86,7 +113,6 @@ def run_rig(node, bus, clock, stop: StopFlag, duration_s: float | None = None,
         on_start()
     period = node.period_ns
     every = max(1, int(round(1e9 / period)))
-    measure = getattr(node, "measure", None)     # a tick split in sample, then report
     control_every = max(1, int(round(CONTROL_PERIOD_S * 1e9 / period)))
     probe = queued_probe(bus)
     while not stop.set:
@@ -111,11 +137,9 @@ def run_rig(node, bus, clock, stop: StopFlag, duration_s: float | None = None,
         drained = clock.now_ns()
         if probe is None or probe():
             take_queued(node, bus, clock, now + period)
-        if measure is None:
-            node.tick(clock.now_ns())
-        else:                    # the report's latency runs from when it goes out
-            measure(clock.now_ns(), drained)
-            node.publish(clock.now_ns())
+        # a tick split in sample, then report: its latency runs from when it goes out
+        node.measure(clock.now_ns(), drained)
+        node.publish(clock.now_ns())
         listen(node, bus, clock, sched.deadline_ns + period - MARGIN_NS)
     if sched.ended is None:
         sched.ended = _signal_reason(stop) or "stopped"
@@ -176,7 +200,7 @@ def _wait_first_report(node, bus, clock, stop, wait_s, watch):
     return None
 
 
-def run_controller(node, bus, clock, stop: StopFlag, duration_s: float | None,
+def run_controller(node: ControllerLoopNode, bus, clock, stop: StopFlag, duration_s: float | None,
                    progress=None, memory: Memory | None = None, watch=None,
                    first_report_s: float = 10.0, on_wait=None, arm: bool = True,
                    sched: ReportPaced | None = None) -> ReportPaced:
@@ -209,7 +233,7 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float | None,
             return sched
         end = None if duration_s is None else first + int(duration_s * 1e9)
         probe = queued_probe(bus)
-        command = getattr(node, "command", None)      # looked up once, not per tick
+        command, finish = node.command, node.finish     # looked up once, not per tick
         # the first report is answered by the loop's first pass (listen returns at once:
         # it is fresh), as an on-time one, then what queued behind it is drained
         deadline, on_time = first + period + period // 2, True
@@ -234,12 +258,12 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float | None,
                 now = clock.now_ns()
             on_time = node.fresh
             if on_time:
-                deadline = _tick(node, command, sched, clock, now, node.last_report_ns, period,
-                                 False)
+                deadline = _tick(node, command, finish, sched, clock, now, node.last_report_ns,
+                                 period, False)
                 if probe is None or probe():
                     on_time = take_queued(node, bus, clock, clock.now_ns() + period // 4)
             else:
-                _tick(node, command, sched, clock, now, deadline, period, True)
+                _tick(node, command, finish, sched, clock, now, deadline, period, True)
                 # the next report's slot, then one a period; never a burst after a stall
                 deadline = max(deadline + period, clock.now_ns() + period // 2)
             if watch is not None and sched.ticks % WATCH_EVERY == 0:
@@ -260,20 +284,15 @@ def run_controller(node, bus, clock, stop: StopFlag, duration_s: float | None,
     return sched
 
 
-def _tick(node, command, sched, clock, start: int, due_ns: int, period: int,
+def _tick(node, command, finish, sched, clock, start: int, due_ns: int, period: int,
           missed: bool) -> int:
     """One controller tick from ``start``, timed; returns the staleness deadline after a
-    fresh report.  A node that splits its tick into ``command`` (what the report waits
-    for: the command sent; None for a node that does not) and ``finish`` (status,
-    series) has its response timed to the end of the first.  A loop that has not kept
-    its period for ``OVERRUN_TRIP_TICKS`` ticks trips OVERRUN."""
-    if command is None:
-        node.tick(start)
-        sent = None
-    else:
-        command(start)
-        sent = clock.now_ns()
-        node.finish(start)
+    fresh report.  The tick is ``command`` (what the report waits for: the command sent)
+    then ``finish`` (status, series): its response is timed to the end of the first.  A
+    loop that has not kept its period for ``OVERRUN_TRIP_TICKS`` ticks trips OVERRUN."""
+    command(start)
+    sent = clock.now_ns()
+    finish(start)
     sched.record(due_ns, start, clock.now_ns(), missed, sent)
     if sched.overruns_in_a_row == OVERRUN_TRIP_TICKS:
         node.trip(ControllerFault.OVERRUN)
@@ -282,56 +301,3 @@ def _tick(node, command, sched, clock, start: int, due_ns: int, period: int,
 
 def _signal_reason(stop) -> str | None:
     return None if stop.signal is None else f"interrupted by {signal.Signals(stop.signal).name}"
-
-
-def drain(bus):
-    while True:
-        msg = bus.recv(0)
-        if msg is None:
-            return
-        yield msg
-
-
-def lockstep_period(rig, ctl, rig_bus, ctl_bus, t: int, latency_ns: int = 100_000,
-                    rig_alive: bool = True, controller_alive: bool = True) -> None:
-    """One period of simulated time: the rig ticks (reports) at ``t``; the controller sees
-    every pending frame and ticks at t + latency; the rig sees the command at t + 2
-    latency.  An injected "bus down" on the rig's receive side loses those frames."""
-    if rig_alive:
-        rig.tick(t)
-    for msg in drain(ctl_bus):
-        ctl.handle(msg, t + latency_ns)
-    if controller_alive:
-        ctl.tick(t + latency_ns)
-    try:
-        for msg in drain(rig_bus):
-            rig.handle(msg, t + 2 * latency_ns)
-    except TransportError:
-        pass
-
-
-def run_lockstep(rig, ctl, rig_bus, ctl_bus, duration_s: float, latency_ns: int = 100_000,
-                 on_period=None, shutdown: bool = True):
-    """Both nodes in one process on the in-process ``virtual`` bus, simulated time
-    (:func:`lockstep_period` each period; ``on_period(t_ns)`` after it).  Deterministic.
-    ``shutdown``: end as a real run does, the controller disarming (the rig then too)."""
-    if rig.period_ns != ctl.period_ns:
-        raise ValueError("lock-step needs rig.rate_Hz == controller.rate_Hz")
-    clock = SimClock()
-    ctl.arm()
-    for msg in drain(rig_bus):
-        rig.handle(msg, 0)
-    period = rig.period_ns
-    for k in itertools.count():
-        t = k * period
-        if t > duration_s * 1e9:
-            break
-        clock.advance(t - clock.now_ns())
-        lockstep_period(rig, ctl, rig_bus, ctl_bus, t, latency_ns)
-        if on_period is not None:
-            on_period(t)
-    if not shutdown:
-        return
-    ctl.shutdown()
-    for msg in drain(rig_bus):
-        rig.handle(msg, clock.now_ns() + 3 * latency_ns)

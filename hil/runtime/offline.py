@@ -18,15 +18,13 @@ for any other law or plant (``SimResult.metrics["compiled_loop"]`` says which ra
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from hil.bench import build, checks
-from hil.bench.config import BenchConfig
 from hil.measure.metrics import tracking_metrics
 from hil.measure.series import DEFAULT_CAPACITY, SeriesBuffer
 from hil.physics import aero
@@ -39,52 +37,34 @@ BLOCK_TICKS = 1 << 14        # ticks per compiled call (the encoder's noise draw
 COLUMNS = cl.COLUMNS              # the series' columns before the law's telemetry
 
 
+@dataclass(frozen=True)
+class OfflineParts:
+    """What the offline loop runs, assembled from a bench (``hil.bench.assembly``)."""
+    firmware: Any                 # firmware_model.firmware.Firmware, booted
+    plant: Any                    # the simulated rig's plant (docs/api.md)
+    encoder: Any                  # hil.physics.sensor.Encoder, sampling every tick
+    dt_s: float                   # the controller's period
+    plant_substeps: int           # plant steps per period
+    delay_substeps: int           # plant steps before a tick's duties apply
+    p_max_W: float                # the simulated heaters' power at duty 1
+    scenario: Any                 # the bench's [scenario]: what the figures judge
+    duration_s: float
+    temp_limit_K: float
+    law_design: Any               # hil.bench.build.LawDesign: its ultimate bound, if any
+
+
 @dataclass
 class SimResult:
     series: dict
     metrics: dict
-    law_design: build.LawDesign
+    law_design: Any
 
 
-def delay_substeps(cfg: BenchConfig) -> int:
-    """``sim.actuation_delay_s`` as a whole number of plant steps (any number of
-    controller periods: the loop queues the commands in flight; ``checks.check_offline``)."""
-    return int(round(cfg.sim.actuation_delay_s / cfg.sim.plant_dt_s))
-
-
-def rig_of(cfg: BenchConfig) -> BenchConfig:
-    """The simulated rig: the bench, with the ``sim.rig_*_factor`` mismatches applied to
-    the plant's cooling rate and spring and to the heater's power per unit duty.  The
-    firmware is built from the bench itself, so it is designed and supervised for the
-    rig as the bench states it, and meets one that is off (the bench itself when every
-    factor is 1)."""
-    s = cfg.sim
-    if (s.rig_cooling_rate_factor, s.rig_stiffness_factor, s.rig_power_factor) == (1.0, 1.0, 1.0):
-        return cfg
-    th, pl, ht = cfg.thermal, cfg.plant, cfg.heater
-    return dataclasses.replace(
-        cfg,
-        thermal=dataclasses.replace(th, cooling_rate_per_s=th.cooling_rate_per_s
-                                    * s.rig_cooling_rate_factor),
-        plant=dataclasses.replace(pl, stiffness_N_per_m=pl.stiffness_N_per_m
-                                  * s.rig_stiffness_factor),
-        heater=dataclasses.replace(ht, max_power_W=ht.max_power_W * s.rig_power_factor))
-
-
-def simulate(cfg: BenchConfig, duration_s: float | None = None,
-             series_capacity: int = DEFAULT_CAPACITY) -> SimResult:
-    checks.check_offline(cfg)
-    b = build.law_design(cfg)
-    rig = rig_of(cfg)
-    plant = build.plant(rig)
-    fw = build.firmware(cfg, b)
+def simulate(parts: OfflineParts, series_capacity: int = DEFAULT_CAPACITY) -> SimResult:
+    fw, plant, enc = parts.firmware, parts.plant, parts.encoder
     fw.arm()
-    dt = build.controller_dt(cfg)
-    enc = build.encoder(cfg, dt)
-    n_sub = build.plant_substeps(cfg)
-    n_delay = delay_substeps(cfg)
-    duration = cfg.scenario.duration_s if duration_s is None else duration_s
-    n = int(round(duration / dt)) + 1
+    dt, n_sub, n_delay = parts.dt_s, parts.plant_substeps, parts.delay_substeps
+    n = int(round(parts.duration_s / dt)) + 1
     # no more rows than the run has ticks (even, as the buffer needs): the same series,
     # without touching 16.8 MB of pages for a 0.3 s run (most of a campaign sample's cost
     # beside the loop when two workers share the memory bus)
@@ -96,8 +76,8 @@ def simulate(cfg: BenchConfig, duration_s: float | None = None,
                               else (py(cl.run_ticks), fw, plant))
     out = np.zeros(cl.OUT_TELEMETRY + len(fw.telemetry_columns()))
     held = np.zeros((cl.delay_slots(n_delay, n_sub), 2))     # the commands in flight
-    meta, windows = buf.counters(), aero.table(cfg.scenario.disturbance)
-    args = (dt, n_sub, n_delay, rig.heater.max_power_W)     # the rig's watts per unit duty
+    meta, windows = buf.counters(), aero.table(parts.scenario.disturbance)
+    args = (dt, n_sub, n_delay, parts.p_max_W)              # the rig's watts per unit duty
     tail = (enc.e, fw_arg, plant_arg, out, tele, held, buf.rows, meta)
     plant.advance(0.0, 0.0, 0.0, 0)      # compiled code loads before the timed loop
     run(0, 0, *args, enc.draw(0), windows, *tail)
@@ -108,7 +88,7 @@ def simulate(cfg: BenchConfig, duration_s: float | None = None,
     wall, cpu = time.perf_counter() - wall0, time.thread_time() - cpu0
     buf.set_counters(meta)
     s = buf.as_dict()
-    metrics = figures(cfg, b, s, n * dt, buf.stride * dt, wall)
+    metrics = figures(parts, s, n * dt, buf.stride * dt, wall)
     # the same per CPU second of this thread: what the loop costs, whatever else ran
     # meanwhile (a 0.3 s run takes ~0.4 ms: one preemption on a loaded machine is more)
     metrics["cpu_time_factor"] = n * dt / cpu if cpu > 0 else None
@@ -117,12 +97,12 @@ def simulate(cfg: BenchConfig, duration_s: float | None = None,
     metrics["supervisor_state"] = fw.state
     metrics["supervisor_fault"] = fw.fault
     metrics["supervisor_first_fault"] = fw.first_fault
-    return SimResult(s, metrics, b)
+    return SimResult(s, metrics, parts.law_design)
 
 
-def figures(cfg: BenchConfig, b: build.LawDesign, s: dict, sim_time: float, row_dt: float,
+def figures(parts: OfflineParts, s: dict, sim_time: float, row_dt: float,
             wall_s: float) -> dict:
-    sc = cfg.scenario
+    sc, b = parts.scenario, parts.law_design
     m = tracking_metrics(s["t_s"], s["theta_rad"], s["theta_d_rad"], kind=sc.kind,
                          step_rad=math.radians(sc.setpoint_deg), freq_Hz=sc.freq_Hz,
                          amplitude_rad=math.radians(sc.amplitude_deg), disturbance=sc.disturbance)
@@ -132,7 +112,7 @@ def figures(cfg: BenchConfig, b: build.LawDesign, s: dict, sim_time: float, row_
         "wall_time_s": wall_s,
         "real_time_factor": sim_time / wall_s if wall_s > 0 else None,
         "max_wire_temp_K": float(max(s["temp_pos_K"].max(), s["temp_neg_K"].max())),
-        "temp_limit_K": cfg.thermal.temp_limit_K,
+        "temp_limit_K": parts.temp_limit_K,
         "ultimate_bound": ub if ub is not None and math.isfinite(ub) else None,
         "energy_J": float((s["power_pos_W"].sum() + s["power_neg_W"].sum()) * row_dt),
         "both_wires_driven_ticks": int(np.count_nonzero((s["duty_pos"] > 0) & (s["duty_neg"] > 0))),

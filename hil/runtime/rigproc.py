@@ -29,6 +29,7 @@ the cleanup of a killed run, never stop or change one.
 """
 from __future__ import annotations
 
+import json
 import os
 import re
 import select
@@ -39,7 +40,7 @@ import sys
 import tempfile
 import time
 
-from drivers.errors import TransportError, TransportTimeout
+from drivers.errors import SmaHilError, TransportError, TransportTimeout
 from drivers.transports.local_dir import pid_alive, private_dir_problem
 from hil.runtime.libc import libc
 
@@ -247,7 +248,12 @@ STOPPED_RC = (0, 1, 128 + signal.SIGHUP, 128 + signal.SIGINT, 128 + signal.SIGTE
 class RigProcess:
     """``sma-hil rig`` as a child, tied to this process; results in ``workdir``.
     ``control``: with the control channel on its stdin (:meth:`command`,
-    ``hil.nodes.rig_control``)."""
+    ``hil.nodes.rig_control``).
+
+    The rig process's interface, which a session relies on (``hil.runtime.session``:
+    ``RigLauncher``) and another rig's launcher provides alike: started by the
+    constructor (it returns once the rig runs, or with ``died`` set), ``exit_reason()``
+    (None while it runs), ``died``, ``stop()``, ``results()`` (figures, series)."""
 
     def __init__(self, bench: str, workdir: str, duration_s: float, extra=(),
                  silence_exit_s: float = 5.0, control: bool = False):
@@ -261,6 +267,7 @@ class RigProcess:
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      stdin=subprocess.PIPE if control else None, text=True)
         self.died: str | None = None                # set once, when seen dead before stop()
+        self._stopped = False
         line = self.proc.stdout.readline()          # the rig prints READY once its loop runs
         if not line.startswith("READY"):
             # killed or failed while starting: a death like any other, for the loop's watch
@@ -281,7 +288,7 @@ class RigProcess:
 
     def exit_reason(self) -> str | None:
         """None while the child runs; else why it ended (checked by the parent's loop)."""
-        if self.died is None and self.proc.poll() is not None:
+        if self.died is None and not self._stopped and self.proc.poll() is not None:
             rc = self.proc.returncode
             how = f"killed by {signal.Signals(-rc).name}" if rc < 0 else f"exit status {rc}"
             tail = (self.proc.stderr.read() or "").strip().splitlines() if rc else []
@@ -305,10 +312,25 @@ class RigProcess:
             raise TransportError(f"{gone} ({self.exit_reason() or 'end of file'})")
         return answer.strip()
 
+    def results(self) -> tuple[dict, dict]:
+        """The rig's figures (``rig.json``) and series (``rig.npz``), once it stopped;
+        SmaHilError if it left none."""
+        import numpy as np
+        try:
+            with open(os.path.join(self.workdir, "rig.json")) as f:
+                stats = json.load(f)
+            with np.load(os.path.join(self.workdir, "rig.npz")) as z:
+                series = {k: z[k] for k in z.files}
+        except (OSError, ValueError) as err:
+            raise SmaHilError(f"the virtual rig left no results ({err}); did it crash?") from err
+        return stats, series
+
     def stop(self, timeout_s: float = 10.0) -> None:
         """SIGTERM, then wait: the rig writes its results and exits 143.  Any other end
         (killed while writing them, a crash) is recorded in ``died``: the results are then
-        not whole, and the run's verdict says why."""
+        not whole, and the run's verdict says why.  Idempotent."""
+        if self._stopped:
+            return
         self.exit_reason()
         terminated = self.died is None and self.proc.poll() is None
         if terminated:
@@ -322,6 +344,7 @@ class RigProcess:
         if terminated and self.died is None and rc not in STOPPED_RC:
             how = f"killed by {signal.Signals(-rc).name}" if rc < 0 else f"exit status {rc}"
             self.died = f"the virtual rig died while stopping ({how}): its results are lost"
+        self._stopped = True
         for f in (self.proc.stdin, self.proc.stdout, self.proc.stderr):
             if f is not None:
                 try:

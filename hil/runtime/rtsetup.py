@@ -125,6 +125,18 @@ def settle_memory() -> float:
     return release_jit_compiler()
 
 
+@dataclass(frozen=True)
+class RealtimeRequest:
+    """What a loop asks of the machine (``runner.*``: the composition root makes it)."""
+    priority: int | None = 80       # SCHED_FIFO priority; None: keep the policy
+    cpu: int | None = None          # pin to this CPU; None: keep the affinity
+    lock_memory: bool = True
+    disable_gc: bool = True
+
+    def apply(self) -> RtReport:
+        return apply_realtime(self.priority, self.cpu, self.lock_memory, self.disable_gc)
+
+
 def apply_realtime(
     priority: int | None = 80,
     cpu: int | None = None,

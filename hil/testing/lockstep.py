@@ -1,7 +1,8 @@
 """The bench on simulated time: the virtual rig's node and the controller's node, the
 very objects the real-time processes run, in this process on python-can's in-process
-``virtual`` bus, one period at a time (``hil.runtime.loops.lockstep_period``: the rig
-reports at t, the controller answers at t + 100 us, the rig applies it at t + 200 us).
+``virtual`` bus, one period at a time (``hil.runtime.lockstep``, the nodes and their buses
+from ``hil.bench.assembly.lockstep``: the rig reports at t, the controller answers at
+t + 100 us, the rig applies it at t + 200 us).
 Deterministic, and as fast as the machine computes (docs/testing.md, "Measured").
 
 The monitor is a third bus on the same channel, read after every period; a frame is
@@ -13,28 +14,11 @@ sends between ``run_for`` calls, and the rig takes its frames in the next period
 """
 from __future__ import annotations
 
-import uuid
-
-from drivers.transports.bus import BusConfig, open_bus
-from hil.nodes.controller import ControllerNode
-from hil.nodes.faults import FaultClock, FaultyBus
-from hil.nodes.rig import RigNode
+from hil.bench import assembly
 from hil.nodes.rig_control import LiveFaults
-from hil.runtime.loops import drain, lockstep_period
+from hil.runtime.lockstep import LATENCY_NS, drain
 from hil.testing.bench import Bench
 from hil.testing.spec import BenchSpec
-
-LATENCY_NS = 100_000
-
-
-class _NoController:
-    """controller=False: nothing of the bench's own answers the rig."""
-
-    def handle(self, msg, now_ns: int) -> None:
-        pass
-
-    def tick(self, now_ns: int) -> None:
-        pass
 
 
 class LockstepBench(Bench):
@@ -42,17 +26,13 @@ class LockstepBench(Bench):
 
     def __init__(self, spec: BenchSpec):
         super().__init__(spec)                   # (check_spec: lock-step's rig is virtual)
-        cfg, proto = self.config, self.protocol
-        channel = f"sma-bench-{uuid.uuid4().hex}"
-        self.bus_config = {"interface": "virtual", "channel": channel}
-        bus = BusConfig("virtual", channel)
-        rig_bus, self._ctl_bus, self.bus = (open_bus(bus) for _ in range(3))
-        self._open_trace(channel)
-        clock = FaultClock()
-        self._rig_bus = FaultyBus(rig_bus, cfg.faults, clock, proto)   # the rig's side
-        self.rig = RigNode(cfg, proto, self._rig_bus, fault_clock=clock)
-        self.live = LiveFaults(self.rig, self._rig_bus)
-        self.ctl = ControllerNode(cfg, proto, self._ctl_bus) if self.controller else _NoController()
+        self._ls = ls = assembly.lockstep(self.config, self.protocol, controller=self.controller,
+                                          monitor=True, prefix="sma-bench")
+        self.bus_config = {"interface": "virtual", "channel": ls.channel}
+        self.bus = ls.monitor
+        self._open_trace(ls.channel)
+        self.rig, self.ctl = ls.rig, ls.ctl
+        self.live = LiveFaults(self.rig, ls.rig_bus)
         self.period_ns = self.rig.period_ns
         self._rig_ids = self.rig.own_ids
         self._k = 0
@@ -60,9 +40,7 @@ class LockstepBench(Bench):
         self._kills: dict[int, tuple[str, int]] = {}
         self._next_kill = 1
         if self.controller:
-            self.ctl.arm()                        # as run_lockstep: ARMED before the rig's first tick
-            for msg in drain(self._rig_bus):
-                self.rig.handle(msg, 0)
+            ls.arm()                              # ARMED before the rig's first tick
             self._take(0)
 
     # -- time -------------------------------------------------------------------------
@@ -78,8 +56,8 @@ class LockstepBench(Bench):
             if t >= at:
                 self._alive[which] = False
                 del self._kills[key]
-        lockstep_period(self.rig, self.ctl, self._rig_bus, self._ctl_bus, t, LATENCY_NS,
-                        rig_alive=self._alive["rig"], controller_alive=self._alive["controller"])
+        self._ls.period(t, rig_alive=self._alive["rig"],
+                        controller_alive=self._alive["controller"])
         self._take(t)
         self._k += 1
 
@@ -133,5 +111,4 @@ class LockstepBench(Bench):
         return self._alive["rig"]
 
     def _shutdown(self) -> None:
-        for b in (self._rig_bus, self._ctl_bus, self.bus):    # the FaultyBus closes its own
-            b.shutdown()
+        self._ls.close()

@@ -26,9 +26,9 @@ import sys
 import threading
 import time
 
-from drivers.transports.bus import claim, open_bus
 from drivers.errors import ConfigError
-from hil.runtime.rigproc import RigProcess, RunDir
+from hil.runtime.rigproc import RigProcess
+from hil.runtime.session import Session
 from hil.testing.bench import Bench
 from hil.testing.spec import BenchError, BenchSpec
 
@@ -67,7 +67,8 @@ class RealtimeBench(Bench):
             raise ConfigError(cfg.path, "bus.channel", "an external rig on sma_local is on a "
                               "channel of its own: name it (bus.channel, or --sma-set)")
         # an external rig is on the channel already: join it
-        bus_cfg, child_sets = claim(cfg.bus, join=not self.virtual_rig)
+        self._session = s = Session(cfg.bus, join=not self.virtual_rig)
+        bus_cfg, child_sets = s.bus_cfg, s.child_sets
         self.bus_config = python_can_args(bus_cfg)
         self.rig_proc: RigProcess | None = None
         self.ctl_proc: subprocess.Popen | None = None
@@ -78,10 +79,10 @@ class RealtimeBench(Bench):
         self._thread: threading.Thread | None = None
         self._monitor_error: str | None = None
         self._ctl_log = None
-        self._work = RunDir()
+        self._work = s.work()
         self.t0 = time.monotonic()
         try:
-            self.bus = open_bus(bus_cfg)         # first on a private channel: exclusive
+            self.bus = s.open()                  # first on a private channel: exclusive
             self.t0 = time.monotonic()
             self._open_trace(str(bus_cfg.channel))
             self._thread = threading.Thread(target=self._monitor, name="sma-bench-monitor",
@@ -89,8 +90,9 @@ class RealtimeBench(Bench):
             self._thread.start()
             sets = [a for o in (*spec.overrides, *child_sets) for a in ("--set", o)]
             if self.virtual_rig:
-                self.rig_proc = RigProcess(self.bench_path, self._work.path, BENCH_MAX_S, sets,
-                                           silence_exit_s=BENCH_MAX_S, control=True)
+                self.rig_proc = s.start_rig(lambda work: RigProcess(
+                    self.bench_path, work, BENCH_MAX_S, sets, silence_exit_s=BENCH_MAX_S,
+                    control=True))
             if self.controller:
                 self.ctl_proc = self._start_controller(sets)
             self._wait_started()
@@ -102,7 +104,7 @@ class RealtimeBench(Bench):
             raise
 
     def _start_controller(self, sets) -> subprocess.Popen:
-        self._ctl_log = open(os.path.join(self._work.path, "controller.log"), "w")
+        self._ctl_log = open(os.path.join(self._work, "controller.log"), "w")
         cmd = [sys.executable, "-m", "hil", "run", self.bench_path, "--external-rig",
                "--quiet", "--duration", repr(BENCH_MAX_S), "--rig-wait-s", repr(RIG_WAIT_S),
                "--parent-pid", str(os.getpid()), *sets]
@@ -169,7 +171,7 @@ class RealtimeBench(Bench):
 
     def _controller_tail(self) -> str:
         try:
-            with open(os.path.join(self._work.path, "controller.log")) as f:
+            with open(os.path.join(self._work, "controller.log")) as f:
                 lines = [ln.strip() for ln in f if ln.strip()]
         except OSError:
             lines = []
@@ -251,8 +253,6 @@ class RealtimeBench(Bench):
             self._stop.set()
             if self._thread is not None:
                 self._thread.join(5.0)
-            if self.bus is not None:
-                self.bus.shutdown()
             if self._ctl_log is not None:
                 self._ctl_log.close()
-            self._work.__exit__(None, None, None)
+            self._session.close()         # the monitor's bus, the rig (stopped), the run dir

@@ -27,10 +27,10 @@ EXAMPLE = ROOT / "examples" / "example_law" / "example_pd.toml"
 
 def presets(out: dict) -> None:
     from hil.bench import benches, config
-    from hil.runtime import offline
+    from hil.bench import assembly
     for name in [*benches.names(), str(EXAMPLE)]:
         cfg = config.load(benches.resolve(name))
-        res = offline.simulate(cfg, duration_s=min(MAX_S, cfg.scenario.duration_s))
+        res = assembly.simulate(cfg, duration_s=min(MAX_S, cfg.scenario.duration_s))
         for col, values in res.series.items():
             out[f"sim/{Path(name).stem}/{col}"] = values
 

@@ -19,6 +19,7 @@ from unittest import mock
 import can
 
 from drivers.protocol import load_protocol
+from hil.bench import assembly
 from hil.bench import build
 from hil.nodes import rig as rig_module
 from hil.nodes.faults import RigFaults
@@ -91,7 +92,7 @@ class PyRig:
     def __init__(self, cfg):
         self.bus = _RecordingBus()
         with mock.patch.object(rig_module, "SimulatedRig", ScriptedHardware):
-            self.node = rig_module.RigNode(cfg, load_protocol(), self.bus)
+            self.node = assembly.rig_node(cfg, load_protocol(), assembly.send_port(self.bus))
         self.node.hw.mcu = self.node.mcu
 
     def step(self, st: Step) -> Outcome:

@@ -17,10 +17,11 @@ import pytest
 from drivers.transports.bus import open_bus
 from drivers.protocol.e2e import p02_crc
 from drivers.protocol import load_protocol
+from hil.bench import assembly
 from hil.bench import config
 from hil.runtime.clock import MonotonicClock
 from hil.runtime.loops import StopFlag, run_rig
-from hil.nodes.rig import ARMED, RigNode
+from hil.nodes.rig import ARMED
 from ._vcan import Candump, cansend, dbc, record, workdir, write_bench
 
 pytestmark = pytest.mark.socketcan
@@ -59,7 +60,7 @@ def _cases(rogue, tx):
 class RigThread:
     def __init__(self, cfg):
         self.bus = open_bus(cfg.bus)
-        self.node = RigNode(cfg, PROTO, self.bus)
+        self.node = assembly.rig_node(cfg, PROTO, assembly.send_port(self.bus))
         self.stop = StopFlag()                       # not installed: the test stops it
         self.error = None
         self.handled = 0                             # frames whose handling has finished
