@@ -102,26 +102,32 @@ def private_cache_dir() -> str | None:
     return None
 
 
-def _cached(fn):
-    """``numba.njit(cache=True, ...)(fn)``; when numba finds no place for the cache, in
-    :func:`private_cache_dir`, else uncached (once said on stderr)."""
-    options = dict(nogil=True, _nrt=False)
+def _with_cache(fn, options):
+    """``numba.njit(cache=True)``, or None when numba has no place for the cache."""
     try:
         return numba.njit(cache=True, **options)(fn)
     except RuntimeError as err:
         if "no locator available" not in str(err):
             raise
+    return None
+
+
+def _cached(fn):
+    """``numba.njit(cache=True, ...)(fn)``; when numba finds no place for the cache, in
+    :func:`private_cache_dir`, else uncached (once said on stderr)."""
+    options = dict(nogil=True, _nrt=False)
+    compiled = _with_cache(fn, options)
+    if compiled is not None:
+        return compiled
     if not _FALLBACK["tried"]:
         _FALLBACK["tried"] = True
         place = private_cache_dir()
         if place is not None:
             numba.config.CACHE_DIR = place
     if numba.config.CACHE_DIR:
-        try:
-            return numba.njit(cache=True, **options)(fn)
-        except RuntimeError as err:
-            if "no locator available" not in str(err):
-                raise
+        compiled = _with_cache(fn, options)
+        if compiled is not None:
+            return compiled
     if not _FALLBACK["notice"]:
         _FALLBACK["notice"] = True
         print("sma-hil: numba has nowhere to cache compiled code (the source tree, your home "

@@ -57,19 +57,27 @@ def unique_channel(prefix: str = "bench") -> str:
     return check_channel(f"{prefix}-{os.getpid()}-{secrets.token_hex(4)}")
 
 
+def users_runtime_dir() -> str | None:
+    """``$XDG_RUNTIME_DIR`` when it is an absolute path to a directory of this user's own
+    (not a link), else None."""
+    xdg = os.environ.get("XDG_RUNTIME_DIR")
+    if not (xdg and os.path.isabs(xdg)):
+        return None
+    try:
+        st = os.lstat(xdg)
+    except OSError:
+        return None
+    return xdg if stat.S_ISDIR(st.st_mode) and st.st_uid == os.geteuid() else None
+
+
 def runtime_dir() -> tuple[str, str]:
     """``(path, what chose it)`` of the runtime directory; not created or checked here."""
     env = os.environ.get(ENV_DIR)
     if env:
         return env, f"${ENV_DIR}"
-    xdg = os.environ.get("XDG_RUNTIME_DIR")
-    if xdg and os.path.isabs(xdg):
-        try:
-            st = os.lstat(xdg)
-        except OSError:
-            st = None
-        if st is not None and stat.S_ISDIR(st.st_mode) and st.st_uid == os.geteuid():
-            return os.path.join(xdg, "sma-hil-bus"), "$XDG_RUNTIME_DIR"
+    xdg = users_runtime_dir()
+    if xdg is not None:
+        return os.path.join(xdg, "sma-hil-bus"), "$XDG_RUNTIME_DIR"
     return f"/tmp/sma-hil-bus-{os.geteuid()}", "default"
 
 

@@ -13,6 +13,7 @@ the bus wrapper (``FaultyBus``, whose time this node sets each period through it
 """
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass
 
 from firmware_model.dbc_facts import RANGE, ControllerState, RigFault, RigState
@@ -61,20 +62,6 @@ class RigNode(NodeBase):
         self.ticks = 0
         self._report, self._sample_ns = None, 0     # the last measure(): report, time
         self._heater_id = protocol.codec("HeaterCommand").frame_id
-
-    # the MCU's state, read by the loops, the fault matrix and the tests
-    state = property(lambda self: self.mcu.state)
-    fault = property(lambda self: self.mcu.fault)
-    first_fault = property(lambda self: self.mcu.first_fault)
-    relay_open = property(lambda self: self.mcu.relay_open)
-    duty_pos = property(lambda self: self.mcu.duty_pos)
-    duty_neg = property(lambda self: self.mcu.duty_neg)
-    last_status_ns = property(lambda self: self.mcu.last_status_ns)
-    last_cmd_ns = property(lambda self: self.mcu.last_cmd_ns)
-    stale_commands = property(lambda self: self.mcu.stale_commands)
-    heater_on_after_timeout = property(lambda self: self.mcu.heater_on_while_not_armed)
-    commands_applied = property(lambda self: self.mcu.commands_applied)
-    rejected_cmds = property(lambda self: self.mcu.rejected_cmds)
 
     def t_s(self, now_ns: int) -> float:
         """Scenario time (the first applied command is 0); -1 before it started."""
@@ -172,3 +159,12 @@ class RigNode(NodeBase):
     def series_dict(self) -> dict:
         return self.series.as_dict()
 
+
+# the MCU's figures, read through the node (by the loops, the fault matrix, the tests):
+# node attribute -> RigMcu attribute
+MCU_FIGURES = {name: name for name in (
+    "state", "fault", "first_fault", "relay_open", "duty_pos", "duty_neg", "last_status_ns",
+    "last_cmd_ns", "stale_commands", "commands_applied", "rejected_cmds")}
+MCU_FIGURES["heater_on_after_timeout"] = "heater_on_while_not_armed"
+for _node_name, _mcu_name in MCU_FIGURES.items():
+    setattr(RigNode, _node_name, property(operator.attrgetter(f"mcu.{_mcu_name}")))

@@ -41,7 +41,7 @@ import tempfile
 import time
 
 from drivers.errors import SmaHilError, TransportError, TransportTimeout
-from drivers.transports.local_dir import pid_alive, private_dir_problem
+from drivers.transports.local_dir import pid_alive, private_dir_problem, users_runtime_dir
 from hil.runtime.libc import libc
 
 PREFIX = "sma-hil-run-"
@@ -72,14 +72,9 @@ def orphaned(parent_pid: int | None) -> bool:
 
 def runs_parent() -> str:
     """Where this user's run directories go (not created here)."""
-    xdg = os.environ.get("XDG_RUNTIME_DIR")
-    if xdg and os.path.isabs(xdg):
-        try:
-            st = os.lstat(xdg)
-        except OSError:
-            st = None
-        if st is not None and stat.S_ISDIR(st.st_mode) and st.st_uid == os.geteuid():
-            return os.path.join(xdg, "sma-hil-runs")
+    xdg = users_runtime_dir()
+    if xdg is not None:
+        return os.path.join(xdg, "sma-hil-runs")
     return os.path.join(tempfile.gettempdir(), f"sma-hil-runs-{os.geteuid()}")
 
 
