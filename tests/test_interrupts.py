@@ -251,7 +251,7 @@ def test_sigterm_while_the_trace_writer_starts_orphans_no_writer(tmp_path):
     c = Command("run", "--duration", "30", "--json", "x.json", "--trace", "x.blf", cwd=tmp_path)
 
     def writer():
-        return next((k for k in children(c.p.pid) if "hil.measure.trace" in cmdline(k)), None)
+        return next((k for k in children(c.p.pid) if "hil.outcome.trace" in cmdline(k)), None)
     c.wait_for(lambda: writer() is not None)
     os.kill(c.p.pid, signal.SIGTERM)                  # before the loop, maybe before READY
     rc, out, err = c.finish()

@@ -4,11 +4,11 @@ import pytest
 
 from drivers.errors import ConfigError
 from firmware_model import dbc_frames
-from hil.app.latency import blocks_for
+from hil.benchmarks.latency import blocks_for
 
 
 def test_the_latency_command_times_only_the_commands_send():
-    from hil.app.latency import _time_the_command_send
+    from hil.benchmarks.latency import _time_the_command_send
     from hil.measure.timing_stats import LatencyRecorder
     from hil.runtime.clock import SimClock
 
@@ -53,13 +53,13 @@ def test_blocks_asked_for_are_kept_unless_shorter_than_the_minimum():
                                             ([1.31, 1.5], "above the goal"),
                                             (None, "one block a side: no interval")])
 def test_the_printout_says_what_the_interval_decides(interval, said):
-    from hil.app.latency import GOAL_RATIO_P50, _against_goal
+    from hil.benchmarks.latency import GOAL_RATIO_P50, _against_goal
     assert GOAL_RATIO_P50 == 1.3
     assert _against_goal(interval) == said
 
 
 def test_many_blocks_are_printed_as_their_range_and_quartiles():
-    from hil.app.latency import _by_block
+    from hil.benchmarks.latency import _by_block
     few = [{"p50_us": v} for v in (100.0, 200.0, 150.0)]
     assert _by_block(few) == "p50 by block 100 / 200 / 150"
     many = [{"p50_us": float(v)} for v in range(100, 121)]          # 21 blocks

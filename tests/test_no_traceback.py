@@ -78,7 +78,7 @@ def kill_the_rig(args, cwd, running: bool):
 @pytest.mark.parametrize("running,when", [(False, "while starting"), (True, "")])
 def test_run_whose_rig_dies_says_so_first_and_writes_every_output(tmp_path, running, when):
     """Killed at once, the controller has an empty series: the outputs are still written
-    (the figure of an empty series is the plot writers' part: hil/app/plot.py)."""
+    (the figure of an empty series is the plot writers' part: hil/outcome/plot.py)."""
     r = kill_the_rig(["run", "paper_setpoint", "--duration", "5", "--json", "r.json",
                       "--plot", "r.png", "--trace", "r.blf"], tmp_path, running)
     line = first_line_is_a_verdict(r)
@@ -114,7 +114,7 @@ def test_the_shortest_run_and_sim_write_every_output(tmp_path):
 # commit of the atomic writer: its fsync and rename), in the command's own process.
 FULL_DISK = r"""
 import errno, os, sys
-from hil.app import outputs
+from hil.outcome import outputs
 commit = outputs.AtomicFile.commit
 def full(self):
     if os.path.basename(self.path) == "full.json":

@@ -1,4 +1,4 @@
-"""Outputs appear whole or not at all (hil.app.outputs): a writer killed in the middle
+"""Outputs appear whole or not at all (hil.outcome.outputs): a writer killed in the middle
 leaves the old file, a trace whose run was killed is still completed and renamed, a
 replaced file keeps its mode and is never written through a hard link."""
 from __future__ import annotations
@@ -25,7 +25,7 @@ def test_a_writer_killed_in_the_middle_leaves_the_old_file(tmp_path):
     out.write_text('{"old": true}\n')
     rc = _child(f"""
         import os
-        from hil.app.outputs import replacing
+        from hil.outcome.outputs import replacing
         with replacing({str(out)!r}) as f:
             f.write('{{"new": ' + "1" * 100000)
             f.flush()
@@ -41,7 +41,7 @@ def test_the_trace_of_a_killed_run_is_completed_and_renamed(tmp_path):
     path = tmp_path / "t.blf"
     rc = _child(f"""
         import os, time, can
-        from hil.measure.trace import Trace
+        from hil.outcome.trace import Trace
         t = Trace({str(path)!r}, channel="bench-1-abcdef12")
         for k in range(100):
             t(can.Message(arbitration_id=0x110, data=bytes([k % 256]), is_extended_id=False))
@@ -57,7 +57,7 @@ def test_the_trace_of_a_killed_run_is_completed_and_renamed(tmp_path):
 
 
 def test_a_replaced_file_keeps_its_mode_and_its_other_links_keep_the_old_data(tmp_path):
-    from hil.app.outputs import replacing
+    from hil.outcome.outputs import replacing
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     a.write_text("old\n")
     os.chmod(a, 0o640)
@@ -69,7 +69,7 @@ def test_a_replaced_file_keeps_its_mode_and_its_other_links_keep_the_old_data(tm
 
 
 def test_a_link_of_ones_own_in_ones_own_directory_is_followed(tmp_path):
-    from hil.app.outputs import check, replacing
+    from hil.outcome.outputs import check, replacing
     (tmp_path / "results").mkdir()
     link = tmp_path / "latest.json"
     link.symlink_to("results/run1.json")

@@ -219,7 +219,7 @@ def test_root_does_not_write_through_another_users_link(nobodys_dir, third, tmp_
 
 
 def test_a_link_planted_after_the_check_is_not_followed_either(nobodys_dir, third):
-    from hil.app.outputs import AtomicFile, OutputError, check, replacing
+    from hil.outcome.outputs import AtomicFile, OutputError, check, replacing
     target = nobodys_dir / "late.json"
     assert check("--json", str(target), "json")          # a new name: accepted
     as_nobody(lambda: target.symlink_to(third))          # planted while the run runs

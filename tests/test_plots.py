@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from matplotlib.patches import Rectangle
 
-from hil.app import plot
-from hil.app.latency import latency_figure
+from hil.outcome import plot
+from hil.benchmarks.latency import latency_figure
 from hil.bench import benches, config
 from hil.campaign import plots as cplots
 from hil.bench import assembly

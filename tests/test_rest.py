@@ -13,7 +13,7 @@ import math
 import pytest
 
 from firmware_model.sliding_mode import SlidingModeLaw
-from hil.app.sim_cmd import sim_verdict
+from hil.outcome.verdict import sim_verdict
 from hil.bench import benches, build, config
 from hil.bench import assembly as sim
 

@@ -4,7 +4,8 @@ without printf escapes, sim --quiet, the DBC's temperature unit."""
 import pytest
 
 from drivers.protocol import load_protocol
-from hil.app import cli, report, summary
+from hil.app import cli
+from hil.outcome import report, summary
 from hil.app.fault_matrix import Row
 from hil.app.faults_cmd import table_lines
 

@@ -1,4 +1,4 @@
-"""The trace (hil/measure/trace.py): every frame handed to it is in the file, read back by
+"""The trace (hil/outcome/trace.py): every frame handed to it is in the file, read back by
 python-can's own reader; its writer is another process, so the loop never formats; a
 writer that cannot start or dies is said, never a crash of the loop."""
 import os
@@ -8,7 +8,7 @@ import time
 import can
 import pytest
 
-from hil.measure.trace import Trace
+from hil.outcome.trace import Trace
 
 SUFFIXES = (".log", ".asc", ".blf", ".csv", ".trc")
 

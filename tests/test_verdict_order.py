@@ -1,11 +1,11 @@
 """The verdict is printed before any output is written, each reason once, and the headline
-says what was judged (hil/app/report.py ``deliver``, hil/app/verdict.py, hil/app/summary.py)."""
+says what was judged (hil/outcome/report.py ``deliver``, hil/outcome/verdict.py, hil/outcome/summary.py)."""
 import io
 import sys
 
 import pytest
 
-from hil.app import report, summary, verdict as vd
+from hil.outcome import report, summary, verdict as vd
 
 
 class Recorder(io.StringIO):

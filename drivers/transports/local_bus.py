@@ -3,7 +3,7 @@
 ``can.Bus(interface="sma_local", channel="NAME")`` (the ``can.interface`` entry point
 ``sma_local``) replaces python-can's ``udp_multicast``, which puts every frame on the LAN,
 lets any local user read and forge frames, dies of one malformed datagram and cross-talks
-between benches (issue 10; docs/bus.md has the whole design and the figures).  Guarantees:
+between benches (docs/bus.md has the whole design and the figures).  Guarantees:
 
 * **Nothing leaves the host**: only ``AF_UNIX`` sockets, never an ``AF_INET``/``AF_INET6``
   one, and never the abstract namespace (it has no permission check).

@@ -23,8 +23,8 @@ from pathlib import Path
 
 from drivers.errors import ConfigError
 from firmware_model.dbc_facts import ControllerFault as F
-from hil.app import report, verdict as vd
-from hil.app.sim_cmd import sim_verdict
+from hil.outcome import report, verdict as vd
+from hil.outcome.verdict import sim_verdict
 from hil.bench import benches, config, family as fam
 
 COLUMNS = (  # (figure, heading, scale, format)
@@ -60,7 +60,7 @@ def parse_laws(text: str) -> list[str]:
 
 
 def check_plot_dir(path: str | None) -> None:
-    from hil.app.outputs import check_dir
+    from hil.outcome.outputs import check_dir
     check_dir("--plots", path)
 
 
@@ -140,9 +140,9 @@ def table(rows: list[dict]) -> list[str]:
 
 def overlay_figure(scenario: str, rows: list[dict]):
     """One scenario's runs, a line per law over the reference, the disturbance windows
-    shaded, the legend outside the data (``hil.app.plot``'s style); any series length."""
+    shaded, the legend outside the data (``hil.outcome.plot``'s style); any series length."""
     import numpy as np
-    from hil.app import plot as style
+    from hil.outcome import plot as style
     fig = style.new_figure(9.5, 3.4)
     ax = fig.subplots()
     s0 = rows[0]["_series"]
@@ -164,8 +164,8 @@ def overlay_figure(scenario: str, rows: list[dict]):
 
 
 def plot(rows: list[dict], directory: str) -> list[str]:
-    from hil.app import plot as style
-    from hil.app.outputs import make_dir
+    from hil.outcome import plot as style
+    from hil.outcome.outputs import make_dir
     make_dir(directory)
     out = []
     for scen in dict.fromkeys(r["scenario"] for r in rows):
@@ -200,5 +200,5 @@ def cmd_compare(args, laws: list[str], case_list: list[Case], extra: list[str]) 
             "rows": [{k: v for k, v in r.items() if k != "_series"} for r in rows]})
     writers = [w for w in (("--plots", args.plots, lambda: plot(rows, args.plots)),
                            ("--json", args.json, json)) if w[1]]
-    # the verdict first, then the files (hil/app/report.py, deliver)
+    # the verdict first, then the files (hil/outcome/report.py, deliver)
     return report.deliver(lines, writers, vd.EXIT_HELD if not failed else vd.EXIT_NOT_HELD)

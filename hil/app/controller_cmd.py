@@ -22,9 +22,9 @@ import sys
 
 from drivers.protocol import load_protocol
 from firmware_model.dbc_facts import ControllerFault, ControllerState
-from hil.app import summary, verdict as vd
+from hil.outcome import summary, verdict as vd
 from hil.app.live import LiveWriter
-from hil.app.report import deliver, write_json
+from hil.outcome.report import deliver, write_json
 from hil.bench import assembly
 from hil.runtime.loops import StopFlag, run_controller
 from hil.runtime.rigproc import PARENT_DIED, die_with_parent, orphaned
@@ -99,7 +99,7 @@ def _lines(out: dict) -> list[str]:
         f"ticks {out['controller_ticks']}, stepped {out['firmware_steps']}",
         f"frames    sent {out['frames_sent']}, received {out['frames_received']}, rejected "
         f"{out['frames_rejected']}, missed reports {out['missed_reports']}",
-        "loop      " + summary._lat(out["loop"]["lateness"], "lateness"),
+        "loop      " + summary.latency_text(out["loop"]["lateness"], "lateness"),
         f"operator  {ops} ({out['operator_refused']} changed nothing)"]
     if "reference_frames" in out:
         lines.append(f"reference {out['reference_frames']} frames, {out['reference_refused']} "

@@ -2,7 +2,7 @@
 
 Each row names the one fault it must latch (``expect``: ``controller:NAME``,
 ``rig:NAME``, or ``""`` for "no fault at all") and passes only when that is what
-latched: the root fault of the two sides (``hil.app.verdict.root_fault``: the rig's
+latched: the root fault of the two sides (``hil.outcome.verdict.root_fault``: the rig's
 CTRL_FAULT after a controller fault, or the controller's RIG_FAULT after a rig latch,
 are consequences, not second faults).  Besides, in every row: no wire past its limit
 (+1 K, one tick), no heater on while the rig is not armed, every frame counted is in
@@ -23,7 +23,7 @@ import numpy as np
 from drivers.protocol import load_protocol
 from firmware_model import supervisor as sv
 from firmware_model.dbc_facts import ControllerFault, RigFault
-from hil.app import verdict as vd
+from hil.outcome import verdict as vd
 from hil.bench import assembly
 from hil.nodes.faults import Fault
 from hil.nodes.rig import LATCHED_OFF

@@ -30,9 +30,10 @@ from drivers.transports.bus import claim
 from drivers.errors import SmaHilError
 from drivers.protocol import load_protocol
 from firmware_model import supervisor as sv
-from hil.app import verdict as vd
-from hil.app.report import plural
+from hil.outcome import verdict as vd
+from hil.outcome.report import plural
 from hil.app.fault_matrix import Row
+from hil.bench.benches import SHARED_MACHINE_SETTINGS
 from hil.nodes.faults import Fault
 from hil.nodes.rig import ARMED as RIG_ARMED
 from hil.measure.runqueue import RunQueueWatch, machine_late
@@ -44,10 +45,8 @@ STALL_FAULTS = {"OVERRUN", "ENCODER_TIMEOUT", "CMD_TIMEOUT", "CTRL_STATUS_TIMEOU
                 "RIG_STATUS_TIMEOUT"}
 DRIFT_S, DRIFT_PPM = 10.0, (200.0, -200.0)
 # the drift rows measure the controller's phase tracking, not this shared machine's
-# stalls: like the soak (docs/realtime.md), they widen the timeouts a >20 ms stall of
-# either process would trip; the rig's temperature latch and the observer are unchanged
-DRIFT_SETTINGS = ("rig.command_timeout_s=0.1", "rig.ctrl_status_timeout_s=0.2",
-                  "safety.rig_status_timeout_s=0.2", "runner.watchdog_s=0.05")
+# stalls: like the soak (docs/realtime.md), they widen the timeouts
+DRIFT_SETTINGS = SHARED_MACHINE_SETTINGS
 # a "burst": more than 1 % of reports missed, or more in a row than the longest stall of
 # either process this machine kind has shown (22 ms in an hour's soak: docs/realtime.md)
 DRIFT_P99_RATIO, DRIFT_MAX_MISSED_PCT, DRIFT_MAX_MISSED_IN_A_ROW = 1.5, 1.0, 25

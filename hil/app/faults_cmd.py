@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from hil.app import fault_matrix as fm, fault_process as fp, report, verdict as vd
+from hil.app import fault_matrix as fm, fault_process as fp
+from hil.outcome import report, verdict as vd
 from hil.runtime.loops import StopFlag
 
 
@@ -26,7 +27,7 @@ def run(args, base, bench: str) -> int:
               f"{r.fault} ({r.direction}): {'; '.join(r.problems)}")
     out = {"bench": bench, "verdict": v.as_dict(), "rows": [dataclasses.asdict(r) for r in rows]}
     writers = [("--json", args.json, lambda: report.write_json(args.json, out))] if args.json else []
-    # the verdict first, then the file (hil/app/report.py, deliver)
+    # the verdict first, then the file (hil/outcome/report.py, deliver)
     return report.deliver([v.headline(), *_lines(rows)], writers, vd.exit_status(stop.signal, v))
 
 

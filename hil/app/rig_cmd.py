@@ -14,9 +14,9 @@ import numpy as np
 
 from drivers.protocol import load_protocol
 from firmware_model.dbc_facts import RigFault, RigState
-from hil.app import summary, verdict as vd
-from hil.app.outputs import replacing
-from hil.app.report import deliver, write_json
+from hil.outcome import summary, verdict as vd
+from hil.outcome.outputs import replacing
+from hil.outcome.report import deliver, write_json
 from hil.bench import assembly
 from hil.runtime.loops import Memory, StopFlag, run_rig
 from hil.runtime.rigproc import PARENT_DIED, die_with_parent, orphaned, remove_run_dir
@@ -96,13 +96,13 @@ def cmd_rig(args, cfg, bench: str) -> int:
         f"applied {st['commands_applied']}, timeouts {st['command_timeouts']}",
         f"frames    sent {st['frames_sent']}, received {st['frames_received']}, rejected "
         f"{st['frames_rejected']}, stale commands refused {st['stale_commands_refused']}",
-        "latency   " + summary._lat(st["latency_us"], "report -> command")]
+        "latency   " + summary.latency_text(st["latency_us"], "report -> command")]
     if args.verbose:
         lines.append(summary.verbose(out, "virtual rig"))
     writers = [w for w in (
         ("--json", args.json, lambda: write_json(args.json, out)),
         ("--series", args.series, lambda: _write_series(args.series, node))) if w[1]]
-    # the verdict first, then the files (hil/app/report.py, deliver)
+    # the verdict first, then the files (hil/outcome/report.py, deliver)
     return deliver(lines, writers, vd.exit_status(stop.signal, v))
 
 

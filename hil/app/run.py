@@ -6,7 +6,7 @@ output path is checked first (exit 2, before any work); the controller is built,
 the rig child started (tied to this process: ``hil.runtime.rigproc``); the loop runs until its
 duration, a signal, a dead rig, or no report from the rig within ``--rig-wait-s``; then
 the controller's own results are written whatever happened, and the verdict decides the
-exit status (``hil.app.verdict``).
+exit status (``hil.outcome.verdict``).
 """
 from __future__ import annotations
 
@@ -18,8 +18,8 @@ import numpy as np
 
 from drivers.errors import ConfigError, TransportError
 from drivers.protocol import load_protocol
-from hil.app import summary, verdict as vd
-from hil.app.report import deliver, plural, write_json
+from hil.outcome import summary, verdict as vd
+from hil.outcome.report import deliver, plural, write_json
 from hil.bench import assembly
 from hil.measure import endurance
 from hil.measure.metrics import tracking_metrics
@@ -100,12 +100,12 @@ def cmd_run(args, cfg, bench: str) -> int:
         writers.append(("--json", args.json, lambda: write_json(args.json, out)))
     if args.plot:
         def plot():
-            from hil.app.plot import plot_run
+            from hil.outcome.plot import plot_run
             plot_run(_plot_series(node, s.rig_series, cfg.heater.max_power_W), args.plot,
                      title=cfg.description or bench,
                      latency_us=None if s.rig_series is None else s.rig_series["latency_ns"] / 1e3)
         writers.append(("--plot", args.plot, plot))
-    # the verdict first, then the files (hil/app/report.py, deliver)
+    # the verdict first, then the files (hil/outcome/report.py, deliver)
     return deliver(lines, writers, vd.exit_status(stop.signal, v))
 
 
@@ -121,7 +121,7 @@ def open_bench_bus(s: Session, cfg):
 
 
 def _open_trace(path: str, cfg):
-    from hil.measure.trace import Trace
+    from hil.outcome.trace import Trace
     try:
         return Trace(path, channel=str(cfg.bus.channel))
     except (ValueError, OSError, ImportError) as err:

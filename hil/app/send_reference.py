@@ -23,7 +23,7 @@ from drivers.transports.bus import claim, open_bus, send_frame
 from drivers.errors import ConfigError, SmaHilError, TransportError
 from drivers.protocol import load_protocol
 from firmware_model.dbc_facts import CYCLE_S, ReferenceMode
-from hil.app import summary, verdict as vd
+from hil.outcome import summary, verdict as vd
 from hil.runtime.loops import StopFlag
 
 SEND_TIMEOUT_S = 0.005

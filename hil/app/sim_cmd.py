@@ -9,7 +9,8 @@ import dataclasses
 
 
 from firmware_model.dbc_facts import ControllerFault as F, ControllerState as S
-from hil.app import report, summary, verdict as vd
+from hil.outcome import report, summary, verdict as vd
+from hil.outcome.verdict import sim_verdict
 
 
 def design_rows(b) -> dict:
@@ -23,21 +24,6 @@ def design_rows(b) -> dict:
         "(31) satisfied": not d.violations, "z_eps / z_b [rad/s]": f"{d.z_eps:.4g} / {d.z_b:.4g}",
         "ultimate bound (35)": d.ultimate_bound,
     }
-
-
-def sim_verdict(cfg, m: dict, expect, what: str = "offline simulation") -> vd.Verdict:
-    """An offline run's verdict: its latched fault (or the expected one) and the bench's
-    acceptance bounds; `sma-hil compare` judges each of its runs with it too."""
-    v = vd.Verdict(what)
-    fault = F(m["supervisor_first_fault"]).name
-    if expect is not None and expect.side == "rig":
-        v.add("expected_fault", False, "offline: no rig", str(expect),
-              f"{expect} cannot latch offline (there is no rig MCU in sma-hil sim)")
-    else:
-        vd.check_faults(v, fault, None, expect)
-    if expect is None:
-        vd.check_acceptance(v, cfg.acceptance, m)
-    return v
 
 
 def hold_line(cfg, m: dict) -> str | None:
@@ -87,7 +73,7 @@ def cmd_sim(args, cfg, bench: str) -> int:
                affine_bounds=None if d is None else dataclasses.asdict(res.law_design.bounds))
 
     def plot():
-        from hil.app import plot
+        from hil.outcome import plot
         plot.plot_run(res.series, args.plot, title=cfg.description or bench)
     writers = [w for w in (("--json", args.json, lambda: report.write_json(args.json, out)),
                            ("--csv", args.csv, lambda: report.write_csv(args.csv, res.series)),

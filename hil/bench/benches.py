@@ -19,6 +19,11 @@ from drivers.errors import ConfigError
 from hil.bench import toml_bounds
 
 DEFAULT = "virtual_rig"          # the bench of ``sma-hil run`` with no argument
+# a bench's timeouts widened past what a shared machine's stalls trip (>20 ms of either
+# process: docs/realtime.md), as the soak, the fault matrix's drift rows and the plugin's
+# own measurements run: the rig's temperature latch and the observer are unchanged
+SHARED_MACHINE_SETTINGS = ("rig.command_timeout_s=0.1", "rig.ctrl_status_timeout_s=0.2",
+                           "safety.rig_status_timeout_s=0.2", "runner.watchdog_s=0.05")
 # keys whose value is a file relative to the bench file (hil/bench/schema.py), and the
 # value that is not a file
 RELATIVE_FILE_KEYS = {("hysteresis", "weights"): "gaussian"}

@@ -177,11 +177,13 @@ def load(path: str | Path, overrides: Iterable[str] = ()) -> BenchConfig:
     raw = read_toml(p)
     overrides = list(overrides)
     for text in overrides:
-        _override(raw, str(p), text)
+        apply_override(raw, str(p), text)
     return from_dict(raw, str(p) + "".join(f" --set {o}" for o in overrides), str(p))
 
 
-def _override(raw: dict, path: str, text: str) -> None:
+def apply_override(raw: dict, path: str, text: str) -> None:
+    """One ``--set SECTION.KEY=VALUE`` into the parsed tables ``raw`` (VALUE in TOML, a bare
+    word a string), within the same bounds as a file; ``path`` names it in errors."""
     limit = toml_bounds.MAX_VALUE_BYTES
     if len(text) > limit:
         raise ConfigError(path, f"--set {text[:40]}...", f"{len(text)} characters; at most "

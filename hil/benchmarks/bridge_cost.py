@@ -48,7 +48,7 @@ import numpy as np
 from drivers.transports import local_bus as lb
 from drivers.transports.bus import claim
 from firmware_model import dbc_frames, frames
-from hil.app import latency
+from hil.benchmarks import latency
 from hil.bench import assembly, benches, config
 from hil.nodes import controller as ctl
 

@@ -18,7 +18,7 @@ from hil.bench import assembly
 from hil.runtime import offline
 from hil.campaign import engine
 from hil.measure.series import SeriesBuffer
-from hil.app.sim_cmd import sim_verdict
+from hil.outcome.verdict import sim_verdict
 
 
 def med(fn, n: int) -> float:

@@ -9,10 +9,10 @@ Samples run in batches on Dask distributed (``engine.py``: a LocalCluster by def
 or ``--scheduler``); one Parquet row per sample, a summary (pass rate, worst samples,
 Spearman sensitivities: ``summary.py``) as JSON and as a table, plots (``plots.py``).
 
-``cli`` and ``spec`` import no numpy, dask or pyarrow (the parser is built for every
-``sma-hil`` call); ``sampling`` and ``summary`` import numpy, and ``engine``, ``results``
-and ``plots`` import dask, pyarrow and matplotlib inside their functions; the CLI imports
-them inside ``run``.
+``spec`` imports no numpy, dask or pyarrow; ``sampling`` and ``summary`` import numpy,
+and ``engine``, ``results`` and ``plots`` import dask, pyarrow and matplotlib inside their
+functions.  The command is ``hil.app.commands.campaign`` (it imports them inside ``run``:
+the parser is built for every ``sma-hil`` call).
 """
 from __future__ import annotations
 

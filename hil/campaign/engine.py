@@ -52,12 +52,12 @@ def parse_bench(bench: str) -> tuple[str, dict]:
 
 def load_sample(bench_file: str, raw: dict, overrides):
     """``config.load(bench_file, overrides)`` from an already parsed file: the same --set
-    rule (``config._override``), validation (``config.from_dict``) and path text (which
+    rule (``config.apply_override``), validation (``config.from_dict``) and path text (which
     locates a weights file and names the overrides in errors).  A test holds the two equal."""
     from hil.bench import config
     raw = copy.deepcopy(raw)
     for o in overrides:
-        config._override(raw, bench_file, o)
+        config.apply_override(raw, bench_file, o)
     return config.from_dict(raw, bench_file + "".join(f" --set {o}" for o in overrides),
                             bench_file)
 
@@ -67,7 +67,7 @@ def run_sample(bench_file: str, raw: dict, overrides) -> dict:
     from firmware_model.dbc_facts import ControllerFault
     from hil.bench import assembly
     from hil.measure.metrics import SCALARS
-    from hil.app.sim_cmd import sim_verdict
+    from hil.outcome.verdict import sim_verdict
     row: dict = {"status": "ok", "error": None, "held": False, "reason": None,
                  "failed_check": None, "supervisor_first_fault": None}
     row.update({k: None for k in SCALARS + TIMING_COLUMNS})

@@ -1,5 +1,5 @@
 """``--plots DIR``: histograms of every figure, each figure against each key, a heatmap
-for a 2-D grid.  matplotlib's object API on an Agg canvas (``hil.app.plot``); PNG files:
+for a 2-D grid.  matplotlib's object API on an Agg canvas (``hil.outcome.plot``); PNG files:
 
 - ``histograms.png``: one panel per figure that any sample has (samples that ran), with
   the acceptance bounds on it (a red line at each ``_max`` / ``_min``) and, in its title,
@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from hil.app import plot
+from hil.outcome import plot
 from hil.measure.metrics import SCALARS
 
 BOUND_STYLE = {"color": "tab:red", "lw": 1.4}
@@ -55,7 +55,7 @@ def figures_of(cols) -> list[str]:
 
 def _count_line(cols) -> str:
     n, ok = len(cols["status"]), len(_ran(cols))
-    from hil.app.report import plural
+    from hil.outcome.report import plural
     return (f"{plural(n, 'sample')}, {ok} ran"
             + (f", {n - ok} refused (invalid or raised)" if n > ok else ""))
 
@@ -155,7 +155,7 @@ def _cell_patch(x: int, y: int):
 
 
 def write(directory: str, spec, cols: dict, acceptance: dict | None = None) -> list[str]:
-    from hil.app.outputs import make_dir
+    from hil.outcome.outputs import make_dir
     d = Path(make_dir(directory))
     written = []
     fig = histograms_figure(cols, acceptance)

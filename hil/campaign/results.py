@@ -60,7 +60,7 @@ def write(path: str, spec, rows: list[dict]) -> None:
     for k in spec.keys:        # a choice mixing ints and floats is a float column
         if pa.types.is_floating(sch.field(k).type):
             data[k] = [None if v is None else float(v) for v in data[k]]
-    from hil.app.outputs import replacing
+    from hil.outcome.outputs import replacing
     with replacing(path, binary=True) as f:
         pq.write_table(pa.Table.from_pydict(data, schema=sch), f)
 

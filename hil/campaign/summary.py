@@ -29,7 +29,7 @@ from collections import Counter
 
 import numpy as np
 
-from hil.app import report, verdict as vd
+from hil.outcome import report, verdict as vd
 from hil.measure.metrics import SCALARS
 
 WORSE = {"rise_time_s": "max", "settling_time_s": "max", "overshoot_pct": "max",
@@ -168,7 +168,7 @@ def _f(x, fmt=".4g"):
 
 
 def lines(s: dict, outputs: list[str]) -> list[str]:
-    from hil.app.summary import verdict_lines
+    from hil.outcome.summary import verdict_lines
     out = verdict_lines(s["verdict"])
     t = s["timing"]
     out.append(f"campaign  {s['spec']}: bench {s['bench']}, {report.plural(s['rows'], 'sample')}, "

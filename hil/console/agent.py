@@ -188,7 +188,7 @@ class Agent:
             self.quitting = True
 
     def _record(self, path: str | None) -> None:
-        from hil.measure.trace import Trace
+        from hil.outcome.trace import Trace
         if self.trace is not None:
             t, self.trace = self.trace, None
             t.close()

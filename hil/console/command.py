@@ -16,7 +16,7 @@ import signal
 import time
 
 from drivers.errors import ConfigError
-from hil.app import summary, verdict as vd
+from hil.outcome import summary, verdict as vd
 
 SIGNALS = {"interrupted": signal.SIGINT}
 ORDERLY_RC = (0, 1, 128 + signal.SIGTERM, 128 + signal.SIGINT, 128 + signal.SIGHUP)
@@ -114,7 +114,7 @@ def finish(session, app, end: dict, result, signum, seconds: float):
     if c:
         lines.append(f"bridge    ticks {c['controller_ticks']}, stepped {c['firmware_steps']}, "
                      f"missed reports {c['missed_reports']}; "
-                     + summary._lat(c["loop"]["lateness"], "lateness"))
+                     + summary.latency_text(c["loop"]["lateness"], "lateness"))
     return v, lines
 
 

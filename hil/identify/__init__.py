@@ -1,4 +1,4 @@
-"""Identification of a wire from measured records (tracker issue 14).
+"""Identification of a wire from measured records.
 
     kp.py       KP weights theta_ij >= 0 and the linear term m from temperature/output
                 loops: the operator's own discrete rule run over the data's temperatures
@@ -7,10 +7,9 @@
     thermal.py  a and b of eq. (3) from a heating/cooling record: exact zero-order-hold
                 discretisation, nonlinear least squares, standard errors.
     data.py     CSV loading and the checks both share (columns, NaNs, time, size).
-    cli.py      ``sma-hil identify`` and ``sma-hil identify-thermal``.
 
-Only cli.py's ``add_arguments_*`` are imported when the parser is built; numpy, scipy
-and matplotlib are imported inside ``run_*``, so ``sma-hil --help`` stays fast.
+The commands ``sma-hil identify`` and ``sma-hil identify-thermal`` are
+``hil.app.commands.identify``.
 """
 
 DEFAULT_SMOOTH = 1e-6   # Tikhonov lambda of kp.fit; why: docs/identify.md "Regularisation"

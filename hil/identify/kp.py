@@ -243,7 +243,7 @@ def predict(weights: np.ndarray, m: float, temps: np.ndarray, grid: Grid) -> np.
 
 def write_weights(path, weights: np.ndarray) -> None:
     """K x K comma-separated, the layout KPHysteresis.load_weights reads; repr-exact."""
-    from hil.app.outputs import replacing
+    from hil.outcome.outputs import replacing
     with replacing(str(path)) as f:
         for row in weights:
             f.write(",".join(repr(float(v)) for v in row) + "\n")
@@ -288,6 +288,6 @@ def plot_fit(path: str, temps: np.ndarray, fit_: KPFit, title: str) -> None:
     ax[2].set_title(f"weights theta (K = {g.levels}, lambda = {fit_.smooth:g})")
     fig.colorbar(im, ax=ax[2])
     fig.suptitle(title)
-    from hil.app.outputs import savefig
+    from hil.outcome.outputs import savefig
     savefig(fig, str(path), dpi=110)
     plt.close(fig)

@@ -151,6 +151,6 @@ def plot_fit(path: str, t, p, temp, f: ThermalFit, title: str) -> None:
     for a_ in ax:
         a_.grid(alpha=0.3)
     fig.suptitle(title)
-    from hil.app.outputs import savefig
+    from hil.outcome.outputs import savefig
     savefig(fig, str(path), dpi=110)
     plt.close(fig)

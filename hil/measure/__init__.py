@@ -1,1 +1,1 @@
-"""Figures of a run: tracking metrics, timing statistics, series, traces."""
+"""Figures of a run: tracking metrics, timing statistics, series, the run queue."""

@@ -1,1 +1,2 @@
-"""Who owns time: real-time loops, lock-step, the offline loop, clocks, process setup."""
+"""Who owns time: the real-time loops, the session runner around them, the rig process,
+the lock-step session, the offline loop, clocks, the process's real-time setup."""

@@ -289,7 +289,7 @@ class Bench:
     def assert_acceptance(self) -> dict:
         """The bench file's ``[acceptance]`` bounds against :meth:`metrics`; returns them."""
         __tracebackhide__ = True
-        from hil.app.verdict import Verdict, check_acceptance
+        from hil.outcome.verdict import Verdict, check_acceptance
         if not self.config.acceptance:
             raise ValueError(f"{self.bench_path} has no [acceptance] table: nothing to check")
         m = self.metrics()

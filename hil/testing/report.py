@@ -7,7 +7,7 @@ pytest's JUnit XML writes as ``<property>`` elements.
 
 The plot is titled with the test's own name (its node id) and draws those signals over
 bench time, the scenario's disturbance windows and the injected faults shaded;
-matplotlib's object API on an Agg canvas (``hil.app.plot``): no pyplot, so a test's own
+matplotlib's object API on an Agg canvas (``hil.outcome.plot``): no pyplot, so a test's own
 backend choice is left alone.  A plot that cannot be drawn is said in the report, never
 raised (the test's own failure is what matters).
 """
@@ -92,7 +92,7 @@ def _unit(bench, name: str) -> str:
 def failure_figure(bench, title: str):
     """The Figure of a failed test's bench (see the module docstring)."""
     import numpy as np
-    from hil.app import plot
+    from hil.outcome import plot
     st = bench.store
     extra = [n for n in st.used if n not in CORE][:MAX_EXTRA]
     rows = ["angle", "duties", "temps", *STATES, *extra]

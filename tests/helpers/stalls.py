@@ -29,7 +29,7 @@ from pathlib import Path
 
 from hil.app.fault_process import STALL_FAULTS as TIMING_FAULTS   # the matrix's own set
 from hil.app.fault_process import latched_timeout_s
-from hil.app.verdict import root_fault
+from hil.outcome.verdict import root_fault
 from hil.measure.runqueue import RunQueueWatch, machine_late
 
 ATTEMPTS = 3

@@ -21,31 +21,22 @@ import time
 from pathlib import Path
 
 from drivers.errors import ConfigError
+from hil.app import options as o
 
 WAIT_WORKERS_S = 60.0
+FRACTION = o.number(0.0, 1.0, lo_open=False, what="a fraction", note=" (0.95 means 95 %)")
 
 
-def _int_in(lo: int, hi: int):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            v = None
-        if v is None or not lo <= v <= hi:
-            raise argparse.ArgumentTypeError(f"{text!r}: an integer in [{lo}, {hi}] is allowed")
-        return v
-    return parse
-
-
-def _fraction(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        v = float("nan")
-    if not 0.0 <= v <= 1.0:
-        raise argparse.ArgumentTypeError(f"{text!r}: a fraction in [0, 1] is allowed "
-                                         "(0.95 means 95 %)")
-    return v
+def add_parser(sub) -> None:
+    add_arguments(o.command(
+        sub, "campaign", run, bench=None,
+        help="Monte-Carlo draws and sweeps over any bench key, on Dask",
+        description="Run one offline simulation per sample of a campaign spec (distributions "
+                    "of bench keys, an optional grid) on a local Dask cluster or --scheduler; "
+                    "write one Parquet row per sample and print the pass rate, the worst "
+                    "samples with the command that reproduces each, and Spearman "
+                    "sensitivities (docs/campaign.md). Exit 1 if a sample raised or the "
+                    "pass rate is below --min-pass-rate."))
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -57,18 +48,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plots", metavar="DIR", help="write histograms, scatter plots and a grid "
                    "heatmap (PNG) into DIR (created if missing)")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=_int_in(1, 4096), metavar="N",
+    where.add_argument("--workers", type=o.integer(1, 4096), metavar="N",
                        help="local worker processes, one thread each (default: the cores)")
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="use a running Dask scheduler, e.g. tcp://10.0.0.5:8786")
-    p.add_argument("--batch-size", type=_int_in(1, 100_000), metavar="N",
+    p.add_argument("--batch-size", type=o.integer(1, 100_000), metavar="N",
                    help="samples per task (default: about 16 tasks per worker, 20 to 1000 "
                         "samples each)")
-    p.add_argument("--samples", type=_int_in(0, 1_000_000), metavar="N",
+    p.add_argument("--samples", type=o.integer(0, 1_000_000), metavar="N",
                    help="replace the spec's sample count (a quick trial of a spec)")
-    p.add_argument("--min-pass-rate", type=_fraction, metavar="FRACTION",
+    p.add_argument("--min-pass-rate", type=FRACTION, metavar="FRACTION",
                    help="exit 1 unless at least this fraction of samples held the acceptance")
-    p.add_argument("--wait-workers", type=_int_in(0, 3600), default=int(WAIT_WORKERS_S),
+    p.add_argument("--wait-workers", type=o.integer(0, 3600), default=int(WAIT_WORKERS_S),
                    metavar="SECONDS", help="with --scheduler: wait this long for a first "
                    "worker (default: %(default)s)")
     bar = p.add_mutually_exclusive_group()
@@ -95,7 +86,7 @@ def missing_modules() -> list[str]:
 
 
 def _check_outputs(args) -> None:
-    from hil.app.outputs import check, check_dir
+    from hil.outcome.outputs import check, check_dir
     check("--parquet", args.parquet, "parquet")
     check("--json", args.json, "json")
     check_dir("--plots", args.plots)
@@ -171,13 +162,13 @@ def run(args) -> int:
         s["plots"] = plots.write(args.plots, spec, cols, acceptance)
 
     def json():
-        from hil.app.report import write_json
+        from hil.outcome.report import write_json
         write_json(args.json, s)
-    from hil.app import report, verdict as vd
+    from hil.outcome import report, verdict as vd
     writers = [w for w in (("--parquet", args.parquet, lambda: results.write(args.parquet, spec, out.rows)),
                            ("--plots", args.plots, plots), ("--json", args.json, json)) if w[1]]
     status = vd.exit_status(out.signal, None) if out.signal is not None else \
         vd.EXIT_HELD if s["verdict"]["held"] else vd.EXIT_NOT_HELD
-    # the verdict first, then the files (hil/app/report.py, deliver)
+    # the verdict first, then the files (hil/outcome/report.py, deliver)
     return report.deliver([*summary.lines(s, outputs), "", summary.tables(s, spec.keys)],
                           writers, status)

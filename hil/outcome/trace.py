@@ -3,7 +3,7 @@ file's suffix (.log candump, .asc, .blf, .csv, .trc ...), readable by ``can.LogR
 and ``cantools decode``.
 
 The loop only writes a 22-byte record to a pipe (one ``os.write``, ~1-2 µs); a writer
-*process* (``python -m hil.measure.trace``, at the ordinary priority) formats the frames
+*process* (``python -m hil.outcome.trace``, at the ordinary priority) formats the frames
 and does the disk I/O.  A writer thread in the loop's own process did that before, and
 it held the GIL while it formatted: with a trace, the bridge's report -> command time
 doubled (p50 50-60 -> 100-200 µs, max 0.3-0.5 -> 1-4 ms over 2 s runs) and the rig
@@ -43,7 +43,7 @@ class Trace:
         r, self._fd = os.pipe()
         try:
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", "hil.measure.trace", path, channel],
+                [sys.executable, "-m", "hil.outcome.trace", path, channel],
                 stdin=r, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         except BaseException:
             os.close(self._fd)
@@ -107,7 +107,7 @@ class Trace:
 
 def _open_logger(path: str, out):
     """python-can's writer for ``path``'s suffix (as ``can.Logger`` picks it, .gz on top),
-    writing into ``out`` (an ``hil.app.outputs.AtomicFile``): the trace appears under its
+    writing into ``out`` (an ``hil.outcome.outputs.AtomicFile``): the trace appears under its
     name only when it is complete."""
     import gzip
     import io
@@ -136,7 +136,7 @@ def _writer(path: str, channel: str) -> int:
     then closes the pipe: the writer finishes what it was given.  SIGTERM ends it early,
     with what it has written renamed into place all the same."""
     import signal
-    from hil.app.outputs import AtomicFile, OutputError
+    from hil.outcome.outputs import AtomicFile, OutputError
     # started by a real-time process (the console's agent records on demand), it would
     # inherit SCHED_FIFO: formatting is ordinary work, below every loop and beside the rest
     if os.sched_getscheduler(0) != os.SCHED_OTHER:

@@ -18,18 +18,12 @@ import math
 import os
 from pathlib import Path
 
+from hil.app import options as o
 from hil.identify import DEFAULT_SMOOTH
 
 DEFAULT_MAX_RMS_PCT, DEFAULT_MAX_REL_SE_PCT = 3.0, 10.0
 LEVELS_RANGE = (4, 60)   # below 4 the default grid has no room for its margins; above 60
                          # the 1830 weights outnumber any loop record's information
-
-
-def _float(text: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
 
 
 def _temp_args(p: argparse.ArgumentParser) -> None:
@@ -38,10 +32,27 @@ def _temp_args(p: argparse.ArgumentParser) -> None:
                    help="unit of the temperature column: C (degrees Celsius, needs "
                         "--ambient-C; the model uses T_C - ambient_C) or K-above-ambient "
                         "(the model's own)")
-    p.add_argument("--ambient-C", type=_float, metavar="DEGC",
+    p.add_argument("--ambient-C", type=o.real, metavar="DEGC",
                    help="ambient temperature of the record, with --temp-unit C")
     p.add_argument("--json", metavar="PATH", help="write every figure as JSON")
     p.add_argument("--plot", metavar="PATH", help="figure: data against model (PNG/PDF/SVG)")
+
+
+def add_parser(sub) -> None:
+    """Both commands: the KP weights, and a and b of eq. (3)."""
+    for name, main, add_arguments, help_, description in (
+            ("identify", run_identify, add_arguments_identify,
+             "KP hysteresis weights from measured temperature/strain loops",
+             "Fit the KP operator's weights theta_ij >= 0 and linear term m to measured loops "
+             "(major loop, reversal curves) by non-negative least squares; write a weights CSV "
+             "and the [hysteresis] section that uses it (docs/identify.md)."),
+            ("identify-thermal", run_thermal, add_arguments_thermal,
+             "a and b of eq. (3) from a heating/cooling record",
+             "Fit dT/dt = -a T + b P (exact step, power held between samples) to a record of "
+             "time, heater power and wire temperature; standard errors from the least-squares "
+             "covariance (docs/identify.md).")):
+        add_arguments(o.command(sub, name, main, bench=None, help=help_,
+                                description=description))
 
 
 def add_arguments_identify(p: argparse.ArgumentParser) -> None:
@@ -58,20 +69,20 @@ def add_arguments_identify(p: argparse.ArgumentParser) -> None:
                       help="the output falls as the wire heats (strain does): flip it")
     sign.add_argument("--no-invert", dest="invert", action="store_false",
                       help="the output rises as the wire heats: keep it")
-    p.add_argument("--max-rms-pct", type=_float, default=DEFAULT_MAX_RMS_PCT, metavar="PCT",
+    p.add_argument("--max-rms-pct", type=o.real, default=DEFAULT_MAX_RMS_PCT, metavar="PCT",
                    help="the fit holds when its rms error is within PCT %% of the output "
                         f"span (default {DEFAULT_MAX_RMS_PCT:g})")
     p.add_argument("--levels", type=int, default=20, metavar="K",
                    help="grid levels K, %d..%d (default: %%(default)s)" % LEVELS_RANGE)
-    p.add_argument("--t-min-K", type=_float, metavar="K",
+    p.add_argument("--t-min-K", type=o.real, metavar="K",
                    help="grid bottom [K above ambient] (with --t-max-K; default: one grid "
                         "step below the data, at least 0)")
-    p.add_argument("--t-max-K", type=_float, metavar="K",
+    p.add_argument("--t-max-K", type=o.real, metavar="K",
                    help="grid top [K above ambient] (default: one grid step above the data)")
-    p.add_argument("--smooth", type=_float, metavar="LAMBDA", default=None,
+    p.add_argument("--smooth", type=o.real, metavar="LAMBDA", default=None,
                    help="Tikhonov smoothing of neighbouring weights, >= 0; 0 is plain NNLS "
                         f"(default: {DEFAULT_SMOOTH:g}, chosen by held-out error: docs/identify.md)")
-    p.add_argument("--linear-per-K", type=_float, metavar="M",
+    p.add_argument("--linear-per-K", type=o.real, metavar="M",
                    help="fix the linear term m [1/K] in (0, 0.1) instead of fitting it")
     p.add_argument("-o", "--weights", metavar="PATH",
                    help="weights CSV to write (default: DATA_kp_weights.csv in the current "
@@ -87,7 +98,7 @@ def add_arguments_thermal(p: argparse.ArgumentParser) -> None:
     p.add_argument("--time-col", required=True, metavar="NAME", help="time column [s]")
     p.add_argument("--power-col", required=True, metavar="NAME",
                    help="heater power column [W], held from each sample to the next")
-    p.add_argument("--max-rel-se-pct", type=_float, default=DEFAULT_MAX_REL_SE_PCT,
+    p.add_argument("--max-rel-se-pct", type=o.real, default=DEFAULT_MAX_REL_SE_PCT,
                    metavar="PCT", help="the fit holds when a and b are positive and each "
                    f"standard error is within PCT %% of its value (default "
                    f"{DEFAULT_MAX_REL_SE_PCT:g})")
@@ -140,7 +151,7 @@ def _check_bound(path: str, option: str, b: float) -> None:
 def _outputs(args) -> tuple[Path, Path]:
     """The weights and snippet paths, checked before any work (exit 2).  By default in the
     current directory: never beside the data, which may be the installed package's."""
-    from hil.app.outputs import check
+    from hil.outcome.outputs import check
     data = Path(args.data)
     w = Path(args.weights) if args.weights else Path(data.stem + "_kp_weights.csv")
     s = Path(args.snippet) if args.snippet else w.with_name(w.stem + "_hysteresis.toml")
@@ -150,14 +161,14 @@ def _outputs(args) -> tuple[Path, Path]:
 
 
 def _check_outputs(args) -> None:
-    """The figure outputs, before any work (hil.app.outputs: exit status 2)."""
-    from hil.app.outputs import check
+    """The figure outputs, before any work (hil.outcome.outputs: exit status 2)."""
+    from hil.outcome.outputs import check
     check("--json", args.json, "json")
     check("--plot", args.plot, "plot")
 
 
 def _write_text(path: Path, text: str) -> None:
-    from hil.app.outputs import replacing
+    from hil.outcome.outputs import replacing
     with replacing(str(path)) as f:
         f.write(text)
 
@@ -183,7 +194,7 @@ def _command(args, grid, smooth, inverted) -> str:
 def run_identify(args) -> int:
     import numpy as np
 
-    from hil.app import report, verdict as vd
+    from hil.outcome import report, verdict as vd
     from hil.identify import data, kp
 
     _check_bound(args.data, "--max-rms-pct", args.max_rms_pct)
@@ -255,12 +266,12 @@ def run_identify(args) -> int:
     lines = [v.headline(), report.table(rows, f"KP identification of {args.data}"),
              f"  use: copy the [hysteresis] section of {s_path} into a bench file beside "
              f"{w_path.name}"]
-    # the verdict first, then the files (hil/app/report.py, deliver)
+    # the verdict first, then the files (hil/outcome/report.py, deliver)
     return report.deliver(lines, writers, vd.exit_status(None, v))
 
 
 def run_thermal(args) -> int:
-    from hil.app import report, verdict as vd
+    from hil.outcome import report, verdict as vd
     from hil.identify import data, thermal
 
     _check_bound(args.data, "--max-rel-se-pct", args.max_rel_se_pct)

@@ -47,13 +47,13 @@ def _clean(obj):
 
 def write_json(path: str, obj: dict) -> None:
     text = json.dumps(_clean(obj), indent=2, allow_nan=False)   # all of it, or no file
-    from hil.app.outputs import replacing
+    from hil.outcome.outputs import replacing
     with replacing(path) as f:
         f.write(text + "\n")
 
 
 def write_csv(path: str, series: dict) -> None:
-    from hil.app.outputs import replacing
+    from hil.outcome.outputs import replacing
     cols = list(series)
     with replacing(path) as f:
         w = csv.writer(f)
@@ -62,7 +62,7 @@ def write_csv(path: str, series: dict) -> None:
             w.writerow([repr(float(x)) for x in row])
 
 
-# exit statuses (hil.app.verdict's, repeated: this module imports nothing of the app)
+# exit statuses (hil.outcome.verdict's, repeated: this module imports nothing of the app)
 _HELD, _NOT_HELD, _READER_GONE = 0, 1, 141
 
 
@@ -70,7 +70,7 @@ def deliver(lines: Iterable[str], writers: Iterable[tuple[str, str, Callable[[],
             status: int) -> int:
     """End a command: print ``lines`` (the verdict first), then run each output writer
     ``(option, path, write)``.  Printed first, the verdict is seen whatever a writer does;
-    the paths were checked before any work (hil/app/outputs.py), so a writer that fails
+    the paths were checked before any work (hil/outcome/outputs.py), so a writer that fails
     now (a full disk, a figure that cannot be drawn) costs one line on stderr naming the
     option, the path and why, and the other files are still written; the exit status is
     then 1 where it was 0 (what was asked for is not all there).  A reader that went away

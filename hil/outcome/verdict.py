@@ -197,3 +197,19 @@ def _fmt(x) -> str:
     if isinstance(x, float):
         return f"{x:.4g}"
     return "-" if x is None else str(x)
+
+
+def sim_verdict(cfg, m: dict, expect, what: str = "offline simulation") -> Verdict:
+    """An offline run's verdict: its latched fault (or the expected one) and the bench's
+    acceptance bounds; `sma-hil compare` judges each of its runs with it too."""
+    from firmware_model.dbc_facts import ControllerFault
+    v = Verdict(what)
+    fault = ControllerFault(m["supervisor_first_fault"]).name
+    if expect is not None and expect.side == "rig":
+        v.add("expected_fault", False, "offline: no rig", str(expect),
+              f"{expect} cannot latch offline (there is no rig MCU in sma-hil sim)")
+    else:
+        check_faults(v, fault, None, expect)
+    if expect is None:
+        check_acceptance(v, cfg.acceptance, m)
+    return v

@@ -1,15 +1,15 @@
-#!/usr/bin/env python3
 """Benchmark of the pytest plugin (docs/testing.md, "Measured"): how long the example
 tests take in each mode, and the three benches of test_benches_in_parallel.py on two
 pytest-xdist workers against the same three one after another, in the same run.
 
-    .venv/bin/python scripts/bench_plugin.py [--runs 3] [--shared-machine]
+    .venv/bin/python -m hil.benchmarks.plugin [--runs 3] [--shared-machine]
 
 Each pytest runs in a fresh directory outside the repository, as a user's would; the
 figures are pytest's own JUnit times (setup + call + teardown per test: a bench's start
 and stop included) and the wall time of each pytest process (its start-up included).
 ``--shared-machine`` passes the widened timeouts of the soak (docs/realtime.md).
 Held (exit 0) when every pytest run passed; 1 otherwise, with the failing run named.
+The example tests are a source checkout's (``examples/tests``): run it from one.
 """
 import argparse
 import shutil
@@ -21,13 +21,13 @@ import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "tests"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "tests"   # the checkout's
 PARALLEL = "test_benches_in_parallel.py"
 
 
 def run(args, shared) -> tuple[bool, float, dict]:
     """One pytest over a copy of the examples: (passed, wall s, {test: seconds})."""
-    from hil.app.fault_process import DRIFT_SETTINGS
+    from hil.bench.benches import SHARED_MACHINE_SETTINGS as DRIFT_SETTINGS
     with tempfile.TemporaryDirectory(prefix="sma-bench-plugin-") as d:
         for f in EXAMPLES.glob("*.py"):
             shutil.copy(f, d)
@@ -76,6 +76,10 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=3, choices=range(1, 21), metavar="N")
     ap.add_argument("--shared-machine", action="store_true")
     a = ap.parse_args()
+    if not EXAMPLES.is_dir():
+        print(f"hil.benchmarks.plugin: no example tests at {EXAMPLES}: run it from a source "
+              "checkout", file=sys.stderr)
+        return 2
     failed, per_mode, walls = [], {}, {"serial": [], "parallel": []}
     for _ in range(a.runs):
         for mode in ("lockstep", "realtime"):

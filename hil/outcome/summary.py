@@ -6,12 +6,13 @@ latency, frames, faults, memory, outputs); ``--verbose`` adds every figure as a 
 """
 from __future__ import annotations
 
-from hil.app import report
+from hil.outcome import report
 
 MAX_LINES = 25
 
 
-def _f(v, fmt: str = ".3g", unit: str = "") -> str:
+def figure(v, fmt: str = ".3g", unit: str = "") -> str:
+    """One figure as printed: ``-`` for none, a float in ``fmt``, with its ``unit``."""
     if v is None:
         return "-"
     if isinstance(v, float):
@@ -32,15 +33,15 @@ def _unsettled(m: dict) -> str:
 
 def tracking_line(m: dict) -> str:
     if m.get("scenario") == "sine":
-        return (f"tracking  sine: error max {_f(m.get('tracking_error_max_pct'), '.3g', ' %')}"
-                f" / rms {_f(m.get('tracking_error_rms_pct'), '.3g', ' %')}, amplitude ratio "
-                f"{_f(m.get('amplitude_ratio'))}, phase lag {_f(m.get('phase_lag_deg'), '.3g', ' deg')}"
-                f"; max wire {_f(m.get('max_wire_temp_K'), '.1f', ' K')}")
+        return (f"tracking  sine: error max {figure(m.get('tracking_error_max_pct'), '.3g', ' %')}"
+                f" / rms {figure(m.get('tracking_error_rms_pct'), '.3g', ' %')}, amplitude ratio "
+                f"{figure(m.get('amplitude_ratio'))}, phase lag {figure(m.get('phase_lag_deg'), '.3g', ' deg')}"
+                f"; max wire {figure(m.get('max_wire_temp_K'), '.1f', ' K')}")
     return (f"tracking  rise {_ms(m.get('rise_time_s'))}, settling {_ms(m.get('settling_time_s'))}"
-            f", overshoot {_f(m.get('overshoot_pct'), '.3g', ' %')}, sse "
-            f"{_f(m.get('steady_state_error_deg'), '.3g', ' deg')}, disturbance peak "
-            f"{_f(m.get('disturbance_peak_deg'), '.3g', ' deg')}{_no_peak(m)}{_unsettled(m)}, max wire "
-            f"{_f(m.get('max_wire_temp_K'), '.1f', ' K')}")
+            f", overshoot {figure(m.get('overshoot_pct'), '.3g', ' %')}, sse "
+            f"{figure(m.get('steady_state_error_deg'), '.3g', ' deg')}, disturbance peak "
+            f"{figure(m.get('disturbance_peak_deg'), '.3g', ' deg')}{_no_peak(m)}{_unsettled(m)}, max wire "
+            f"{figure(m.get('max_wire_temp_K'), '.1f', ' K')}")
 
 
 def _no_peak(m: dict) -> str:
@@ -49,16 +50,17 @@ def _no_peak(m: dict) -> str:
     return " (no disturbance)" if m.get("disturbance_peak_deg") is None else ""
 
 
-def _lat(d: dict | None, name: str) -> str:
+def latency_text(d: dict | None, name: str) -> str:
+    """A latency summary (``LatencyRecorder.summary``: p50, p99, max in us, count) in words."""
     if not d or not d.get("count"):
         return f"{name} -"
-    return (f"{name} p50 {_f(d.get('p50_us'), '.0f')} / p99 {_f(d.get('p99_us'), '.0f')} / max "
-            f"{_f(d.get('max_us'), '.0f')} us (n = {d['count']})")
+    return (f"{name} p50 {figure(d.get('p50_us'), '.0f')} / p99 {figure(d.get('p99_us'), '.0f')} / max "
+            f"{figure(d.get('max_us'), '.0f')} us (n = {d['count']})")
 
 
 def verdict_lines(v: dict) -> list[str]:
     """The headline, then the failed checks it does not already say: each reason once."""
-    failed = [f"  FAIL {k}: {_f(c['value'])} (bound {_f(c['bound'])})"
+    failed = [f"  FAIL {k}: {figure(c['value'])} (bound {figure(c['bound'])})"
               for k, c in v["checks"].items() if not c["ok"]]
     if not v.get("interrupted"):
         failed = failed[1:]            # the first failed check is the headline's reason
@@ -78,10 +80,10 @@ def run_lines(out: dict) -> list[str]:
     ticks = lp["ticks"] or 0
     pct = 100.0 * lp["overruns"] / ticks if ticks else 0.0
     lines.append(f"loop      {report.plural(ticks, 'tick')}, stepped "
-                 f"{_f(out.get('stepped_pct'), '.1f', ' %')}, "
+                 f"{figure(out.get('stepped_pct'), '.1f', ' %')}, "
                  f"overruns {lp['overruns']} ({pct:.2g} %), without a report {lp['skipped']}; "
-                 + _lat(lp.get("response_us"), "report -> command sent"))
-    lines.append("latency   " + _lat(out.get("latency_us"), "round trip, report sent -> command "
+                 + latency_text(lp.get("response_us"), "report -> command sent"))
+    lines.append("latency   " + latency_text(out.get("latency_us"), "round trip, report sent -> command "
                                      "received (by the rig)"))
     lines.append(f"frames    controller sent {c['frames_sent']}, received {c['frames_received']}, "
                  f"rejected {c['frames_rejected']}, missed reports {c['missed_reports']}")
@@ -98,10 +100,10 @@ def run_lines(out: dict) -> list[str]:
     mem, rmem = out.get("memory") or {}, r.get("memory") or {}
     if mem:
         g = mem.get("rss_growth_after_first_minute_MB")
-        lines.append(f"memory    controller rss max {_f(mem.get('rss_max_MB'), '.0f')} MB"
-                     + (f", rig {_f(rmem.get('rss_max_MB'), '.0f')} MB" if rmem else "")
+        lines.append(f"memory    controller rss max {figure(mem.get('rss_max_MB'), '.0f')} MB"
+                     + (f", rig {figure(rmem.get('rss_max_MB'), '.0f')} MB" if rmem else "")
                      + ", growth after the first minute "
-                     + ("n/a (needs a run over 61 s)" if g is None else _f(g, '.2f', ' MB')))
+                     + ("n/a (needs a run over 61 s)" if g is None else figure(g, '.2f', ' MB')))
     lines.append(f"realtime  {lp.get('realtime', '-')}")
     if "trace" in out:
         t = out["trace"]

@@ -42,7 +42,7 @@ from drivers.protocol import load_protocol
 from hil.benchmarks.roundtrip import round_trips, start_peer, stop_peer, summary_us, udp_loopback_table, \
     wait_answered
 from firmware_model import dbc_frames
-from hil.app import report, summary, verdict as vd
+from hil.outcome import report, summary, verdict as vd
 from hil.bench import assembly
 from hil.measure.cyclictest import run_cyclictest, unavailable_reason
 from hil.measure.timing_stats import LatencyRecorder, pooled_ratio_interval, safe_ratio
@@ -263,7 +263,7 @@ def run(args, cfg, bench: str) -> int:
         v.note("goals not judged: --max-ratio R judges the round trip")
     else:
         v.add("round_trip_ratio_p50", ratio is not None and ratio <= args.max_ratio, ratio,
-              f"<= {args.max_ratio:g}", f"the round-trip ratio p50 {summary._f(ratio)} is above "
+              f"<= {args.max_ratio:g}", f"the round-trip ratio p50 {summary.figure(ratio)} is above "
               f"--max-ratio {args.max_ratio:g}" + ("" if iv is None else
                                                    f" (95 % interval {iv[0]:.3g}-{iv[1]:.3g})")
               if ratio is not None else "no round-trip ratio: a side has no samples",
@@ -277,7 +277,7 @@ def run(args, cfg, bench: str) -> int:
                                                                f"sma-hil latency: {os.path.basename(bench)} "
                                                                f"on {out['bus']}, {args.seconds:g} s of each")))
                if w[1]]
-    # the verdict first, then the files (hil/app/report.py, deliver)
+    # the verdict first, then the files (hil/outcome/report.py, deliver)
     return report.deliver(_lines(out, args, br.rt_desc, ct), writers, vd.exit_status(stop.signal, v))
 
 
@@ -293,7 +293,7 @@ def _against_goal(iv) -> str:
 def _by_block(blocks, listed: int = 12) -> str:
     """Each block's p50, or with more than ``listed`` blocks their range and quartiles (the
     JSON has every block)."""
-    f, p50 = summary._f, [h["p50_us"] for h in blocks if h["p50_us"] is not None]
+    f, p50 = summary.figure, [h["p50_us"] for h in blocks if h["p50_us"] is not None]
     if len(blocks) <= listed or not p50:
         return "p50 by block " + " / ".join(f(h["p50_us"]) for h in blocks)
     q1, q2, q3 = np.percentile(p50, (25, 50, 75))
@@ -302,7 +302,7 @@ def _by_block(blocks, listed: int = 12) -> str:
 
 
 def _lines(out, args, rt_desc, ct) -> list[str]:
-    f, lat = summary._f, summary._lat
+    f, lat = summary.figure, summary.latency_text
     udp = out["udp_loopback_raw_echo_round_trip_us"]
     iv = out["round_trip_ratio_p50_interval95"]
     interval = "-" if iv is None else f"{f(iv[0])}-{f(iv[1])}"
@@ -338,8 +338,8 @@ def _lines(out, args, rt_desc, ct) -> list[str]:
 
 def latency_figure(raw_ns, e2e_ns, lateness_ns, ct, title: str):
     """The round trips (raw echo, bridge) and the loop's lateness (with cyclictest's p99):
-    log axes reaching each largest sample, p50 / p99 / max marked (``hil.app.plot``)."""
-    from hil.app import plot
+    log axes reaching each largest sample, p50 / p99 / max marked (``hil.outcome.plot``)."""
+    from hil.outcome import plot
     fig = plot.new_figure(10.5, 6.5)
     ax = fig.subplots(2, 1, squeeze=False)[:, 0]
     us = (lambda a: np.asarray(a, dtype=float) / 1e3)
@@ -360,5 +360,5 @@ def latency_figure(raw_ns, e2e_ns, lateness_ns, ct, title: str):
 
 
 def _plot(path, raw, e2e, lateness, ct, title: str) -> None:
-    from hil.app import plot
+    from hil.outcome import plot
     plot.save(latency_figure(raw, e2e, lateness, ct, title), path)

@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from firmware_model.dbc_facts import ControllerFault
-from hil.app import report, summary, verdict as vd
+from hil.outcome import report, summary, verdict as vd
 from hil.physics.jit import njit
 from hil.physics.plant import advance
 
@@ -112,7 +112,7 @@ def run(args, cfg, bench: str) -> int:
     }
     writers = [("--json", args.json, lambda: report.write_json(
         args.json, dict(rows, bench=bench, verdict=v.as_dict())))] if args.json else []
-    # the verdict first, then the file (hil/app/report.py, deliver)
+    # the verdict first, then the file (hil/outcome/report.py, deliver)
     return report.deliver([*summary.verdict_lines(v.as_dict()),
                            report.table(rows, f"plant benchmark ({bench})")], writers,
                           vd.exit_status(None, v))

@@ -4,7 +4,7 @@ when there is one, the end-to-end latency when it was measured.
 
 Drawn with matplotlib's object API on an Agg canvas (no pyplot, no screen, no global
 state): ``run_figure`` returns the Figure, ``plot_run`` saves it; the helpers below are
-the house style every plot of the project uses (``hil.app.latency``, ``hil.campaign.plots``,
+the house style every plot of the project uses (``hil.benchmarks.latency``, ``hil.campaign.plots``,
 ``hil.testing.report``):
 
 - legends outside the data, right of their axes (``legend_outside``): a legend inside
@@ -34,8 +34,8 @@ def new_figure(width_in: float, height_in: float):
 
 
 def save(fig, path: str, dpi: int = 110) -> str:
-    """``fig`` written to ``path`` atomically, through the checked writer (hil/app/outputs.py)."""
-    from hil.app.outputs import savefig
+    """``fig`` written to ``path`` atomically, through the checked writer (hil/outcome/outputs.py)."""
+    from hil.outcome.outputs import savefig
     savefig(fig, path, dpi=dpi)
     return path
 
