@@ -132,7 +132,7 @@ class Codec:
             "_pack": struct.Struct(fmt).pack, "_unpack": struct.Struct(fmt).unpack,
             "_struct_error": struct.error, "_from_bytes": int.from_bytes,
             "_swap": lambda x: int.from_bytes(x.to_bytes(self.length, "big"), "little"),
-            "_range": self._range_error, "_wrong_length": self._length_error,
+            "_range": self._range_error, "_wrong_length": self.length_error,
             "_to_raw": [sig.conversion.numeric_scaled_to_raw for sig in msg.signals],
         }
         exec(compile(source, f"<codec {self.name}>", "exec"), env)
@@ -155,7 +155,7 @@ class Codec:
         return RangeError(f"{self.name}.{s.name} = {value} outside its range "
                           f"[{s.minimum}, {s.maximum}] {s.unit}".rstrip())
 
-    def _length_error(self, n: int) -> WrongLengthError:
+    def length_error(self, n: int) -> WrongLengthError:
         return WrongLengthError(f"{self.name} (0x{self.frame_id:03x}): {n} data bytes, "
                                 f"expected {self.length}")
 

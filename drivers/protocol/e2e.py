@@ -163,7 +163,7 @@ class E2EReceiver:
         counts = self.counts
         if len(data) != self._len:
             counts.wrong_length += 1
-            raise self.codec._length_error(len(data))
+            raise self.codec.length_error(len(data))
         crc = 0xFF
         for b in data[1:]:
             crc = _T[crc ^ b]

@@ -82,6 +82,11 @@ def _operator_facts(cfg: BenchConfig) -> _OperatorFacts:
     return facts
 
 
+def forget_operator_facts() -> None:
+    """Empty the cache of ``_operator_facts`` (a measurement of the cold design)."""
+    _FACTS.clear()
+
+
 def affine_bounds(cfg: BenchConfig) -> AffineBounds:
     """The operator's bounds (eqs. 8-10), cached (``_operator_facts``)."""
     return _operator_facts(cfg).bounds

@@ -43,7 +43,8 @@ def main() -> None:
     rows = {
         "config.load (read, parse, validate)": med(lambda: config.load(path, sets), a.n),
         "campaign load (parsed once per batch)": med(lambda: engine.load_sample(bench_file, raw, sets), a.n),
-        "design, bounds cache cold": med(lambda: (build._FACTS.clear(), build.law_design(cfg)), max(10, a.n // 10)),
+        "design, bounds cache cold": med(lambda: (build.forget_operator_facts(), build.law_design(cfg)),
+                                         max(10, a.n // 10)),
         "design, bounds cache warm": med(lambda: build.law_design(cfg), a.n),
         "plant + encoder + supervisor": med(lambda: (build.plant(cfg), build.encoder(cfg, 1e-3),
                                                      build.supervisor(cfg)), a.n),
