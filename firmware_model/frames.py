@@ -6,7 +6,7 @@ would do it.
 Why: in the bridge, the Python protocol path (check, decode, encode, two CRCs over 7
 bytes each) cost more than the compiled tick itself on a cold cache (docs/realtime.md,
 "The bridge's own cost").  The codec is generated from the DBC (``dbc_frames``, by
-``drivers/gen_frames.py``); the E2E rules are ``drivers.e2e``'s, and tests/test_frames.py
+``drivers/tools/gen_frames.py``); the E2E rules are ``drivers.protocol.e2e``'s, and tests/test_frames.py
 holds both forms (compiled, and this source run as Python) against it and against cantools.
 
 ``report_in`` only *accepts*: a frame that is exactly right (length, CRC, the counter one
@@ -20,12 +20,12 @@ from __future__ import annotations
 import numpy as np
 
 from firmware_model import dbc_frames as db
-from firmware_model.firmware import firmware_update
+from firmware_model.sliding_mode import firmware_tick
 from firmware_model.jit import njit
 
 
 def _crc8_table(poly: int) -> np.ndarray:
-    """drivers.e2e's table once more: the firmware imports nothing of the drivers (an MCU
+    """drivers.protocol.e2e's table once more: the firmware imports nothing of the drivers (an MCU
     has neither cantools nor python-can); tests/test_frames.py checks the two CRCs agree."""
     table = np.zeros(256, dtype=np.int64)
     for byte in range(256):
@@ -35,6 +35,10 @@ def _crc8_table(poly: int) -> np.ndarray:
         table[byte] = crc
     return table
 
+
+# the compiled tick ``command_out`` runs: a firmware whose law declares this one
+# (``Firmware.compiled_tick``) can take this path
+TICK = firmware_tick
 
 CRC8H2F = _crc8_table(0x2F)         # AUTOSAR Crc_CalculateCRC8H2F's polynomial
 
@@ -83,8 +87,8 @@ def command_out(s, r, f, i, w, rx, tx, counter, fresh, age, e2e, temp_pos, temp_
     into ``tx`` with ``counter`` and the CRC.  Returns the state after the tick, or -1 if a
     duty could not be encoded (then ``tx`` is untouched and the caller's checked encode
     says why)."""
-    st, duty_pos, duty_neg = firmware_update(s, r, f, i, w, fresh, age, e2e, rx[RX_ANGLE],
-                                             rx[RX_RATE], temp_pos, temp_neg)
+    st, duty_pos, duty_neg = firmware_tick(s, r, f, i, w, fresh, age, e2e, rx[RX_ANGLE],
+                                           rx[RX_RATE], temp_pos, temp_neg)
     if db.encode_HeaterCommand(tx, 0.0, float(counter), rx[RX_SEQ], duty_pos, duty_neg) >= 0:
         return -1
     tx[0] = p02_crc(tx, db.HeaterCommand_LEN, db.HeaterCommand_DATA_ID)

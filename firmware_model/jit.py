@@ -140,27 +140,33 @@ def _place_cache() -> None:
             numba.config.CACHE_DIR = place
 
 
-def _cached(fn):
-    """``numba.njit(cache=True, ...)(fn)``; when numba finds no place for the cache, in
-    :func:`private_cache_dir`, else uncached (once said on stderr)."""
-    options = dict(nogil=True, _nrt=False)
-    _place_cache()
+def _with_cache(fn, options):
+    """``numba.njit(cache=True)``, or None when numba has no place for the cache."""
     try:
         return numba.njit(cache=True, **options)(fn)
     except RuntimeError as err:
         if "no locator available" not in str(err):
             raise
+    return None
+
+
+def _cached(fn):
+    """``numba.njit(cache=True, ...)(fn)``; when numba finds no place for the cache, in
+    :func:`private_cache_dir`, else uncached (once said on stderr)."""
+    options = dict(nogil=True, _nrt=False)
+    _place_cache()
+    compiled = _with_cache(fn, options)
+    if compiled is not None:
+        return compiled
     if not _FALLBACK["tried"]:
         _FALLBACK["tried"] = True
         place = private_cache_dir()
         if place is not None:
             numba.config.CACHE_DIR = place
     if numba.config.CACHE_DIR:
-        try:
-            return numba.njit(cache=True, **options)(fn)
-        except RuntimeError as err:
-            if "no locator available" not in str(err):
-                raise
+        compiled = _with_cache(fn, options)
+        if compiled is not None:
+            return compiled
     if not _FALLBACK["notice"]:
         _FALLBACK["notice"] = True
         print("sma-hil: numba has nowhere to cache compiled code (the source tree, your home "
@@ -270,7 +276,7 @@ def entry_point(fn, *args):
 
     Why: a 1 kHz loop runs each compiled call after a millisecond asleep, on cold caches,
     where the dispatch (typing every argument, looking up the specialisation) costs more
-    than the call's work.  One run of ``python scripts/bridge_cost.py dispatch``, cold
+    than the call's work.  One run of ``python -m hil.benchmarks.bridge_cost dispatch``, cold
     p50: report_in 16.0 -> 9.5 us, command_out 18.1 -> 10.6 us (hot: 0.39 -> 0.16 and
     0.60 -> 0.44 us).
 

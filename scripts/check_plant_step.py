@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 from drivers.errors import ConfigError  # noqa: E402
 from hil.app.compare import cases, law_overrides  # noqa: E402
-from hil.bench import build, config  # noqa: E402
+from hil.bench import build, checks, config  # noqa: E402
 
 DEFAULT = ["paper_setpoint", "paper_sine_10hz", "paper_sine_10hz_fast_wire"]
 TOL = {"rise_time_s": "tick", "settling_time_s": "tick", "overshoot_pct": 0.5,
@@ -53,7 +53,7 @@ def main(argv=None) -> int:
     ap.add_argument("--law", help="run this registered law (its defaults) instead of the bench's")
     ap.add_argument("--perturb", type=float, default=1e-3, help="relative (default %(default)s)")
     args = ap.parse_args(argv)
-    from hil.runtime import offline
+    from hil.bench import assembly
     try:
         steps = sorted({float(x) for x in args.steps.split(",")}, reverse=True)
         cfgs, names = {}, []
@@ -64,7 +64,7 @@ def main(argv=None) -> int:
             for dt in steps:
                 cfg = config.load(c.bench, list(c.overrides) + law + args.set
                                   + [f"sim.plant_dt_s={dt!r}"])
-                build.plant_substeps(cfg)               # the step must divide the period
+                checks.check_offline(cfg)               # the step must divide the period
                 cfgs[c.scenario, dt] = cfg
             base = cfgs[c.scenario, steps[0]]
             for sign in (1, -1):
@@ -79,7 +79,7 @@ def main(argv=None) -> int:
         return 2
     lines, moved = [], []
     for b in names:
-        figs = {x: offline.simulate(cfgs[b, x]).metrics for x in steps + [1, -1]}
+        figs = {x: assembly.simulate(cfgs[b, x]).metrics for x in steps + [1, -1]}
         tick = build.controller_dt(cfgs[b, steps[0]])
         lines.append(f"{b}  (controller period {tick * 1e3:g} ms)")
         for k, tol in TOL.items():

@@ -1,5 +1,5 @@
 """The firmware's frames in compiled form (firmware_model/frames.py, its codec generated
-into firmware_model/dbc_frames.py by drivers/gen_frames.py) against the Python protocol
+into firmware_model/dbc_frames.py by drivers/tools/gen_frames.py) against the Python protocol
 path, which tests/test_protocol_codec.py and tests/test_protocol_e2e.py hold against
 cantools: the same bytes, values, refusals and counters.  Each generated function is run
 compiled and as its Python source (``py_func``), both against the same reference."""
@@ -16,16 +16,15 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from drivers import gen_frames
-from drivers.codec import Codec
+from drivers.tools import gen_frames
+from drivers.protocol.codec import Codec
 from drivers.errors import ConfigError, ProtocolError, RangeError
 from drivers.protocol import load_protocol
 from firmware_model import dbc_frames, frames
 from firmware_model.jit import entry_point
+from hil.bench import assembly
 from hil.bench import build, config
-from hil.nodes.controller import ControllerNode
-from hil.nodes.rig import RigNode
-from hil.runtime.loops import run_lockstep
+from hil.runtime.lockstep import run_lockstep
 
 ROOT = Path(__file__).resolve().parents[1]
 PROTO = load_protocol()
@@ -67,7 +66,7 @@ CASE_IDS = [f"{name}-{'compiled' if i % 2 == 0 else 'python'}" for i, (name, _, 
 
 def test_the_checked_in_module_is_what_the_generator_makes_of_the_dbc():
     assert gen_frames.TARGET.read_text() == gen_frames.render(PROTO), \
-        "firmware_model/dbc_frames.py is out of date: run python -m drivers.gen_frames"
+        "firmware_model/dbc_frames.py is out of date: run python -m drivers.tools.gen_frames"
     assert dbc_frames.FINGERPRINT == gen_frames.fingerprint(PROTO)
 
 
@@ -236,8 +235,8 @@ def _lockstep(compiled: bool, duration_s: float = 0.4):
     ch = uuid.uuid4().hex
     rb, cb, spy = (can.Bus(interface="virtual", channel=ch) for _ in range(3))
     try:
-        rig = RigNode(cfg, PROTO, rb)
-        ctl = ControllerNode(cfg, PROTO, cb, compiled_frames=compiled)
+        rig = assembly.rig_node(cfg, PROTO, assembly.send_port(rb))
+        ctl = assembly.controller_node(cfg, PROTO, assembly.send_port(cb), compiled_frames=compiled)
         run_lockstep(rig, ctl, rb, cb, duration_s)
         sent = []
         while (m := spy.recv(0)) is not None:
@@ -263,7 +262,7 @@ def test_a_bad_report_on_the_compiled_path_is_counted_as_the_checked_path_counts
     ch = uuid.uuid4().hex
     cb = can.Bus(interface="virtual", channel=ch)
     try:
-        ctl = ControllerNode(cfg, PROTO, cb)
+        ctl = assembly.controller_node(cfg, PROTO, assembly.send_port(cb))
         snd = PROTO.sender("EncoderReport")
 
         def report(data):
@@ -289,7 +288,8 @@ def test_the_controller_calls_both_frames_without_the_dispatch_and_a_bytes_paylo
     decoded the same."""
     cb = can.Bus(interface="virtual", channel=uuid.uuid4().hex)
     try:
-        ctl = ControllerNode(config.load(ROOT / "bench_configs" / "virtual_rig.toml"), PROTO, cb)
+        ctl = assembly.controller_node(config.load(ROOT / "bench_configs" / "virtual_rig.toml"),
+                                       PROTO, assembly.send_port(cb))
         for fn, held in ((frames.report_in, ctl._report_in), (frames.command_out, ctl._command_out)):
             assert held is not fn and type(held).__name__ == "builtin_function_or_method"
         snd = PROTO.sender("EncoderReport")

@@ -26,7 +26,7 @@ CTRL_IDS = {HC.frame_id, PROTO.codec("ControllerStatus").frame_id}
 def bench(tmp_path):
     """virtual_rig.toml on a named sma_local channel of its own (the rig and the controller
     started as two commands share it; the sniffer joins it after the bench holds it)."""
-    from drivers.local_dir import unique_channel
+    from drivers.transports.local_dir import unique_channel
     channel = unique_channel("e2e")
     text = (ROOT / "bench_configs" / "virtual_rig.toml").read_text()
     old = '# channel = "mybench"'
@@ -96,7 +96,7 @@ def test_closed_loop_between_processes_reaches_the_setpoint_as_offline(bench, tm
     machine's latency, so the median of three runs is compared (shared, noisy machines)."""
     import statistics
     from hil.bench import config
-    from hil.runtime import offline as sim
+    from hil.bench import assembly as sim
     cfg, _ = bench
     runs = []
     for i in range(3):

@@ -15,16 +15,16 @@ import numpy as np
 import pytest
 
 from firmware_model.sliding_mode import SlidingModeLaw
-from hil.app.sim_cmd import sim_verdict
+from hil.outcome.verdict import sim_verdict
 from hil.bench import benches, build, config
-from hil.runtime import offline as sim
+from hil.bench import assembly as sim
 
 REST = config.load(benches.resolve("paper_rest"))
 COUNT_RAD = 2 * math.pi / REST.sensor.counts_per_rev
 
 
 def law():
-    return SlidingModeLaw(build.bench(REST).gains)
+    return SlidingModeLaw(build.law_design(REST).gains)
 
 
 @pytest.mark.parametrize("theta, omega", [(0.05, 0.0), (-0.05, 0.0), (0.0, 30.0),
@@ -71,18 +71,18 @@ def test_a_run_shortened_below_its_benchs_scenario_judges_no_acceptance_bound_an
     (``--duration``) cannot meet or miss them fairly, so they are not judged and the
     headline says so; at the bench's length or longer they are judged, and a figure
     missing there (never settled) fails its bound."""
-    from hil.app import verdict as vd
+    from hil.outcome import verdict as vd
     from hil.bench import benches, config
     from hil.measure.metrics import tracking_metrics
     bench = benches.resolve("paper_rest")
     short = config.load(bench, ["scenario.duration_s=0.5"])
-    assert config.shortened(short) == (0.5, 2.0)
-    assert config.shortened(config.load(bench)) is None
-    assert config.shortened(config.load(bench, ["scenario.duration_s=5"])) is None
+    assert short.shortened() == (0.5, 2.0)
+    assert config.load(bench).shortened() is None
+    assert config.load(bench, ["scenario.duration_s=5"]).shortened() is None
     t = np.arange(0, 0.5, 1e-3)
     m = tracking_metrics(t, np.zeros_like(t), np.zeros_like(t), kind="setpoint")
     v = vd.Verdict("offline simulation")
-    vd.check_acceptance(v, short.acceptance, m, config.shortened(short))
+    vd.check_acceptance(v, short.acceptance, m, short.shortened())
     assert v.checks == [] and "2 acceptance bounds not judged: the record (0.5 s) is " \
         "shorter than the bench's scenario (2 s)" in v.judged()
     v = vd.Verdict("offline simulation")

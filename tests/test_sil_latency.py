@@ -1,10 +1,10 @@
-"""sma-hil latency's C echo (hil/sil/c_echo.py), beside the raw python-can echo, and the
+"""sma-hil latency's C echo (hil/benchmarks/c_echo.py), beside the raw python-can echo, and the
 bridge's blocks against the C rig."""
 import json
 import subprocess
 import sys
 
-from hil.sil import c_echo
+from hil.benchmarks import c_echo
 
 BENCH = "bench_configs/virtual_rig.toml"
 

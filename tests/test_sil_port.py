@@ -15,9 +15,9 @@ from pathlib import Path
 import can
 import pytest
 
-from drivers.bus import BusConfig
+from drivers.transports.bus import BusConfig
 from drivers.errors import ConfigError
-from drivers.local_dir import unique_channel
+from drivers.transports.local_dir import unique_channel
 from drivers.protocol import load_protocol
 from firmware_model.dbc_facts import RigFault, RigState
 from hil.app import fault_process

@@ -1,4 +1,4 @@
-"""The fault matrix's rig-side rows (hil/sil/rig_rows.py): every row against the C rig,
+"""The fault matrix's rig-side rows (hil/app/fault_rig_rows.py): every row against the C rig,
 the same rows' oracles against the Python rig, each oracle failing when what it checks is
 not so, and `sma-hil faults` with the C rig saying which lock-step rows cannot apply."""
 import math
@@ -8,7 +8,7 @@ import pytest
 
 from hil.app import faults_cmd, fault_matrix as fm
 from hil.bench import config
-from hil.sil import rig_rows as rr
+from hil.app import fault_rig_rows as rr
 
 BENCH = "bench_configs/virtual_rig.toml"
 PY_ROWS = ("controller_silent", "both_duties", "heater_stuck_on", "corrupted")

@@ -4,7 +4,8 @@ without printf escapes, sim --quiet, the DBC's temperature unit."""
 import pytest
 
 from drivers.protocol import load_protocol
-from hil.app import cli, report, summary
+from hil.app import cli
+from hil.outcome import report, summary
 from hil.app.fault_matrix import Row
 from hil.app.faults_cmd import table_lines
 
@@ -56,8 +57,8 @@ def test_help_has_no_printf_escapes(capsys):
 def test_sim_quiet_prints_only_what_did_not_hold(capsys):
     assert cli.main(["sim", "paper_setpoint", "--quiet", "--duration", "0.05"]) == 0
     assert capsys.readouterr().out == ""
-    assert cli.main(["sim", "paper_rest", "--quiet", "--duration", "1.0",
-                     "--set", 'controller.law="relay"']) == 1       # heats at rest
+    # at the bench's own length (a shorter run judges no acceptance bound): heats at rest
+    assert cli.main(["sim", "paper_rest", "--quiet", "--set", 'controller.law="relay"']) == 1
     assert capsys.readouterr().out.startswith("NOT HELD: offline simulation")
 
 

@@ -2,7 +2,7 @@
 
 Each row names the one fault it must latch (``expect``: ``controller:NAME``,
 ``rig:NAME``, or ``""`` for "no fault at all") and passes only when that is what
-latched: the root fault of the two sides (``hil.app.verdict.root_fault``: the rig's
+latched: the root fault of the two sides (``hil.outcome.verdict.root_fault``: the rig's
 CTRL_FAULT after a controller fault, or the controller's RIG_FAULT after a rig latch,
 are consequences, not second faults).  Besides, in every row: no wire past its limit
 (+1 K, one tick), no heater on while the rig is not armed, every frame counted is in
@@ -16,20 +16,17 @@ the rig's clock drifting) run real processes on the bench's bus (``hil.app.fault
 from __future__ import annotations
 
 import dataclasses
-import uuid
 from dataclasses import dataclass
 
-import can
 import numpy as np
 
 from drivers.protocol import load_protocol
 from firmware_model import supervisor as sv
-from hil.app import verdict as vd
-from hil.nodes.controller import ControllerNode
-from hil.nodes.faults import Fault, FaultClock, FaultyBus
-from hil.runtime.loops import run_lockstep
 from firmware_model.dbc_facts import ControllerFault, RigFault
-from hil.nodes.rig import LATCHED_OFF, RigNode
+from hil.outcome import verdict as vd
+from hil.bench import assembly
+from hil.nodes.faults import Fault
+from hil.nodes.rig import LATCHED_OFF
 
 START, RUN_S, LAT_NS = 0.2, 0.6, 100_000
 RECOVERY_S = 0.5
@@ -106,19 +103,14 @@ def _cfg(base):
 
 def run_lockstep_fault(base, fault: Fault, expected: str, expect: str) -> Row:
     cfg = _cfg(base)
-    proto = load_protocol()
-    ch = uuid.uuid4().hex
-    inner, cb = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
-    clock = FaultClock()
-    rb = FaultyBus(inner, [fault], clock, proto)
     rec = _Recorder()
-    rig = RigNode(cfg, proto, rb, faults=[fault], fault_clock=clock)
-    ctl = ControllerNode(cfg, proto, cb, trace=rec)
+    ls = assembly.lockstep(cfg, load_protocol(), faults=[fault], trace=rec)
+    rig, ctl = ls.rig, ls.ctl
     end = fault.start_s + fault.duration_s
     seen = {"rig_t": None, "ctl_t": None, "rearmed": None}
 
     def on_period(t):
-        ts = rig._t_s(t)
+        ts = rig.t_s(t)
         if seen["rig_t"] is None and rig.first_fault and ts >= 0:
             seen["rig_t"] = ts
         if seen["ctl_t"] is None and ctl.first_fault and ts >= 0:
@@ -131,19 +123,17 @@ def run_lockstep_fault(base, fault: Fault, expected: str, expect: str) -> Row:
             seen["rearmed"] = ts
         elif rig.state == LATCHED_OFF and ctl.state == sv.RUNNING and seen["rearmed"] is None \
                 and not rig.relay_open:
-            ctl.sup.disarm()                # the rig latched alone: re-arm through IDLE
+            ctl.fw.disarm()                 # the rig latched alone: re-arm through IDLE
             ctl.arm()
             seen["rearmed"] = ts
     try:
-        run_lockstep(rig, ctl, rb, cb, RUN_S + RECOVERY_S, LAT_NS, on_period=on_period,
-                     shutdown=False)
+        ls.run(RUN_S + RECOVERY_S, on_period=on_period, shutdown=False)
         return _row(cfg, fault, expected, expect, rig, ctl, rec, seen)
     finally:
-        rb.shutdown()
-        cb.shutdown()
+        ls.close()
 
 
-def _one_period_of_heat(cfg, fault) -> float:
+def one_period_of_heat(cfg, fault) -> float:
     """How far past its limit a wire may get with a rig that works: the rig reads it once
     a period, so by one period of the fastest heating there (full duty, plus an injected
     driver's extra power) less the cooling at the limit; at least 1 K."""
@@ -179,7 +169,7 @@ def _row(cfg, fault, expected, expect, rig, ctl, rec, seen) -> Row:
     problems = []
     if root != expect:
         problems.append(f"latched {why}, expected {expect or 'no fault'}")
-    if peak >= cfg.thermal.temp_limit_K + _one_period_of_heat(cfg, fault):
+    if peak >= cfg.thermal.temp_limit_K + one_period_of_heat(cfg, fault):
         problems.append(f"peak wire temperature {peak:.1f} K past the limit")
     if rig.heater_on_after_timeout:
         problems.append("a heater was on while the rig was not armed")

@@ -26,13 +26,14 @@ import subprocess
 import sys
 import time
 
-from drivers.bus import claim
+from drivers.transports.bus import claim
 from drivers.errors import SmaHilError
 from drivers.protocol import load_protocol
 from firmware_model import supervisor as sv
-from hil.app import verdict as vd
-from hil.app.report import plural
+from hil.outcome import verdict as vd
+from hil.outcome.report import plural
 from hil.app.fault_matrix import Row
+from hil.bench.benches import SHARED_MACHINE_SETTINGS
 from hil.nodes.faults import Fault
 from hil.nodes.rig import ARMED as RIG_ARMED
 from hil.measure.runqueue import RunQueueWatch, machine_late
@@ -44,10 +45,8 @@ STALL_FAULTS = {"OVERRUN", "ENCODER_TIMEOUT", "CMD_TIMEOUT", "CTRL_STATUS_TIMEOU
                 "RIG_STATUS_TIMEOUT"}
 DRIFT_S, DRIFT_PPM = 10.0, (200.0, -200.0)
 # the drift rows measure the controller's phase tracking, not this shared machine's
-# stalls: like the soak (docs/realtime.md), they widen the timeouts a >20 ms stall of
-# either process would trip; the rig's temperature latch and the observer are unchanged
-DRIFT_SETTINGS = ("rig.command_timeout_s=0.1", "rig.ctrl_status_timeout_s=0.2",
-                  "safety.rig_status_timeout_s=0.2", "runner.watchdog_s=0.05")
+# stalls: like the soak (docs/realtime.md), they widen the timeouts
+DRIFT_SETTINGS = SHARED_MACHINE_SETTINGS
 # a "burst": more than 1 % of reports missed, or more in a row than the longest stall of
 # either process this machine kind has shown (22 ms in an hour's soak: docs/realtime.md)
 DRIFT_P99_RATIO, DRIFT_MAX_MISSED_PCT, DRIFT_MAX_MISSED_IN_A_ROW = 1.5, 1.0, 25
@@ -97,7 +96,7 @@ def _settled(bus_cfg, timeout_s: float = 30.0, settle_s: float = 0.5) -> bool:
     """Listen on the bench's bus until the controller drives a heater, then ``settle_s``
     more.  False if, by then, either side had latched a fault (ControllerStatus FAULT,
     RigStatus not ARMED)."""
-    from drivers.bus import open_bus, recv
+    from drivers.transports.bus import open_bus, recv
     proto = load_protocol()
     hc, cs, rs = (proto.codec(n) for n in ("HeaterCommand", "ControllerStatus", "RigStatus"))
     i_p, i_n = hc.signals.index("duty_pos"), hc.signals.index("duty_neg")
@@ -131,7 +130,7 @@ def killed_row(bench, cfg, fault: Fault, expected: str, expect: str, extra=()) -
                 row.observed += (f" (attempt {attempt} of {PROCESS_ATTEMPTS}: the loop latched "
                                  f"on its own before the kill in the earlier ones: {'; '.join(earlier)})")
             return row
-        why = _machine_stalled(row, cfg, watch)
+        why = machine_stalled(row, cfg, watch)
         if why is None:
             return Row(fault.kind, "-", expected, expect, "-", None, f"the loop latched {row or 'a fault'} "
                        "on its own before the kill, and no process of it was held back by the "
@@ -144,7 +143,7 @@ def killed_row(bench, cfg, fault: Fault, expected: str, expect: str, extra=()) -
                ["never settled"])
 
 
-def _machine_stalled(root: str, cfg, watch) -> str | None:
+def machine_stalled(root: str, cfg, watch) -> str | None:
     """Why a loop that latched ``root`` on its own reads as the machine's stall: a timing
     fault, and a process held back at least its timeout (hil/measure/runqueue.py); None
     otherwise (the row then fails: a retry must not hide a slow bridge)."""
@@ -252,7 +251,7 @@ def _drift_attempts(bench, ppm, extra) -> dict:
             d = _drift_run(bench, ppm, extra)
         root, _ = vd.root_fault(d["controller"]["controller_first_fault"],
                                 (d.get("rig") or {}).get("rig_first_fault"))
-        why = _machine_stalled(root or "", cfg, watch) if root else None
+        why = machine_stalled(root or "", cfg, watch) if root else None
         if why is None or len(latched) >= PROCESS_ATTEMPTS - 1:
             break
         latched.append(why)

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from hil.app import fault_matrix as fm, fault_process as fp, report, verdict as vd
+from hil.app import fault_matrix as fm, fault_process as fp
+from hil.outcome import report, verdict as vd
 from hil.nodes.faults import BUS_KINDS
 from hil.runtime.loops import StopFlag
 
@@ -16,7 +17,7 @@ def run(args, base, bench: str) -> int:
     rows = []
     extra = [a for o in args.set or () for a in ("--set", o)]
     if base.rig.implementation == "c-sil":      # the C rig: real processes only
-        from hil.sil import rig_rows
+        from hil.app import fault_rig_rows as rig_rows
         rows = [rig_rows.not_applicable(f, e, x, C_SIL_LOCKSTEP[f.kind in BUS_KINDS])
                 for f, e, x in fm.ROWS]
         rows += rig_rows.run_rows(bench, base, extra, stop)
@@ -38,7 +39,7 @@ def run(args, base, bench: str) -> int:
               f"{r.fault} ({r.direction}): {'; '.join(r.problems)}")
     out = {"bench": bench, "verdict": v.as_dict(), "rows": [dataclasses.asdict(r) for r in rows]}
     writers = [("--json", args.json, lambda: report.write_json(args.json, out))] if args.json else []
-    # the verdict first, then the file (hil/app/report.py, deliver)
+    # the verdict first, then the file (hil/outcome/report.py, deliver)
     return report.deliver([v.headline(), *_lines(rows)], writers, vd.exit_status(stop.signal, v))
 
 

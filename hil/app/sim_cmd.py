@@ -9,8 +9,8 @@ import dataclasses
 
 
 from firmware_model.dbc_facts import ControllerFault as F, ControllerState as S
-from hil.app import report, summary, verdict as vd
-from hil.bench import config
+from hil.outcome import report, summary, verdict as vd
+from hil.outcome.verdict import sim_verdict
 
 
 def design_rows(b) -> dict:
@@ -26,21 +26,6 @@ def design_rows(b) -> dict:
     }
 
 
-def sim_verdict(cfg, m: dict, expect, what: str = "offline simulation") -> vd.Verdict:
-    """An offline run's verdict: its latched fault (or the expected one) and the bench's
-    acceptance bounds; `sma-hil compare` judges each of its runs with it too."""
-    v = vd.Verdict(what)
-    fault = F(m["supervisor_first_fault"]).name
-    if expect is not None and expect.side == "rig":
-        v.add("expected_fault", False, "offline: no rig", str(expect),
-              f"{expect} cannot latch offline (there is no rig MCU in sma-hil sim)")
-    else:
-        vd.check_faults(v, fault, None, expect)
-    if expect is None:
-        vd.check_acceptance(v, cfg.acceptance, m, config.shortened(cfg))
-    return v
-
-
 def hold_line(cfg, m: dict) -> str | None:
     """How the flap held over the record's last second (a set-point run of >= 1 s)."""
     pp = m.get("hold_peak_to_peak_deg")
@@ -52,16 +37,16 @@ def hold_line(cfg, m: dict) -> str | None:
 
 
 def cmd_sim(args, cfg, bench: str) -> int:
-    from hil.runtime import offline as sim
+    from hil.bench import assembly
     expect = vd.expected_fault(args.expect_fault)
-    res = sim.simulate(cfg)
+    res = assembly.simulate(cfg)
     m = dict(res.metrics)
     v = sim_verdict(cfg, m, expect)
-    d = res.bench.design
+    d = res.law_design.design
     lines = summary.verdict_lines(v.as_dict())
     lines.append(f"bench     {bench}: {cfg.description}" if cfg.description else f"bench     {bench}")
     if d is not None:                      # the paper's law: its design, eqs. (20)-(35)
-        g = res.bench.gains
+        g = res.law_design.gains
         lines.append(f"design    U/b1 {d.U_over_b1:.4g}, eps {g.epsilon_rad_s:.4g} rad/s, (31) "
                      f"{'satisfied' if not d.violations else 'VIOLATED'}, ultimate bound (35) "
                      f"{d.ultimate_bound:.4g}" + (f"; {len(d.violations) + len(d.notes)} notes "
@@ -85,10 +70,10 @@ def cmd_sim(args, cfg, bench: str) -> int:
         m[key] = enum(m[key]).name
     out = dict(m, bench=bench, verdict=v.as_dict(),
                design=None if d is None else dataclasses.asdict(d),
-               affine_bounds=None if d is None else dataclasses.asdict(res.bench.bounds))
+               affine_bounds=None if d is None else dataclasses.asdict(res.law_design.bounds))
 
     def plot():
-        from hil.app import plot
+        from hil.outcome import plot
         plot.plot_run(res.series, args.plot, title=cfg.description or bench)
     writers = [w for w in (("--json", args.json, lambda: report.write_json(args.json, out)),
                            ("--csv", args.csv, lambda: report.write_csv(args.csv, res.series)),

@@ -30,7 +30,7 @@ import sys
 import threading
 import time
 
-from drivers.bus import open_bus, recv, send_frame
+from drivers.transports.bus import open_bus, recv, send_frame
 from drivers.errors import SmaHilError, TransportError
 from drivers.protocol import load_protocol
 from firmware_model.dbc_facts import CYCLE_S, OperatorAction, ReferenceMode
@@ -188,7 +188,7 @@ class Agent:
             self.quitting = True
 
     def _record(self, path: str | None) -> None:
-        from hil.measure.trace import Trace
+        from hil.outcome.trace import Trace
         if self.trace is not None:
             t, self.trace = self.trace, None
             t.close()

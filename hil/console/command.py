@@ -16,7 +16,7 @@ import signal
 import time
 
 from drivers.errors import ConfigError
-from hil.app import summary, verdict as vd
+from hil.outcome import summary, verdict as vd
 
 SIGNALS = {"interrupted": signal.SIGINT}
 ORDERLY_RC = (0, 1, 128 + signal.SIGTERM, 128 + signal.SIGINT, 128 + signal.SIGHUP)
@@ -35,8 +35,8 @@ def build(args, cfg, bench: str):
     """The session and its app, nothing started yet (the app's mount launches it)."""
     _textual()
     from hil.console.app import ConsoleApp
-    from hil.console.session import Session
-    session = Session(args, cfg, bench)
+    from hil.console.session import ConsoleSession
+    session = ConsoleSession(args, cfg, bench)
     return session, ConsoleApp(session, args.record_dir)
 
 
@@ -114,7 +114,7 @@ def finish(session, app, end: dict, result, signum, seconds: float):
     if c:
         lines.append(f"bridge    ticks {c['controller_ticks']}, stepped {c['firmware_steps']}, "
                      f"missed reports {c['missed_reports']}; "
-                     + summary._lat(c["loop"]["lateness"], "lateness"))
+                     + summary.latency_text(c["loop"]["lateness"], "lateness"))
     return v, lines
 
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import can
 
-from drivers.e2e import p02_crc
+from drivers.protocol.e2e import p02_crc
 from drivers.errors import ConfigError, TransportError, UnknownIdError
 
 BUS_KINDS = {
@@ -124,21 +124,6 @@ def parse(text: str, where: str = "--fault") -> Fault:
         msg = str(err) if "allowed" in str(err) else f"{err}; kinds: {', '.join(KINDS)}"
         raise ConfigError(where, text, f"{msg}; form: kind@start+duration"
                           "[:to_rig|to_controller][=magnitude]") from err
-
-
-def check_injectable(cfg, specs) -> tuple[Fault, ...]:
-    """The bench's [[faults]] and ``--fault`` specs, which a rig can inject."""
-    faults = tuple(cfg.faults) + tuple(parse(f) for f in specs or ())
-    for f in faults:
-        if f.kind in PROCESS_KINDS:
-            raise ConfigError(cfg.path, f.kind, "process faults are run by `sma-hil faults`, "
-                              "not injected into a rig")
-        if f.kind in BUS_KINDS and cfg.rig.implementation == "c-sil":
-            raise ConfigError(cfg.path, f.kind, "bus faults are injected by the Python rig's "
-                              "bus wrapper; the C rig's links are its firmware's own "
-                              '(rig.implementation = "c-sil"): its hardware faults are '
-                              + ", ".join(RIG_KINDS))
-    return faults
 
 
 def from_tables(rows, path: str) -> tuple[Fault, ...]:

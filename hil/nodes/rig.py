@@ -13,13 +13,15 @@ the bus wrapper (``FaultyBus``, whose time this node sets each period through it
 """
 from __future__ import annotations
 
+import operator
+from dataclasses import dataclass
+
 from firmware_model.dbc_facts import RANGE, ControllerState, RigFault, RigState
-from hil.bench.config import BenchConfig
 from hil.measure.series import DEFAULT_CAPACITY, SeriesBuffer
 from hil.measure.timing_stats import LatencyRecorder
 from hil.nodes.base import NodeBase
 from hil.nodes.rig_hw import SimulatedRig
-from hil.nodes.rig_mcu import RigLimits, RigMcu
+from hil.nodes.rig_mcu import RigMcu
 
 DISARMED, ARMED, LATCHED_OFF = RigState
 (F_NONE, F_CMD_TIMEOUT, F_BOTH_DUTIES, F_OVERTEMP, F_CTRL_STATUS_TIMEOUT,
@@ -31,24 +33,28 @@ RATE_LO, RATE_HI, _ = RANGE["EncoderReport.rate"]
 TEMP_LO, TEMP_HI, _ = RANGE["RigStatus.temp_pos"]
 
 
+@dataclass(frozen=True)
+class RigParts:
+    """What the virtual rig is made of, assembled from the bench (``hil.bench.assembly``)."""
+    mcu: RigMcu                   # the MCU's safety logic, with the bench's limits
+    hardware: SimulatedRig        # the plant behind the heaters, the encoder, the faults
+    rate_Hz: float                # rig.rate_Hz (the hardware's period is this one's)
+    counter_tolerance: int        # rig.counter_tolerance
+    status_period_s: float        # rig.status_period_s
+
+
 class RigNode(NodeBase):
     RECEIVES = {"HeaterCommand": ("crc", "counter", "echo", "duty_pos", "duty_neg"),
                 "ControllerStatus": ("crc", "counter", "state", "fault_code")}
     SENDS = ("EncoderReport", "RigStatus")
 
-    def __init__(self, cfg: BenchConfig, protocol, bus, series_capacity: int = DEFAULT_CAPACITY,
-                 faults=None, fault_clock=None):
-        super().__init__(protocol, bus, cfg.rig.counter_tolerance)
-        faults = cfg.faults if faults is None else faults
-        self.cfg = cfg
-        r = cfg.rig
-        self.period_ns = int(round(1e9 / r.rate_Hz))
-        self.mcu = RigMcu(RigLimits(int(r.command_timeout_s * 1e9),
-                                    int(r.ctrl_status_timeout_s * 1e9),
-                                    int(r.max_command_age_s * 1e9), cfg.thermal.temp_limit_K))
-        self.hw = SimulatedRig(cfg, self.period_ns, faults)
+    def __init__(self, parts: RigParts, protocol, send, series_capacity: int = DEFAULT_CAPACITY,
+                 fault_clock=None):
+        super().__init__(protocol, send, parts.counter_tolerance)
+        self.mcu, self.hw = parts.mcu, parts.hardware
+        self.period_ns = self.hw.period_ns
         self.fault_clock = fault_clock
-        self.status_every = max(1, int(round(r.status_period_s * r.rate_Hz)))
+        self.status_every = max(1, int(round(parts.status_period_s * parts.rate_Hz)))
         self.sent_at_ns = [0] * 256       # Python ints: the latency recorder takes ints
         self.latency = LatencyRecorder()
         self.series = SeriesBuffer(SERIES, series_capacity)
@@ -57,21 +63,8 @@ class RigNode(NodeBase):
         self._report, self._sample_ns = None, 0     # the last measure(): report, time
         self._heater_id = protocol.codec("HeaterCommand").frame_id
 
-    # the MCU's state, read by the loops, the fault matrix and the tests
-    state = property(lambda self: self.mcu.state)
-    fault = property(lambda self: self.mcu.fault)
-    first_fault = property(lambda self: self.mcu.first_fault)
-    relay_open = property(lambda self: self.mcu.relay_open)
-    duty_pos = property(lambda self: self.mcu.duty_pos)
-    duty_neg = property(lambda self: self.mcu.duty_neg)
-    last_status_ns = property(lambda self: self.mcu.last_status_ns)
-    last_cmd_ns = property(lambda self: self.mcu.last_cmd_ns)
-    stale_commands = property(lambda self: self.mcu.stale_commands)
-    heater_on_after_timeout = property(lambda self: self.mcu.heater_on_while_not_armed)
-    commands_applied = property(lambda self: self.mcu.commands_applied)
-    rejected_cmds = property(lambda self: self.mcu.rejected_cmds)
-
-    def _t_s(self, now_ns: int) -> float:
+    def t_s(self, now_ns: int) -> float:
+        """Scenario time (the first applied command is 0); -1 before it started."""
         return self.hw.t_s(now_ns)
 
     def _advance(self, now_ns: int) -> None:
@@ -166,3 +159,12 @@ class RigNode(NodeBase):
     def series_dict(self) -> dict:
         return self.series.as_dict()
 
+
+# the MCU's figures, read through the node (by the loops, the fault matrix, the tests):
+# node attribute -> RigMcu attribute
+MCU_FIGURES = {name: name for name in (
+    "state", "fault", "first_fault", "relay_open", "duty_pos", "duty_neg", "last_status_ns",
+    "last_cmd_ns", "stale_commands", "commands_applied", "rejected_cmds")}
+MCU_FIGURES["heater_on_after_timeout"] = "heater_on_while_not_armed"
+for _node_name, _mcu_name in MCU_FIGURES.items():
+    setattr(RigNode, _node_name, property(operator.attrgetter(f"mcu.{_mcu_name}")))

@@ -213,7 +213,7 @@ def config_args(cfg) -> list[str]:
 
 
 def link_args(bus) -> list[str]:
-    """The port's link for a bench's bus (``drivers.bus.BusConfig``)."""
+    """The port's link for a bench's bus (``drivers.transports.bus.BusConfig``)."""
     kw = dict(bus.kwargs)
     if bus.interface == "sma_local":
         return ["--bus", "sma_local", "--channel", str(bus.channel),

@@ -12,7 +12,7 @@ port then sends no EncoderReport, as the Python rig sends none).  Scenario time 
 the first command the firmware applied (its arrival, as the Python rig's ``start``).
 
 The pin socket lives in a directory of its own, ``pins-<pid>-<hex>``, in sma_local's
-private runtime directory (created 0700 and checked: ``drivers.local_dir``), named
+private runtime directory (created 0700 and checked: ``drivers.transports.local_dir``), named
 ``<pid>-0.sock``: left behind by a killed process, it is swept like a bus member's file
 (its pid gone and the connect refused).  The port's connection is taken only from this uid.
 """
@@ -27,7 +27,7 @@ import struct
 from types import SimpleNamespace
 
 from drivers.errors import SmaHilError, TransportError
-from drivers.local_dir import check_runtime_dir, open_private_dir
+from drivers.transports.local_dir import check_runtime_dir, open_private_dir
 from firmware_model.dbc_facts import RigFault, RigState
 from hil.measure.series import DEFAULT_CAPACITY, SeriesBuffer
 from hil.measure.timing_stats import LatencyRecorder
@@ -119,12 +119,11 @@ class PinRig:
     the plant's series.  Attribute names follow ``hil.nodes.rig.RigNode`` where the rig
     control channel and the live figures read them (``hil.nodes.rig_control``)."""
 
-    def __init__(self, cfg, faults=(), series_capacity: int = DEFAULT_CAPACITY):
-        r = cfg.rig
-        self.cfg = cfg
-        self.period_ns = int(round(1e9 / r.rate_Hz))
-        self.hw = SimulatedRig(cfg, self.period_ns, faults)
-        self.q = 2.0 * math.pi / cfg.sensor.counts_per_rev
+    def __init__(self, hw: SimulatedRig, counts_per_rev: int,
+                 series_capacity: int = DEFAULT_CAPACITY):
+        self.period_ns = hw.period_ns
+        self.hw = hw                    # the bench's, with its faults (hil.bench.assembly)
+        self.q = 2.0 * math.pi / counts_per_rev
         self.duty = (0.0, 0.0)
         self.relay = False
         self.set_ns = None              # when the duties held now were set

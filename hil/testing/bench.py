@@ -22,11 +22,11 @@ import time
 
 import can
 
-from drivers.bus import send_frame
+from drivers.transports.bus import send_frame
 from drivers.errors import SmaHilError
 from drivers.protocol import load_protocol
-from hil.bench import benches, config as bench_config
-from hil.nodes.faults import PROCESS_KINDS, Fault, check_injectable, parse
+from hil.bench import benches, checks, config as bench_config
+from hil.nodes.faults import PROCESS_KINDS, Fault, parse
 from hil.testing.signals import SignalStore, TraceFile
 from hil.testing.spec import BenchSpec, InjectedFault, check_spec
 
@@ -73,8 +73,8 @@ class Bench:
         self.bench_path = benches.resolve(spec.bench)
         cfg = bench_config.load(self.bench_path, spec.overrides)
         # both modes answer every report; only the wall clock has a round trip to fit
-        bench_config.check_realtime(cfg, wall_clock=self.mode != "lockstep")
-        check_injectable(cfg, ())
+        checks.check_realtime(cfg, wall_clock=self.mode != "lockstep")
+        checks.injectable_faults(cfg)
         self.config = cfg
         self.controller = spec.controller
         self.virtual_rig = spec.rig == "virtual"
@@ -290,12 +290,12 @@ class Bench:
     def assert_acceptance(self) -> dict:
         """The bench file's ``[acceptance]`` bounds against :meth:`metrics`; returns them."""
         __tracebackhide__ = True
-        from hil.app.verdict import Verdict, check_acceptance
+        from hil.outcome.verdict import Verdict, check_acceptance
         if not self.config.acceptance:
             raise ValueError(f"{self.bench_path} has no [acceptance] table: nothing to check")
         m = self.metrics()
         v = Verdict("acceptance")
-        check_acceptance(v, self.config.acceptance, m, bench_config.shortened(self.config))
+        check_acceptance(v, self.config.acceptance, m, self.config.shortened())
         if not v.held:
             raise AssertionError("sma_bench: [acceptance] not met: " + "; ".join(v.reasons)
                                  + f"\n  {self.state_line()}")

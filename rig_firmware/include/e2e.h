@@ -1,5 +1,5 @@
 /* End-to-end protection: AUTOSAR E2E profile 2 layout, CRC-8H2F and the alive counter,
- * as drivers/e2e.py and docs/protocol.md ("End-to-end protection") define them.
+ * as drivers/protocol/e2e.py and docs/protocol.md ("End-to-end protection") define them.
  *
  * byte 0: CRC-8H2F (poly 0x2F, init 0xFF, xor-out 0xFF) over bytes 1..len-1 and then the
  * message's DataID; byte 1 bits 0..3: the counter, +1 per frame, 15 wraps to 0.

@@ -1,4 +1,4 @@
-/* The serial wire format, exactly as drivers/cobs.py (the sma_serial bus) frames it:
+/* The serial wire format, exactly as drivers/transports/cobs.py (the sma_serial bus) frames it:
  *
  *     COBS( id_lo id_hi | len | data[len] | crc_lo crc_hi )  0x00
  *

@@ -1,5 +1,5 @@
 /* sma_local, the project's private bus (docs/bus.md), joined as a member the way
- * drivers/local_bus.py joins it, so the C rig runs on any machine without root or a CAN
+ * drivers/transports/local_bus.py joins it, so the C rig runs on any machine without root or a CAN
  * module:
  *
  * - the runtime directory: $SMA_HIL_BUS_DIR, else $XDG_RUNTIME_DIR/sma-hil-bus when that
@@ -14,7 +14,7 @@
  *   hello on every connection made (pid in the ID field, n in data[0:4]);
  * - members that join later are accepted (also before each send, so a frame sent after
  *   their open reaches them), their uid checked, at most 64 peers;
- * - records of exactly 16 bytes (drivers/local_wire.py); anything else is dropped and
+ * - records of exactly 16 bytes (drivers/transports/local_wire.py); anything else is dropped and
  *   counted (link_rx_malformed), never fatal; a hello is taken only as an accepted
  *   connection's first record;
  * - sends never wait: a peer whose queue is full misses the frame (link_tx_dropped); a
@@ -261,7 +261,7 @@ static void send_on(int i, const uint8_t *r)
     }
 }
 
-/* one record, checked field by field against drivers/local_wire.py's table */
+/* one record, checked field by field against drivers/transports/local_wire.py's table */
 static void parse(peer_t *p, const uint8_t *r, ssize_t n)
 {
     bool first = p->first;
