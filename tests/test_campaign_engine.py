@@ -40,9 +40,15 @@ def test_a_sample_that_ran_carries_its_figures_and_verdict():
     assert row["status"] == "ok" and row["error"] is None
     for k in SCALARS:
         assert row[k] == (None if ref[k] is None else float(ref[k])), k
-    # the overshoot bound of 20 % is below this loop's ~30 %: not held, and why
-    assert row["held"] is False and row["failed_check"] == "overshoot_pct"
-    assert row["reason"].startswith("overshoot_pct ") and "above its bound 20" in row["reason"]
+    # a sample shorter than the bench's scenario (0.12 s of 0.3 s) is judged as sma-hil sim
+    # judges its reproducing command: faults only, and its reason says the bounds were not
+    assert row["held"] is True and row["failed_check"] is None
+    assert "acceptance bound" in row["reason"] and "not judged" in row["reason"], row["reason"]
+    # at the bench's own length the overshoot bound of 20 % is below this loop's ~30 %:
+    # not held, and why
+    full = engine.run_sample(bench_file, raw, SETS[1:])
+    assert full["held"] is False and full["failed_check"] == "overshoot_pct"
+    assert full["reason"].startswith("overshoot_pct ") and "above its bound 20" in full["reason"]
     assert row["supervisor_first_fault"] == "NONE"
     assert all(row[k] > 0 for k in engine.TIMING_COLUMNS)
 

@@ -25,13 +25,13 @@ import time
 
 from drivers.transports.bus import claim
 from drivers.errors import ConfigError, SmaHilError
-from hil.outcome import summary, verdict as vd
-from hil.outcome.report import deliver, write_json
+from hil.app import rig_cmd
+from hil.outcome import verdict as vd
 from hil.bench import assembly
 from hil.bench.checks import injectable_faults
 from hil.nodes.faults import BUS_KINDS
 from hil.runtime.loops import CONTROL_PERIOD_S, Memory, StopFlag
-from hil.runtime.rigproc import PARENT_DIED, die_with_parent, orphaned, remove_run_dir
+from hil.runtime.rigproc import PARENT_DIED, die_with_parent, orphaned
 from hil.runtime.rtsetup import RealtimeRequest, restore
 from hil.sil import firmware
 from hil.sil.plant_proc import PinRig, PinServer, serve_one
@@ -111,7 +111,7 @@ def port_argv(cfg, exe: str, pins_path: str, no_rt: bool) -> list[str]:
 def cmd_rig(args, cfg, bench: str) -> int:
     faults = injectable_faults(cfg, args.fault)
     if args.parent_pid is not None and not die_with_parent(args.parent_pid):
-        _orphan_cleanup(args)
+        rig_cmd.orphan_cleanup(args)
         return vd.EXIT_NOT_HELD
     exe = firmware.binary(quiet=args.quiet)
     bus_cfg, _ = claim(cfg.bus, join=args.join)
@@ -155,7 +155,7 @@ def cmd_rig(args, cfg, bench: str) -> int:
             restore(rt)
         pins.close()
     if stop.signal == PARENT_DIED or orphaned(args.parent_pid):
-        _orphan_cleanup(args)
+        rig_cmd.orphan_cleanup(args)
         return vd.EXIT_NOT_HELD
     return _report(args, cfg, bench, rig, port, stop, ended, died, mem)
 
@@ -220,48 +220,16 @@ def _report(args, cfg, bench, rig, port, stop, ended, died, mem) -> int:
         print(f"sma-hil rig: {died}", file=sys.stderr, flush=True)
         sys.stdout.flush()
         os._exit(vd.EXIT_NOT_HELD)
-    v = vd.Verdict("C rig firmware (c-sil)", interrupted=vd.signal_name(stop.signal))
-    st = rig.stats()
-    v.add("fault", st["rig_first_fault"] == "NONE", st["rig_first_fault"], "NONE",
-          f"rig fault latched: {st['rig_first_fault']}")
-    v.add("heater_on_while_not_armed", st["heater_on_while_not_armed"] == 0,
-          st["heater_on_while_not_armed"], 0)
-    fw = st["firmware"]
-    loop = {"period_us": rig.period_ns / 1e3, "ticks": st["rig_ticks"],
+    fw = rig.c
+    loop = {"period_us": rig.period_ns / 1e3, "ticks": fw["iterations"],
             "skipped": fw["skipped_periods"], "overruns": fw["overruns"],
             "lateness": rig.lateness.summary()}
-    out = dict(st, loop=loop, ended=ended, memory=mem.summary(),
-               realtime=port.ready_line.split("; ", 1)[-1] if port else "off",
-               verdict=v.as_dict())
-    lines = [] if args.quiet else summary.verdict_lines(out["verdict"]) + [
-        f"rig       {bench} (C firmware, c-sil) on {cfg.bus.describe()}; ended: {ended}",
-        f"state     {st['rig_state']} (first fault {st['rig_first_fault']}), commands "
-        f"applied {st['commands_applied']}, timeouts {st['command_timeouts']}",
-        f"frames    sent {st['frames_sent']}, received {st['frames_received']}, rejected "
-        f"{st['frames_rejected']}, stale commands refused {st['stale_commands_refused']}",
-        "latency   " + summary.latency_text(st["latency_us"], "report -> command, firmware clock")]
-    if args.verbose:
-        lines.append(summary.verbose(out, "C rig firmware"))
-    writers = [w for w in (
-        ("--json", args.json, lambda: write_json(args.json, out)),
-        ("--series", args.series, lambda: _write_series(args.series, rig))) if w[1]]
-    return deliver(lines, writers, vd.exit_status(stop.signal, v))
-
-
-def _write_series(path: str, rig) -> None:
-    import numpy as np
-    from hil.outcome.outputs import replacing
-    with replacing(path, binary=True) as f:
-        np.savez(f, latency_ns=rig.latency.values_ns(), **rig.series_dict())
-
-
-def _orphan_cleanup(args) -> None:
-    if args.workdir:
-        remove_run_dir(args.workdir)
-    try:
-        print("sma-hil rig: the parent process died; exiting", file=sys.stderr, flush=True)
-    except OSError:
-        pass
+    return rig_cmd.outcome(
+        args, rig, stop, dict(loop=loop, ended=ended, memory=mem.summary(),
+                              realtime=port.ready_line.split("; ", 1)[-1] if port else "off"),
+        title="C rig firmware (c-sil)",
+        where=f"{bench} (C firmware, c-sil) on {cfg.bus.describe()}",
+        latency_what="report -> command, firmware clock")
 
 
 class PinFaults:

@@ -24,14 +24,11 @@ from hil.runtime.session import Session
 
 
 def cmd_rig(args, cfg, bench: str) -> int:
-    if cfg.rig.implementation == "c-sil":        # the C firmware behind the same pins
-        from hil.app import c_rig_cmd as rig_sil
-        return rig_sil.cmd_rig(args, cfg, bench)
     from hil.bench.checks import injectable_faults
     from hil.nodes.faults import BUS_KINDS, FaultClock, FaultyBus
     faults = injectable_faults(cfg, args.fault)
     if args.parent_pid is not None and not die_with_parent(args.parent_pid):
-        _orphan_cleanup(args)
+        orphan_cleanup(args)
         return vd.EXIT_NOT_HELD
     proto = load_protocol()
     with Session(cfg.bus, join=args.join) as s:
@@ -83,38 +80,46 @@ def cmd_rig(args, cfg, bench: str) -> int:
             sched = run_rig(node, s.bus, clock, stop, args.duration, on_start=ready, watch=watch,
                             control=control)
     if stop.signal == PARENT_DIED or orphaned(args.parent_pid):   # PDEATHSIG, or watch()
-        _orphan_cleanup(args)             # nobody will read the results
+        orphan_cleanup(args)             # nobody will read the results
         return vd.EXIT_NOT_HELD
-    v = vd.Verdict("virtual rig", interrupted=vd.signal_name(stop.signal))
+    return outcome(args, node, stop, dict(loop=sched.stats(), ended=sched.ended,
+                                          memory=mem.summary(), realtime=s.realtime_text()),
+                   title="virtual rig", where=f"{bench} on {cfg.bus.describe()}",
+                   latency_what="report -> command")
+
+
+def outcome(args, node, stop, figures: dict, title: str, where: str, latency_what: str) -> int:
+    """Either rig's verdict, lines and files (the C rig's too: ``hil.app.c_rig_cmd``):
+    ``node`` has ``RigNode``'s ``stats()``, ``latency`` and ``series_dict()``."""
+    v = vd.Verdict(title, interrupted=vd.signal_name(stop.signal))
     st = node.stats()
     v.add("fault", st["rig_first_fault"] == "NONE", st["rig_first_fault"], "NONE",
           f"rig fault latched: {st['rig_first_fault']}")
     v.add("heater_on_while_not_armed", st["heater_on_while_not_armed"] == 0,
           st["heater_on_while_not_armed"], 0)
-    out = dict(st, loop=sched.stats(), ended=sched.ended, memory=mem.summary(),
-               realtime=s.realtime_text(), verdict=v.as_dict())
+    out = dict(st, **figures, verdict=v.as_dict())
     lines = [] if args.quiet else summary.verdict_lines(out["verdict"]) + [
-        f"rig       {bench} on {cfg.bus.describe()}; ended: {sched.ended}",
+        f"rig       {where}; ended: {figures['ended']}",
         f"state     {st['rig_state']} (first fault {st['rig_first_fault']}), commands "
         f"applied {st['commands_applied']}, timeouts {st['command_timeouts']}",
         f"frames    sent {st['frames_sent']}, received {st['frames_received']}, rejected "
         f"{st['frames_rejected']}, stale commands refused {st['stale_commands_refused']}",
-        "latency   " + summary.latency_text(st["latency_us"], "report -> command")]
+        "latency   " + summary.latency_text(st["latency_us"], latency_what)]
     if args.verbose:
-        lines.append(summary.verbose(out, "virtual rig"))
+        lines.append(summary.verbose(out, title))
     writers = [w for w in (
         ("--json", args.json, lambda: write_json(args.json, out)),
-        ("--series", args.series, lambda: _write_series(args.series, node))) if w[1]]
+        ("--series", args.series, lambda: write_series(args.series, node))) if w[1]]
     # the verdict first, then the files (hil/outcome/report.py, deliver)
     return deliver(lines, writers, vd.exit_status(stop.signal, v))
 
 
-def _write_series(path: str, node) -> None:
+def write_series(path: str, node) -> None:
     with replacing(path, binary=True) as f:
         np.savez(f, latency_ns=node.latency.values_ns(), **node.series_dict())
 
 
-def _orphan_cleanup(args) -> None:
+def orphan_cleanup(args) -> None:
     if args.workdir:
         remove_run_dir(args.workdir)
     try:

@@ -181,13 +181,19 @@ def load(path: str | Path, overrides: Iterable[str] = ()) -> BenchConfig:
     """The bench file, with ``overrides`` ("section.key=value", value in TOML syntax,
     e.g. from ``--set``) applied before validation: one check for file and command line."""
     p = Path(path)
-    raw = read_toml(p)
+    return from_raw(read_toml(p), str(p), overrides)
+
+
+def from_raw(raw: dict, path: str, overrides: Iterable[str] = ()) -> BenchConfig:
+    """``load`` from the file's tables already parsed (``raw``, changed in place: a
+    campaign passes a copy per sample); ``path`` locates a weights file and, with the
+    overrides, names the bench in errors."""
     scen = raw.get("scenario")
     own = scen.get("duration_s") if isinstance(scen, dict) else None
     overrides = list(overrides)
     for text in overrides:
-        apply_override(raw, str(p), text)
-    cfg = from_dict(raw, str(p) + "".join(f" --set {o}" for o in overrides), str(p))
+        apply_override(raw, path, text)
+    cfg = from_dict(raw, path + "".join(f" --set {o}" for o in overrides), path)
     if not (isinstance(own, (int, float)) and not isinstance(own, bool)):
         # the file has none (the schema's default applies), or the overrides' check above
         # already refused what it has

@@ -51,15 +51,11 @@ def parse_bench(bench: str) -> tuple[str, dict]:
 
 
 def load_sample(bench_file: str, raw: dict, overrides):
-    """``config.load(bench_file, overrides)`` from an already parsed file: the same --set
-    rule (``config.apply_override``), validation (``config.from_dict``) and path text (which
-    locates a weights file and names the overrides in errors).  A test holds the two equal."""
+    """``config.load(bench_file, overrides)`` from an already parsed file
+    (``config.from_raw`` on a copy: the same --set rule, validation and path text).  A
+    test holds the two equal."""
     from hil.bench import config
-    raw = copy.deepcopy(raw)
-    for o in overrides:
-        config.apply_override(raw, bench_file, o)
-    return config.from_dict(raw, bench_file + "".join(f" --set {o}" for o in overrides),
-                            bench_file)
+    return config.from_raw(copy.deepcopy(raw), bench_file, overrides)
 
 
 def run_sample(bench_file: str, raw: dict, overrides) -> dict:
@@ -84,6 +80,8 @@ def run_sample(bench_file: str, raw: dict, overrides) -> dict:
         row["time_loop_s"] = float(m["wall_time_s"])
         row["supervisor_first_fault"] = ControllerFault(m["supervisor_first_fault"]).name
         row["held"] = v.held
+        if v.held and v.not_judged:     # held, and what was not judged (a shortened scenario)
+            row["reason"] = v.not_judged[0]
         if not v.held:
             row["reason"] = v.reasons[0]
             row["failed_check"] = next(c.name for c in v.checks if not c.ok)

@@ -117,6 +117,13 @@ def compute(spec, cols: dict, acceptance: dict, command, timing: dict,
               group=f"the pass rate {100 * pr:.4g} % >= {100 * min_pass_rate:.4g} %")
     else:
         v.note(f"the pass rate {100 * pr:.4g} % not judged: --min-pass-rate judges it")
+    # a sample shorter than the bench's scenario is judged as `sma-hil sim` judges it (its
+    # reproducing command): faults only, its acceptance bounds not judged (engine's reason)
+    unjudged = sum(1 for h, r in zip(cols["held"], cols["reason"]) if h and r)
+    if unjudged:
+        v.note(f"{unjudged} of {n} samples held without their acceptance bounds judged "
+               "(shorter than the bench's scenario: the reason column says so)")
+    out["held_bounds_not_judged"] = unjudged
     out["verdict"] = v.as_dict()
 
     figures, worst, sens = {}, {}, {}

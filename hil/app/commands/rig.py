@@ -31,6 +31,10 @@ def add_parser(sub) -> None:
 
 def main(args) -> int:
     o.check_outputs(args, json="json", series="series")
-    bench, cfg = o.load_bench(args, realtime=True, starts_rig=True)   # its --duration is its own, not the scenario's
+    # its --duration is its own, not the scenario's
+    bench, cfg = o.load_bench(args, realtime=True, starts_rig=True)
+    if cfg.rig.implementation == "c-sil":        # the C firmware behind the same pins
+        from hil.app import c_rig_cmd
+        return c_rig_cmd.cmd_rig(args, cfg, bench)
     from hil.app import rig_cmd
     return rig_cmd.cmd_rig(args, cfg, bench)
