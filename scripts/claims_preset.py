@@ -145,7 +145,7 @@ def main(argv=None) -> int:
     r = rows[0]
     sets = sets_of(r["command"])
     base = benches.resolve(cs.BENCH)
-    from hil.runtime import offline
+    from hil.bench import assembly as offline     # assembly.simulate(cfg): the bench offline
     fig = cs.claims.FIGURE[args.claim]
     cl = cs.CLAIMS[args.claim]
     dt = config.load(base, sets).sim.plant_dt_s

@@ -21,7 +21,7 @@ SPEC = """
 bench = "paper_setpoint"
 samples = 40
 seed = 3
-set = ["scenario.duration_s=0.2"]
+set = ["scenario.duration_s=0.3"]   # the bench's own length: its bounds are judged
 [vary."thermal.cooling_rate_per_s"]
 dist = "normal"
 mean = 15.0

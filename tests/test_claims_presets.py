@@ -6,7 +6,7 @@ import pytest
 
 from hil.bench import benches, config
 from hil.measure import claims
-from hil.runtime import offline
+from hil.bench import assembly as offline     # assembly.simulate(cfg): the bench offline
 
 ROOT = Path(__file__).resolve().parent.parent
 PRESETS = {"claims_disturbance_20khz": ("disturbance", "r20000_d10us_f2000_s3_g4_a45_P15_k3850"),

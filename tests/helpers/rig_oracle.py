@@ -12,16 +12,16 @@ A step: ``Step(now_us, frames, counts, temp_mK, judge_us)`` with ``frames`` a li
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
-from unittest import mock
 
 import can
 
 from drivers.protocol import load_protocol
 from hil.bench import assembly
 from hil.bench import build
-from hil.nodes import rig as rig_module
+from hil.nodes.rig import RigNode
 from hil.nodes.faults import RigFaults
 from hil.nodes.rig_hw import SimulatedRig
 
@@ -91,8 +91,11 @@ class _RecordingBus:
 class PyRig:
     def __init__(self, cfg):
         self.bus = _RecordingBus()
-        with mock.patch.object(rig_module, "SimulatedRig", ScriptedHardware):
-            self.node = assembly.rig_node(cfg, load_protocol(), assembly.send_port(self.bus))
+        # the bench's own parts, the hardware replaced by the script's
+        parts = assembly.rig_parts(cfg)
+        hw = ScriptedHardware(cfg, parts.hardware.period_ns)
+        self.node = RigNode(dataclasses.replace(parts, hardware=hw), load_protocol(),
+                            assembly.send_port(self.bus))
         self.node.hw.mcu = self.node.mcu
 
     def step(self, st: Step) -> Outcome:
