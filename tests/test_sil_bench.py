@@ -99,7 +99,12 @@ def test_the_console_runs_the_c_rig(tmp_path):
                     await pilot.press("c")                  # a load-made timeout
                     await pilot.pause(0.5)
                 seen["angles"] = sniff.angles_since(time.monotonic() - 0.3)
-                seen["rig"] = app.rig_live             # the C rig's own live line
+                # the C rig's own live line, written once a second: the first one after
+                # arming (the flap reaches 10 deg within a second of it)
+                end = time.monotonic() + 3.0
+                while (app.rig_live or {}).get("state") != "ARMED" and time.monotonic() < end:
+                    await pilot.pause(0.1)
+                seen["rig"] = app.rig_live
             finally:
                 sniff.close()
             await pilot.press("q")
