@@ -91,6 +91,10 @@ def test_armed_from_the_bus_it_follows_reference_frames_then_a_stop_latches_heat
         n = len(op.duties)
         time.sleep(0.5)
         assert len(op.duties) > n and all(d == (0.0, 0.0) for d in op.duties[n:])
+        # the live line is written once a second: one after the stop (this run can be
+        # over within a second of the first)
+        wait_for(lambda: live and live[-1].get("fault") == "OPERATOR_STOP" and len(live) >= 2,
+                 5, f"a live line after the stop ({live[-1:]})")
         ctl.send_signal(2)
         ctl.wait(30)
         reader.join(10)
