@@ -91,6 +91,10 @@ def test_a_headline_without_groups_keeps_its_count_and_ungrouped_checks_are_coun
     v.add("stepped", True, 99.0, ">= 95 %", group="stepping")
     assert v.headline() == "HELD: fault matrix (2 other checks and stepping)"
     assert vd.Verdict("nothing").headline() == "HELD: nothing (0 checks passed)"
+    w = vd.Verdict("fault matrix")                   # what was not judged follows the count
+    w.add("a", True, 1, 1)
+    w.note("19 rows not applicable to this rig")
+    assert w.headline() == "HELD: fault matrix (1 check passed; 19 rows not applicable to this rig)"
 
 
 def test_run_summary_says_once_why_the_run_ended_and_does_not_call_a_dead_rig_external():

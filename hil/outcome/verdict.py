@@ -75,8 +75,8 @@ class Verdict:
         """The checks' groups in order ("faults and 2 acceptance bounds"), ungrouped ones
         counted; "N checks passed" when no check has a group and nothing is noted."""
         n = len(self.checks)
-        if not self.not_judged and not any(c.group for c in self.checks):
-            return f"{n} check{'' if n == 1 else 's'} passed"
+        if not any(c.group for c in self.checks):        # "17 checks passed; 19 rows ..."
+            return "; ".join([f"{n} check{'' if n == 1 else 's'} passed", *self.not_judged])
         counts: dict[str, int] = {}
         for c in self.checks:
             counts[c.group] = counts.get(c.group, 0) + 1

@@ -6,10 +6,14 @@ Each round runs the bench once with ``rig.implementation = "python"`` and once w
 ``"c-sil"`` (the order alternating from round to round, so a drift of this shared
 machine's load falls on both alike), and compares the medians over the rounds: rise
 time, steady-state error, disturbance peak, and the frames the two sides counted.  The
-bounds (``BOUNDS``) are the ones the C rig is held to; what a rig does differently by
-design is said beside each figure (the C firmware applies a command at its next tick,
-the Python rig the moment it arrives, docs/firmware.md).  The first line says whether
-every bound held and names the machine's load; exit status 0 when it did, 1 otherwise.
+bounds (``BOUNDS``) are the ones the C rig is held to (both rigs apply a command the
+moment it arrives; what the C rig does differently: docs/firmware.md).  The bench's
+default 0.3 s scenario ends 150 ms after its last disturbance window, still settling:
+its steady-state error is a transient's, and its rise falls on one step or the next of
+a relay-like staircase (docs/firmware.md, "Figures"); both move from run to run on
+either rig.  ``--set scenario.duration_s=1.0`` gives figures that settle.  The first line says
+whether every bound held and names the machine's load; exit status 0 when it did, 1
+otherwise.
 """
 from __future__ import annotations
 
