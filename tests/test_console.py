@@ -26,6 +26,8 @@ from drivers.protocol import load_protocol          # noqa: E402
 from hil.bench import benches, config               # noqa: E402
 from hil.console import command                     # noqa: E402
 from tests.helpers.procs import children               # noqa: E402
+from tests.helpers.stalls import rearm_on_stall        # noqa: E402
+from hil.measure.runqueue import RunQueueWatch        # noqa: E402
 
 PROTO = load_protocol()
 ENC = PROTO.codec("EncoderReport")
@@ -100,25 +102,29 @@ def test_arm_set_10_reach_it_estop_cuts_the_heaters_rearm_quit_leaves_no_process
             attempts = 0
             while True:
                 attempts += 1
-                await pilot.press("a")
-                if attempts == 1:
-                    await pilot.pause(0.6)             # at rest: the rig's kick, 0.05-0.15 s
-                    seen["before_setpoint"] = list(sniff.frames)
-                    await pilot.press("s", "1", "0", "enter")
-                t_set = time.monotonic()
-                end = t_set + 20
-                while time.monotonic() < end:
-                    a = sniff.angles_since(time.monotonic() - 0.5)
-                    if time.monotonic() - t_set > 1 and a and all(abs(x - 10) <= 0.5 for x in a):
-                        break
-                    if app.snap and app.snap["controller"]["state"] == "FAULT":
-                        break
-                    await pilot.pause(0.1)
+                with RunQueueWatch() as watch:
+                    await pilot.press("a")
+                    if attempts == 1:
+                        await pilot.pause(0.6)         # at rest: the rig's kick, 0.05-0.15 s
+                        seen["before_setpoint"] = list(sniff.frames)
+                        await pilot.press("s", "1", "0", "enter")
+                    t_set = time.monotonic()
+                    end = t_set + 20
+                    while time.monotonic() < end:
+                        a = sniff.angles_since(time.monotonic() - 0.5)
+                        if time.monotonic() - t_set > 1 and a and all(abs(x - 10) <= 0.5 for x in a):
+                            break
+                        if app.snap and app.snap["controller"]["state"] == "FAULT":
+                            break
+                        await pilot.pause(0.1)
                 st = app.snap["controller"]
                 if st["state"] == "RUNNING":
                     break
-                assert attempts < 3 and st["fault"] != "OPERATOR_STOP", (attempts, st)
-                await pilot.press("c")                          # a load-made timeout
+                # armed again only when the machine held the loop back as long as the
+                # timeout that latched (tests/helpers/stalls.py); else this is the failure
+                assert rearm_on_stall("the console's arming", attempts, st["fault"], watch,
+                                      SETS), (attempts, st)
+                await pilot.press("c")
                 await pilot.pause(0.5)
             seen["attempts"] = attempts
             a = sniff.angles_since(time.monotonic() - 0.5)
@@ -139,15 +145,19 @@ def test_arm_set_10_reach_it_estop_cuts_the_heaters_rearm_quit_leaves_no_process
             # c, a: the loop runs again on the set-point still sent, and heats: not the stop's
             await pilot.press("c")
             await until(pilot, lambda: app.snap["controller"]["state"] == "IDLE", 5, "cleared")
-            for attempt in range(3):
+            for attempt in range(1, 4):
                 m = len(sniff.frames)
-                await pilot.press("a")
-                await until(pilot, lambda: app.snap["controller"]["state"] in ("RUNNING", "FAULT")
-                            and any(nm == "HeaterCommand" and max(v[3], v[4]) > 0
-                                    for _, nm, v in sniff.frames[m:]), 10, "re-armed, heating")
-                if app.snap["controller"]["state"] == "RUNNING":
+                with RunQueueWatch() as watch:
+                    await pilot.press("a")
+                    await until(pilot, lambda: app.snap["controller"]["state"] in ("RUNNING", "FAULT")
+                                and any(nm == "HeaterCommand" and max(v[3], v[4]) > 0
+                                        for _, nm, v in sniff.frames[m:]), 10, "re-armed, heating")
+                st = app.snap["controller"]
+                if st["state"] == "RUNNING":
                     break
-                await pilot.press("c")                          # a load-made timeout
+                assert rearm_on_stall("the console's re-arming", attempt, st["fault"], watch,
+                                      SETS), (attempt, st)
+                await pilot.press("c")
                 await pilot.pause(0.5)
             await pilot.pause(1.0)                              # a second of heating commands
             seen["rearmed"] = app.snap["controller"]["state"]

@@ -22,11 +22,15 @@ import pytest
 pytest.importorskip("textual")
 
 from drivers.protocol import load_protocol          # noqa: E402
+from firmware_model.dbc_facts import ControllerFault  # noqa: E402
+from hil.measure.runqueue import RunQueueWatch      # noqa: E402
 from tests.helpers.procs import children
+from tests.helpers.stalls import rearm_on_stall
 
 ROOT = Path(__file__).resolve().parent.parent
 PROTO = load_protocol()
 HC = PROTO.codec("HeaterCommand")
+CS = PROTO.codec("ControllerStatus")
 
 
 class Terminal:
@@ -70,18 +74,22 @@ class Terminal:
 class Sniffer:
     def __init__(self, channel):
         self.channel, self.bus, self.cmds = channel, None, []
+        self.fault = "NONE"             # the controller's latest fault, from its status
         self.stop = False
         self.t = threading.Thread(target=self._run, daemon=True)
         self.t.start()
 
     def _run(self):
         i, j = HC.signals.index("duty_pos"), HC.signals.index("duty_neg")
+        k = CS.signals.index("fault_code")
         self.bus = can.Bus(interface="sma_local", channel=self.channel)
         while not self.stop:
             m = self.bus.recv(0.05)
             if m is not None and m.arbitration_id == HC.frame_id:
                 v = HC.decode(m.data)
                 self.cmds.append((time.monotonic(), v[i], v[j]))
+            elif m is not None and m.arbitration_id == CS.frame_id:
+                self.fault = ControllerFault(CS.decode(m.data)[k]).name
 
     def close(self):
         self.stop = True
@@ -120,22 +128,28 @@ def console():
 
 
 def heating(term, sniff):
-    """Arm and send 5 deg until the controller heats a wire.  A fault the loop latches on
-    its own under the machine's load (a timeout) is cleared and the arming retried, at
-    most 3 times."""
-    for attempt in range(3):
-        term.type("a")
-        time.sleep(0.5)
-        if attempt == 0:
-            for k in ("s", "5", "\r"):
-                term.type(k)
-                time.sleep(0.1)
-        try:
-            wait_for(lambda: any(p > 0 or n > 0 for _, p, n in sniff.cmds[-200:]), 10, "heating")
-            return
-        except AssertionError:
-            term.type("c")
+    """Arm and send 5 deg until the controller heats a wire.  A timeout the loop latches
+    on its own is cleared and the arming tried again only when the machine held a process
+    of the run back that long (tests/helpers/stalls.py), at most 3 times."""
+    for attempt in range(1, 4):
+        with RunQueueWatch() as watch:
+            term.type("a")
             time.sleep(0.5)
+            if attempt == 1:
+                for k in ("s", "5", "\r"):
+                    term.type(k)
+                    time.sleep(0.1)
+            try:
+                wait_for(lambda: any(p > 0 or n > 0 for _, p, n in sniff.cmds[-200:]), 10, "heating")
+                return
+            except AssertionError:
+                pass
+        if not rearm_on_stall("the console's arming", attempt, sniff.fault, watch,
+                              ["runner.cpu=-1", "runner.rig_cpu=-1"]):
+            raise AssertionError(f"the controller did not heat (attempt {attempt}; its "
+                                 f"fault {sniff.fault})")
+        term.type("c")
+        time.sleep(0.5)
     raise AssertionError("the controller never heated in 3 armings")
 
 

@@ -15,6 +15,8 @@ from drivers.errors import ConfigError
 from hil.bench import benches, config
 from hil.testing.plugin import open_bench
 from hil.testing.spec import BenchSpec
+from hil.measure.runqueue import RunQueueWatch
+from tests.helpers.stalls import rearm_on_stall
 from tests.test_testing_examples import EXAMPLE_TESTS, SHARED_MACHINE, copy_examples
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -84,19 +86,24 @@ def test_the_console_runs_the_c_rig(tmp_path):
             assert app.start_error is None, app.start_error
             sniff = Sniffer(session.channel)
             try:
-                for attempt in range(3):
-                    await pilot.press("a")
-                    if attempt == 0:
-                        await pilot.press("s", "1", "0", "enter")
-                    end = time.monotonic() + 20
-                    while time.monotonic() < end:
-                        a = sniff.angles_since(time.monotonic() - 0.3)
-                        if a and all(abs(x - 10) <= 1.0 for x in a):
-                            break
-                        await pilot.pause(0.1)
-                    if app.snap["controller"]["state"] == "RUNNING":
+                for attempt in range(1, 4):
+                    with RunQueueWatch() as watch:
+                        await pilot.press("a")
+                        if attempt == 1:
+                            await pilot.press("s", "1", "0", "enter")
+                        end = time.monotonic() + 20
+                        while time.monotonic() < end:
+                            a = sniff.angles_since(time.monotonic() - 0.3)
+                            if a and all(abs(x - 10) <= 1.0 for x in a):
+                                break
+                            await pilot.pause(0.1)
+                    st = app.snap["controller"]
+                    if st["state"] == "RUNNING":
                         break
-                    await pilot.press("c")                  # a load-made timeout
+                    # again only on the machine's evidence (tests/helpers/stalls.py)
+                    assert rearm_on_stall("the console's arming (C rig)", attempt, st["fault"],
+                                          watch, sets), (attempt, st)
+                    await pilot.press("c")
                     await pilot.pause(0.5)
                 seen["angles"] = sniff.angles_since(time.monotonic() - 0.3)
                 # the C rig's own live line, written once a second: the first one after

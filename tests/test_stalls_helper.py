@@ -189,3 +189,15 @@ def test_a_trace_stall_is_a_gap_of_a_periodic_frame_of_10_ms_or_more(tmp_path):
     assert why is not None and "15.0 ms" in str(why) and "c.log" in str(why)
     assert why.needed_s == 0.010                     # the machine must show a hold that long
     assert trace_stall(tmp_path / "missing.log") is None
+
+
+def test_a_console_arming_is_tried_again_only_on_a_timeout_the_machine_explains(recwarn, fake_watch):
+    # ENCODER_TIMEOUT latches on the default bench's 10 ms watchdog
+    fake_watch.hold_s = 0.012
+    assert stalls.rearm_on_stall("arming", 1, "ENCODER_TIMEOUT", FakeWatch()) is True
+    fake_watch.hold_s = 0.004                          # held back less than the timeout
+    assert stalls.rearm_on_stall("arming", 1, "ENCODER_TIMEOUT", FakeWatch()) is False
+    fake_watch.hold_s = 1.0                            # a fault that is not timing: never
+    for fault in ("OPERATOR_STOP", "RIG_FAULT", "OUT_OF_RANGE", "NONE"):
+        assert stalls.rearm_on_stall("arming", 1, fault, FakeWatch()) is False
+    assert stalls.rearm_on_stall("arming", 3, "ENCODER_TIMEOUT", FakeWatch()) is False   # attempts

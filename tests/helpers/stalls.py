@@ -137,6 +137,19 @@ def rerun_on_stall(run, out: Path, what: str, settings=()):
             return r
 
 
+def rearm_on_stall(what: str, attempt: int, fault: str, watch: RunQueueWatch,
+                   settings=()) -> bool:
+    """A console test's arming whose loop latched ``fault`` (a ControllerFault's or a
+    rig's name) on its own: arm again only when it is a timeout or an overrun and the
+    machine held a process of the run back that long while ``watch`` ran (:func:`again`);
+    any other fault, or no such hold, is the test's failure."""
+    name = fault.split(":")[-1]
+    if name not in TIMING_FAULTS:
+        return False
+    t = latched_timeout_s(name, _bench_config({}, settings))
+    return again(what, attempt, Stall(f"the loop latched {fault} on its own", t, t), watch)
+
+
 STALL_GAP_S = 0.010     # the default bench's report staleness: 10 periods of 1 ms
 
 
