@@ -74,7 +74,9 @@ import os, time
 os.sched_setaffinity(0, {0})
 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))    # a bench loop's kind of task
 print("ready", flush=True)
-end = time.monotonic() + 1.0         # or until the test kills it
+# until the test kills it (10 s at most): the hog's interpreter can take most of a second
+# to start on a loaded machine, and the victim must still be spinning when it runs
+end = time.monotonic() + 10.0
 while time.monotonic() < end:
     pass
 """
