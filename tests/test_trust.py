@@ -101,7 +101,7 @@ def test_a_fault_fails_the_run_unless_it_is_the_one_expected(tmp_path):
     (("run", "--set", "scenario.disturbance=[[0.1, 0.2, nan]]"), "scenario.disturbance[0]"),
     (("run", "--set", "scenario.disturbance=[[0.1, 0.2, 1e6]]"), "|force_N| <= 10 x"),
     (("run", "--set", "rig.rate_Hz=500"), "rig.rate_Hz"),
-    (("run", "--frobnicate"), "unrecognized arguments"),
+    (("run", "--frobnicate"), "sma-hil run: error: unrecognized arguments: --frobnicate (see sma-hil run --help)"),
 ])
 def test_bad_input_is_one_line_and_exit_2_before_any_work(tmp_path, args, what):
     t0 = time.monotonic()

@@ -12,6 +12,7 @@ module is imported only when it runs, so ``sma-hil --help`` is instant.
 """
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 
@@ -37,7 +38,11 @@ def build_parser() -> Parser:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    p = build_parser()
+    args, extra = p.parse_known_args(argv)
+    if extra:                       # said by the command's own parser: its usage, its --help
+        sub = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+        sub.choices[args.cmd].error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         rc = args.fn(args)
         sys.stdout.flush()          # a reader gone (| head) shows here, not at exit
