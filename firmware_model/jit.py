@@ -63,7 +63,7 @@ def _load_numba_without_scipy_blas() -> None:
 _FALLBACK = {"placed": False, "tried": False, "notice": False}
 
 
-def _safe_parent(path: str) -> bool:
+def safe_parent(path: str) -> bool:
     """Only this user (or root) can add, remove or rename entries of ``path``."""
     try:
         st = os.stat(path)
@@ -73,12 +73,12 @@ def _safe_parent(path: str) -> bool:
     return st.st_uid in (os.geteuid(), 0) and (not mode & 0o022 or bool(mode & 0o1000))
 
 
-def _own_dir(base: str, name: str) -> str | None:
+def own_dir(base: str, name: str) -> str | None:
     """``base/name``, created 0700 if missing, when it is a real directory of this user's
     with no group or other bits in a parent only this user (or root) can change; else
     None.  No ``stat`` module here: O_DIRECTORY | O_NOFOLLOW makes the open itself the
     "a real directory, not a link" check."""
-    if not _safe_parent(base):
+    if not safe_parent(base):
         return None
     path = os.path.join(base, name)
     try:
@@ -110,8 +110,8 @@ def user_cache_dir() -> str | None:
             os.makedirs(base, 0o700, exist_ok=True)
         except OSError:
             return None
-    top = _own_dir(base, "sma-hil")
-    return None if top is None else _own_dir(top, "numba")
+    top = own_dir(base, "sma-hil")
+    return None if top is None else own_dir(top, "numba")
 
 
 def private_cache_dir() -> str | None:
@@ -122,7 +122,7 @@ def private_cache_dir() -> str | None:
     places = [(xdg, "sma-hil-numba")] if xdg and os.path.isabs(xdg) else []
     places.append((os.environ.get("TMPDIR") or "/tmp", f"sma-hil-numba-{uid}"))
     for base, name in places:
-        path = _own_dir(base, name)
+        path = own_dir(base, name)
         if path is not None:
             return path
     return None

@@ -31,6 +31,8 @@ import tempfile
 from pathlib import Path
 
 from drivers.errors import ConfigError
+# this user's own directory, as numba's cache finds one (the same checks)
+from firmware_model.jit import own_dir, safe_parent
 
 ENV_TREE = "SMA_HIL_RIG_FIRMWARE"
 ENV_CACHE = "SMA_HIL_RIG_CACHE"      # a prepared cache (the SocketCAN VM's read-only one)
@@ -78,35 +80,6 @@ def source_hash(root: Path, cc: str) -> str:
     return h.hexdigest()[:16]
 
 
-def _safe_parent(path: str) -> bool:
-    """Only this user (or root) can add, remove or rename entries of ``path``."""
-    try:
-        st = os.stat(path)
-    except OSError:
-        return False
-    mode = st.st_mode & 0o7777
-    return st.st_uid in (os.geteuid(), 0) and (not mode & 0o022 or bool(mode & 0o1000))
-
-
-def _private(path: str) -> bool:
-    """``path`` is (made, if missing) a real directory of this uid, mode 0700."""
-    try:
-        os.mkdir(path, 0o700)
-    except FileExistsError:
-        pass
-    except OSError:
-        return False
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
-    except OSError:
-        return False
-    try:
-        st = os.fstat(fd)
-        return st.st_uid == os.geteuid() and not st.st_mode & 0o077
-    finally:
-        os.close(fd)
-
-
 def cache_dir() -> str:
     """The private build cache (module docstring); ConfigError when there is none."""
     uid = os.geteuid()
@@ -123,13 +96,14 @@ def cache_dir() -> str:
     places.append((os.environ.get("TMPDIR") or "/tmp", f"sma-hil-build-{uid}"))
     for parent, name in places:
         if parent == base and not os.path.isdir(parent) \
-                and _safe_parent(os.path.dirname(parent.rstrip("/")) or "/"):
+                and safe_parent(os.path.dirname(parent.rstrip("/")) or "/"):
             try:
                 os.mkdir(parent, 0o700)       # the XDG cache directory, made as the spec says
             except OSError:
                 pass
-        if _safe_parent(parent) and _private(os.path.join(parent, name)):
-            return os.path.join(parent, name)
+        path = own_dir(parent, name)
+        if path is not None:
+            return path
     raise ConfigError(KEY, "c-sil", "found no private directory to build the rig firmware in "
                       f"(tried {', '.join(os.path.join(p, n) for p, n in places)}: each must be "
                       "yours with mode 0700, in a parent only you can change)")
