@@ -95,10 +95,11 @@ def start_member(channel: str, seconds: float = 60.0) -> subprocess.Popen:
 
 
 @contextlib.contextmanager
-def deadline(seconds: float):
-    """Fail instead of hanging: a blocking call in the block is interrupted by SIGALRM."""
+def deadline(seconds: float, error: type[BaseException] = TimeoutError):
+    """Fail instead of hanging: a blocking call in the block is interrupted by SIGALRM,
+    raising ``error``."""
     def expired(signum, frame):
-        raise TimeoutError(f"still blocked after {seconds} s")
+        raise error(f"still blocked after {seconds:g} s")
     old = signal.signal(signal.SIGALRM, expired)
     signal.setitimer(signal.ITIMER_REAL, seconds)
     try:

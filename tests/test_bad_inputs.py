@@ -11,15 +11,14 @@ only another uid can plant is in tests/test_outsider.py.
 """
 from __future__ import annotations
 
-import contextlib
 import os
-import signal
 import socket
 from pathlib import Path
 
 import pytest
 
 from hil.app import cli
+from tests.localbus_util import deadline
 
 ROOT = Path(__file__).resolve().parent.parent
 ROW_TIMEOUT_S = 60           # the first row of a command imports it (numba loads: seconds)
@@ -169,20 +168,6 @@ class _Alarm(BaseException):
     """Not an Exception: a blocked row must not be caught by an ``except Exception``."""
 
 
-@contextlib.contextmanager
-def within(seconds: float):
-    """Raise in this thread after ``seconds``: a row that blocks fails, not hangs."""
-    def ring(_signum, _frame):
-        raise _Alarm(f"still running after {seconds:g} s")
-    old = signal.signal(signal.SIGALRM, ring)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
-
-
 def tree(root: Path) -> dict:
     """Every entry under ``root``: type, size, mtime, inode (links not followed)."""
     out = {}
@@ -256,7 +241,7 @@ def test_a_bad_input_is_exit_2_with_one_line_and_touches_nothing(row, files, cap
     before = tree(tmp_path)
     capsys.readouterr()
     try:
-        with within(ROW_TIMEOUT_S):
+        with deadline(ROW_TIMEOUT_S, error=_Alarm):   # a row that blocks fails, not hangs
             rc = cli.main(argv)
     except SystemExit as exc:               # argparse's own errors
         rc = exc.code

@@ -16,6 +16,7 @@ from scipy import stats
 from hil.app import cli
 from hil.campaign import engine, results
 from hil.measure.metrics import SCALARS
+from tests.helpers.procs import live_in_group
 
 SPEC = """
 bench = "paper_setpoint"
@@ -224,7 +225,7 @@ def test_an_interrupted_campaign_writes_what_finished_and_leaves_no_worker(tmp_p
         while not re.search(r"[1-9]\d*/5000", (tmp_path / "err.txt").read_text()):
             assert p.poll() is None and time.monotonic() < deadline, (tmp_path / "err.txt").read_text()
             time.sleep(0.1)
-        assert len(_live_in_group(p.pid)) >= 3            # the client and its two workers, seen
+        assert len(live_in_group(p.pid)) >= 3            # the client and its two workers, seen
         p.send_signal(signal.SIGINT)                      # the client alone, as `kill -INT` does
         out, _ = p.communicate(timeout=60)
     finally:
@@ -237,21 +238,8 @@ def test_an_interrupted_campaign_writes_what_finished_and_leaves_no_worker(tmp_p
     assert 0 < len(cols["index"]) < 5000 and set(cols["status"]) <= {"ok", "invalid"}
     assert cols["index"] == sorted(cols["index"])
     deadline = time.monotonic() + 10                     # no worker outlives the client
-    while _live_in_group(p.pid) and time.monotonic() < deadline:
+    while live_in_group(p.pid) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not _live_in_group(p.pid)
+    assert not live_in_group(p.pid)
 
 
-def _live_in_group(pgid: int) -> list[int]:
-    """Processes of the group that are not zombies (an exited child reparented to init
-    stays a zombie until init reaps it: gone, though still listed)."""
-    live = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[2]) == pgid and fields[0] != "Z":
-                live.append(int(d.name))
-    return live

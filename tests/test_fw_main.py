@@ -37,6 +37,19 @@ def sent_can(ffi, lib):
     return [(out[i].id, bytes(out[i].data[0:out[i].len])) for i in range(n)]
 
 
+def iterate_as_the_step(ffi, lib, a, direct, st):
+    """One main iteration at ``st``'s time and sensors, held to the step given its frames:
+    the frames sent, the duties and the relay; the step's outcome."""
+    lib.hal_script_set_time(st.now_us)
+    lib.hal_script_set_sensors(st.counts, st.temp_mK[0], True, st.temp_mK[1], True)
+    lib.rig_main_iteration(a)
+    want = direct.step(rig_oracle.Step(st.now_us, st.frames, st.counts, st.temp_mK))
+    assert sent_can(ffi, lib) == want.frames
+    assert (lib.hal_script_pwm(0), lib.hal_script_pwm(1)) == want.duty
+    assert lib.hal_script_relay_open() == want.relay_open
+    return want
+
+
 def test_over_can_the_iteration_is_the_step(kit):
     ffi, lib = kit
     cfg, values = bench()
@@ -47,13 +60,7 @@ def test_over_can_the_iteration_is_the_step(kit):
     for st in steps:
         for f in st.frames:
             assert lib.hal_script_push_can(rx(ffi, *f))
-        lib.hal_script_set_time(st.now_us)
-        lib.hal_script_set_sensors(st.counts, st.temp_mK[0], True, st.temp_mK[1], True)
-        lib.rig_main_iteration(a)
-        want = direct.step(rig_oracle.Step(st.now_us, st.frames, st.counts, st.temp_mK))
-        assert sent_can(ffi, lib) == want.frames
-        assert (lib.hal_script_pwm(0), lib.hal_script_pwm(1)) == want.duty
-        assert lib.hal_script_relay_open() == want.relay_open
+        iterate_as_the_step(ffi, lib, a, direct, st)
     assert a.counts.iterations == len(steps) and a.counts.send_errors == 0
 
 
@@ -115,13 +122,7 @@ def test_frames_handled_as_they_arrive_leave_the_rig_as_the_step_would(kit):
                 assert pwm == (a.core.duty[0], a.core.duty[1])
                 applied += pwm != (0, 0)
             assert sent_can(ffi, lib) == []        # receiving sends nothing
-            lib.hal_script_set_time(st.now_us)
-            lib.hal_script_set_sensors(st.counts, st.temp_mK[0], True, st.temp_mK[1], True)
-            lib.rig_main_iteration(a)
-            want = direct.step(rig_oracle.Step(st.now_us, st.frames, st.counts, st.temp_mK))
-            assert sent_can(ffi, lib) == want.frames
-            assert (lib.hal_script_pwm(0), lib.hal_script_pwm(1)) == want.duty
-            assert lib.hal_script_relay_open() == want.relay_open
+            want = iterate_as_the_step(ffi, lib, a, direct, st)
             assert (a.core.state, a.core.fault, a.core.first_fault) == \
                 (want.state, want.fault, want.first_fault)
             assert a.core.counts.commands_applied == want.counts["commands_applied"]

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.helpers.procs import children
+from tests.helpers.procs import children, live_in_group
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -68,19 +68,6 @@ class Command:
         for t in self._threads:
             t.join(10)
         return rc, self.out.decode(), self.err.decode()
-
-
-def live_in_group(pgid: int) -> list[int]:
-    live = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[2]) == pgid and fields[0] != "Z":
-                live.append(int(d.name))
-    return live
 
 
 def none_left(pgid: int, within_s: float = 15.0) -> None:

@@ -39,3 +39,18 @@ def tree(pid: int) -> list[int]:
         out.append(p)
         todo.extend(children(p))
     return out
+
+
+def live_in_group(pgid: int) -> list[int]:
+    """Processes of the group that are not zombies (an exited child reparented to init
+    stays a zombie until init reaps it: gone, though still listed)."""
+    live = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = _stat(d.name)
+            except (OSError, IndexError):
+                continue
+            if int(fields[2]) == pgid and fields[0] != "Z":
+                live.append(int(d.name))
+    return live
